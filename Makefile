@@ -1,0 +1,38 @@
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP_RUN  := $(VENV)/.installed-run
+STAMP_TEST := $(VENV)/.installed-test
+
+.PHONY: run test bench lint clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+
+$(STAMP_RUN): pyproject.toml | $(PY)
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(STAMP_TEST): pyproject.toml | $(PY)
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $@ $(STAMP_RUN)
+
+## run: the paper's scenario (Section 5): summary, time series and Figures 1-3 in out/paper
+run: $(STAMP_RUN)
+	$(VENV)/bin/swarmftc run scenarios/paper.toml --out out/paper
+
+## test: the whole suite, lint included
+test: $(STAMP_TEST)
+	$(VENV)/bin/ruff check src tests benchmarks
+	$(PY) -m pytest -q
+
+## bench: speed and memory targets, printed side by side
+bench: $(STAMP_RUN)
+	$(PY) benchmarks/bench_sim.py
+
+lint: $(STAMP_TEST)
+	$(VENV)/bin/ruff check src tests benchmarks
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

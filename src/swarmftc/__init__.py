@@ -1,0 +1,41 @@
+"""swarmftc: decentralized fault-tolerant control of multi-robot teams.
+
+Every robot runs a local observer of the whole team fed by its neighbours' messages, a
+centroid + formation controller, residuals with adaptive thresholds that detect and
+isolate a fault on any teammate, and a reconfiguration that excludes the faulty robot.
+
+    >>> import swarmftc
+    >>> result = swarmftc.simulate(swarmftc.load_scenario("scenarios/paper.toml"))
+    >>> result.summary()["exclusions"]
+"""
+
+from . import analysis
+from .design import RosterPlan, TeamDesign
+from .errors import DesignError, ScenarioError, SwarmFTCError
+from .robot import EstimateMessage, NodeStep, RobotNode
+from .scenario import Scenario, load_scenario, scenario_from_dict
+from .sim.result import Result
+from .simulate import BACKENDS, simulate
+from .topology import Topology
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BACKENDS",
+    "DesignError",
+    "EstimateMessage",
+    "NodeStep",
+    "Result",
+    "RobotNode",
+    "RosterPlan",
+    "Scenario",
+    "ScenarioError",
+    "SwarmFTCError",
+    "TeamDesign",
+    "Topology",
+    "__version__",
+    "analysis",
+    "load_scenario",
+    "scenario_from_dict",
+    "simulate",
+]

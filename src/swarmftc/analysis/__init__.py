@@ -1,0 +1,6 @@
+"""Metrics and figures of a :class:`~swarmftc.sim.result.Result` (the paper's Figs. 1-3)."""
+
+from .figures import plot_errors, plot_residuals, plot_trajectories, save_figures
+from .metrics import team_errors
+
+__all__ = ["plot_errors", "plot_residuals", "plot_trajectories", "save_figures", "team_errors"]

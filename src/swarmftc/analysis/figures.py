@@ -1,0 +1,149 @@
+"""The paper's figures: residuals vs thresholds (Fig. 1), trajectories (Fig. 2), errors (Fig. 3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def _focus_robot(result) -> int:
+    """Roster position of the robot Fig. 1 shows: the first faulty one, else the first."""
+    faults = result.design.scenario.faults
+    return result.design.fault_positions[0] if faults else 0
+
+
+def _marks(result, robot_pos: int) -> tuple[list[float], float | None]:
+    """Fault starts on the robot (s) and its exclusion time t_r (s) or None."""
+    starts = [f.start for f, p in zip(result.design.scenario.faults, result.design.fault_positions)
+              if p == robot_pos]
+    t_r = next((e["step"] * result.design.dt for e in result.exclusions_steps
+                if e["position"] == robot_pos), None)
+    return starts, t_r
+
+
+def _vlines(ax, starts, t_r, detections=()):
+    for t in starts:
+        ax.axvline(t, color="green", lw=1.0)
+    for t in detections:
+        ax.axvline(t, color="red", lw=1.0)
+    if t_r is not None:
+        ax.axvline(t_r, color="black", lw=1.0)
+
+
+def plot_residuals(result, robot: int | None = None):
+    """Fig. 1: each observer's ``||r_i,l||`` (blue) against ``mu_i,l`` (green dashed) for robot
+    ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black)."""
+    l = result.design.topology.position(robot) if robot is not None else _focus_robot(result)
+    m = result.m
+    cols = 1 if m <= 5 else 2
+    rows = int(np.ceil(m / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 1.7 * rows + 0.6), sharex=True,
+                             squeeze=False)
+    starts, t_r = _marks(result, l)
+    first = {}
+    for step, i, k in result.isolations:
+        if k == l:
+            first.setdefault(i, step * result.design.dt)
+    t = result.time
+    for i in range(m):
+        ax = axes.flat[i]
+        ax.plot(t, result.r_norm[:, i, l], color="tab:blue", lw=0.8, label=r"$\|r_{i,l}\|$")
+        ax.plot(t, result.mu[:, i, l], color="tab:green", ls="--", lw=1.0, label=r"$\mu_{i,l}$")
+        _vlines(ax, starts, t_r, [first[i]] if i in first else [])
+        ax.set_yscale("log")
+        mu = result.mu[:, i, l]
+        if np.isfinite(mu).any():
+            floor = np.nanmin(mu)
+            top = max(np.nanmax(result.r_norm[len(t) // 20:, i, l]), floor) * 3
+            ax.set_ylim(floor / 20, top)
+        ax.set_ylabel(f"observer {result.ids[i]}")
+    for ax in axes.flat[m:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(loc="upper right", fontsize=8)
+    axes.flat[0].set_title(f"Residual norms about robot {result.ids[l]} and thresholds [m]")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def plot_trajectories(result):
+    """Fig. 2: desired centroid path (blue dashed), robot paths (green; faulty in red), and the
+    team at t_f and t_r."""
+    d = result.design
+    fig, ax = plt.subplots(figsize=(7, 5))
+    cen = d.centroid[result.steps]
+    ax.plot(cen[:, 0], cen[:, 1], "b--", lw=1.0, label="desired centroid")
+    faulty = set(d.fault_positions)
+    for p in range(d.m):
+        color = "red" if p in faulty else "green"
+        ax.plot(result.x[:, p, 0], result.x[:, p, 1], ls="--", color=color, lw=0.8)
+        ax.plot(*result.x[0, p, :2], "o", color=color, ms=3)
+        ax.annotate(str(d.ids[p]), result.x[0, p, :2], fontsize=7)
+    l = _focus_robot(result)
+    starts, t_r = _marks(result, l)
+    for t, style in [(starts[0] if starts else None, "s"), (t_r, "^")]:
+        if t is None:
+            continue
+        r = int(np.searchsorted(result.time, t))
+        r = min(r, len(result.time) - 1)
+        live = [p for p in range(d.m) if not (t_r is not None and t >= t_r and p == l)]
+        pts = result.x[r, live, :2]
+        ax.plot(*np.vstack([pts, pts[:1]]).T, "-", color="gray", lw=0.8)
+        for p in range(d.m):
+            ax.plot(*result.x[r, p, :2], style, color="red" if p in faulty else "black", ms=5)
+    # frame the team; a robot that leaves after its exclusion runs off the edge
+    end = len(result.time) if t_r is None else int(np.searchsorted(result.time, t_r)) + 1
+    keep = [result.x[:end, p, :2] if p in faulty else result.x[:, p, :2] for p in range(d.m)]
+    pts = np.concatenate([*keep, cen[:, :2]])
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+    pad = 0.1 * max(hi - lo) + 0.1
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Trajectories (squares: t_f, triangles: t_r)")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_errors(result):
+    """Fig. 3: observer error, centroid error and formation error, with t_f and t_r."""
+    err = result.errors
+    l = _focus_robot(result)
+    starts, t_r = _marks(result, l)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for ax, key, label in zip(axes, ["estimation", "centroid", "formation"],
+                              [r"$\max_i\|\hat x_i - x\|$", r"$\|\tilde\sigma_1\|$",
+                               r"$\|\tilde\sigma_2\|$"]):
+        ax.plot(result.time, err[key], lw=0.8)
+        _vlines(ax, starts, t_r)
+        ax.set_ylabel(label + " [m]")
+        ax.set_yscale("log")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("Observer and task errors")
+    fig.tight_layout()
+    return fig
+
+
+def save_figures(result, out_dir: str | Path) -> list[Path]:
+    """Write fig1_residuals, fig2_trajectories and fig3_errors as PNG and SVG."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, make in [("fig1_residuals", plot_residuals), ("fig2_trajectories",
+                       plot_trajectories), ("fig3_errors", plot_errors)]:
+        fig = make(result)
+        for ext in ("png", "svg"):
+            path = out / f"{name}.{ext}"
+            fig.savefig(path, dpi=130)
+            written.append(path)
+        plt.close(fig)
+    return written

@@ -1,0 +1,176 @@
+"""Command line: ``swarmftc run | check``.
+
+Errors in the user's input exit with status 2 and one line naming the file, the key, the
+value and what would be valid; no traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from .errors import SwarmFTCError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Decentralized fault-tolerant control of multi-robot teams.")
+out_console = Console()
+err_console = Console(stderr=True)
+
+ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.")]
+
+
+def _fail(exc: Exception) -> None:
+    err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
+    raise typer.Exit(code=2)
+
+
+@app.command()
+def run(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/run"),
+    backend: Annotated[str, typer.Option(help="vectorized | nodes")] = "vectorized",
+    thresholds: Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Override fdi.thresholds: statistical | paper | constant")] = None,
+    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
+) -> None:
+    """Simulate a scenario; write summary.json, timeseries.nc and the paper's figures."""
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    try:
+        sc = load_scenario(scenario)
+        if thresholds is not None:
+            sc = sc.replace(fdi={"thresholds": thresholds})
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.percentage:>5.1f}%"), TimeRemainingColumn(),
+                      console=err_console, disable=quiet, transient=True) as bar:
+            task = bar.add_task(f"simulating {sc.name}", total=sc.n_steps + 1)
+            result = simulate(sc, backend=backend,
+                              progress=lambda done, total: bar.update(task, completed=done))
+        out.mkdir(parents=True, exist_ok=True)
+        summary = result.summary()
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        result.to_netcdf(out / "timeseries.nc")
+        if figures:
+            from .analysis import save_figures
+
+            save_figures(result, out)
+    except SwarmFTCError as exc:
+        _fail(exc)
+    if not quiet:
+        _print_summary(summary, out)
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    table = Table(title=f"{summary['scenario']}: FDI events", show_lines=False)
+    for col in ("event", "observer", "robot", "time (s)"):
+        table.add_column(col)
+    for d in summary["detections"]:
+        table.add_row("isolation", str(d["observer"]), str(d["robot"]), f"{d['time']:.2f}")
+    for d in summary["false_alarms"][:20]:
+        table.add_row("[red]false alarm[/]", str(d["observer"]), str(d["robot"]),
+                      f"{d['time']:.2f}")
+    if len(summary["false_alarms"]) > 20:
+        table.add_row("...", "", "", f"{len(summary['false_alarms'])} false alarms in all")
+    for e in summary["exclusions"]:
+        table.add_row("[bold]exclusion[/]", "team", str(e["robot"]), f"{e['time']:.2f}")
+    out_console.print(table)
+    f = summary["final"]
+    delay = summary["max_detection_delay"]
+    out_console.print(
+        f"Delta_d_max used {delay['used']:.3g} s ({delay['source']}), measured "
+        f"{'-' if delay['measured'] is None else format(delay['measured'], '.3g')} s.  "
+        f"Final team {f['team']}: centroid error {f['centroid_error']:.4f} m, formation error "
+        f"{f['formation_error']:.4f} m, estimation error {f['estimation_error']:.4f} m.")
+    out_console.print(f"Wrote {out}/summary.json, timeseries.nc and figures.")
+
+
+@app.command()
+def check(
+    scenario: ScenarioArg,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON.")] = False,
+) -> None:
+    """Validate a scenario and print its analysis without simulating."""
+    from .design import TeamDesign
+    from .scenario import load_scenario
+
+    try:
+        report = TeamDesign(load_scenario(scenario)).report()
+    except SwarmFTCError as exc:
+        _fail(exc)
+    if as_json:
+        out_console.print_json(json.dumps(report))
+        return
+    _print_report(report)
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, list):
+        return " .. ".join(_fmt(v) for v in x)
+    return str(x)
+
+
+def _print_report(rep: dict) -> None:
+    c = out_console
+    c.print(f"[bold]{rep['scenario']}[/]: robots {rep['robots']}, n = {rep['dim']}")
+    g = rep["graph"]
+    bad = [r for r, ok in g["exclusion_keeps_team_connected"].items() if not ok]
+    c.print(f"graph: {g['edges']} edges, strongly connected; in-degrees {g['in_degrees']}")
+    c.print("exclusions: every single exclusion keeps the team strongly connected" if not bad
+            else f"exclusions: excluding {bad} would split the team")
+    s = rep["stability"]
+    c.print(f"dt = {s['dt']:g} s; largest stable dt {s['max_stable_dt']:.4g} s "
+            f"(Gershgorin {s['gershgorin_dt']:.4g} s); decay rate lambda = "
+            f"{rep['decay_rate']:.4g} 1/s")
+    t = rep["thresholds"]
+    table = Table(title="thresholds", show_header=True)
+    table.add_column("quantity")
+    table.add_column("value")
+    table.add_row("mode", t["mode"])
+    table.add_row("own residual (steady) (m)", _fmt(t["own_residual"]))
+    table.add_row("other residuals (steady) (m)", _fmt(t["other_residuals"]))
+    table.add_row("initial-error term settles by (s)", _fmt(t["settle_time"]))
+    if "expected_false_alarms_per_robot_hour" in t:
+        table.add_row("expected false alarms / robot-hour (Gaussian)",
+                      _fmt(t["expected_false_alarms_per_robot_hour"]))
+    if "residual_std" in rep:
+        table.add_row("residual std own / others (m)",
+                      f"{_fmt(rep['residual_std']['own'])} / {_fmt(rep['residual_std']['other'])}")
+    d = rep["max_detection_delay"]
+    table.add_row("Delta_d_max used (s)", f"{_fmt(d['used'])} ({d['source']})")
+    table.add_row("Delta_d_max by eq. 36 (s)", _fmt(d["eq36"]))
+    mdf = rep["min_detectable_fault"]
+    table.add_row("smallest detectable fault, eq. 37 (m/s)", _fmt(mdf["eq37"]))
+    table.add_row("smallest guaranteed fault, thresholds in use (m/s)",
+                  _fmt(mdf["thresholds_in_use"]))
+    c.print(table)
+    for f in rep["faults"]:
+        c.print(f"fault on robot {f['robot']} at {f['start']:g} s: |phi| = {f['size']:.4g} m/s, "
+                f"signature {f['steady_signature']:.4g} m, guaranteed isolation within "
+                f"{_fmt(f['guaranteed_isolation_delay'])} s")
+    for note in rep["notes"]:
+        c.print(f"- {note}", highlight=False)
+
+
+def main() -> None:
+    try:
+        app()
+    except SwarmFTCError as exc:  # pragma: no cover - commands catch their own
+        err_console.print(f"error: {exc}")
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

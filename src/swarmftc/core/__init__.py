@@ -1,0 +1,1 @@
+"""The scheme's mathematics: pure functions on arrays, no I/O, no clocks."""

@@ -1,0 +1,166 @@
+"""Discrete error dynamics of the distributed observer (MATH.md, "Error dynamics").
+
+For a fixed robot ``k`` stack every observer's error about it, ``z_k = y_k - yh[:, k]``
+(m,). One Euler step of the observer (eq. 6 at period ``dt``) gives
+
+    z_k(s+1) = F_k z_k(s) - dt k_o e_k eta_k(s) + dt 1 phi_k(s),   F_k = I - dt k_o A_k,
+    r[:, k](s) = A_k z_k(s) + e_k eta_k(s),                        A_k = L + e_k e_k^T.
+
+All functions act on every ``k`` at once: column ``k`` of an (m, m) array ``V`` is a
+vector of the ``k`` problem, so ``A_k`` is applied as ``L @ V + diag(diag(V))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def apply_a(lap: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Column ``k`` of the result is ``A_k v[:, k]``; ``lap`` and ``v`` are (m, m)."""
+    out = lap @ v
+    out[np.diag_indices_from(out)] += np.diag(v)
+    return out
+
+
+def apply_f(lap: np.ndarray, v: np.ndarray, dt_ko: float) -> np.ndarray:
+    """Column ``k`` of the result is ``F_k v[:, k] = (I - dt k_o A_k) v[:, k]``."""
+    return v - dt_ko * apply_a(lap, v)
+
+
+def a_matrix(lap: np.ndarray, k: int) -> np.ndarray:
+    """``A_k = L + e_k e_k^T`` (m, m) as a dense matrix."""
+    a = lap.copy()
+    a[k, k] += 1.0
+    return a
+
+
+def spectral_abscissa(lap: np.ndarray) -> float:
+    """``min_k min Re eig(A_k)`` (1/s per unit gain); positive iff all ``-A_k`` are Hurwitz."""
+    m = lap.shape[0]
+    return float(min(np.linalg.eigvals(a_matrix(lap, k)).real.min() for k in range(m)))
+
+
+def max_stable_dt(lap: np.ndarray, ko: float) -> float:
+    """Largest ``dt`` (s) for which every ``F_k`` has spectral radius below 1 (strict).
+
+    ``|1 - dt k_o mu| < 1`` for an eigenvalue ``mu`` of ``A_k`` iff ``dt < 2 Re mu / (k_o |mu|^2)``.
+    """
+    m = lap.shape[0]
+    best = np.inf
+    for k in range(m):
+        mu = np.linalg.eigvals(a_matrix(lap, k))
+        if np.any(mu.real <= 0):
+            return 0.0
+        best = min(best, float(np.min(2.0 * mu.real / (ko * np.abs(mu) ** 2))))
+    return best
+
+
+def gershgorin_dt(lap: np.ndarray, ko: float) -> float:
+    """``dt`` (s) with ``dt k_o (d_max + 1) = 1``: sufficient for stability (Gershgorin)."""
+    return 1.0 / (ko * (float(np.max(np.diag(lap))) + 1.0))
+
+
+def _csr(lap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """In-degrees (m,) and in-neighbour CSR (ptr, idx) of a dense Laplacian."""
+    deg = np.ascontiguousarray(np.diag(lap), dtype=np.float64)
+    rows, cols = np.nonzero(lap - np.diag(np.diag(lap)))
+    ptr = np.zeros(lap.shape[0] + 1, dtype=np.int64)
+    np.add.at(ptr, rows + 1, 1)
+    return deg, np.cumsum(ptr), cols.astype(np.int64)
+
+
+@njit(cache=True)
+def _a_times(deg, ptr, idx, v, out):  # pragma: no cover - compiled
+    """out[:, k] = A_k v[:, k] for a Laplacian given as in-degrees and CSR; O(m nnz)."""
+    m = v.shape[0]
+    for i in range(m):
+        for k in range(m):
+            out[i, k] = deg[i] * v[i, k]
+        for jj in range(ptr[i], ptr[i + 1]):
+            j = idx[jj]
+            for k in range(m):
+                out[i, k] -= v[j, k]
+    for k in range(m):
+        out[k, k] += v[k, k]
+
+
+@njit(cache=True)
+def _initial_table(deg, ptr, idx, dt_ko, tol, max_steps):  # pragma: no cover - compiled
+    m = deg.shape[0]
+    v = np.ones((m, m))
+    w = np.empty((m, m))
+    out = np.empty((1024, m, m))
+    count = 0
+    for _ in range(max_steps):
+        _a_times(deg, ptr, idx, v, w)
+        if count == out.shape[0]:
+            grown = np.empty((2 * count, m, m))
+            grown[:count] = out
+            out = grown
+        out[count] = w
+        count += 1
+        if np.max(np.abs(w)) < tol:
+            return out[:count], True
+        v -= dt_ko * w  # F_k v = v - dt k_o A_k v
+    return out[:count], False
+
+
+@njit(cache=True)
+def _variance_sum(deg, ptr, idx, dt_ko, std, rtol, max_steps):  # pragma: no cover - compiled
+    m = deg.shape[0]
+    v = np.eye(m) * (dt_ko * std)
+    w = np.empty((m, m))
+    acc = np.eye(m) * std**2
+    for step in range(max_steps):
+        _a_times(deg, ptr, idx, v, w)
+        done = step >= m
+        for i in range(m):
+            for k in range(m):
+                term = w[i, k] * w[i, k]
+                acc[i, k] += term
+                if term > rtol * acc[i, k]:
+                    done = False
+        if done:
+            return acc, True
+        v -= dt_ko * w
+    return acc, False
+
+
+def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-10,
+                     max_steps: int = 5_000_000) -> np.ndarray:
+    """``W[s] = A_k F_k^s 1`` for every k, stacked (S, m, m) as ``[s, i, k]``; dimensionless.
+
+    With every observer starting from the same estimate, the initial error is
+    ``z_k(0) = 1 e_k^T`` and its part of the residual at step ``s`` is ``W[s, i, k] e_k``.
+    The table stops once ``max |W| < tol`` (``W[0] = I``).
+    """
+    table, ok = _initial_table(*_csr(lap), dt * ko, tol, max_steps)
+    if not ok:
+        raise RuntimeError("observer error does not decay: the graph or dt is not stable")
+    return table
+
+
+def fault_response(initial: np.ndarray, dt: float) -> np.ndarray:
+    """``G[q, i, l]``: residual of observer i about l, q steps after a unit constant fault on l.
+
+    ``G[q] = dt * sum_{p<q} W[p]`` (m/s of fault -> m of residual); ``G[0] = 0`` and
+    ``G -> 1/k_o`` (the steady signature ``phi / k_o``). Shape (S+1, m, m).
+    """
+    cum = np.cumsum(initial, axis=0) * dt
+    return np.concatenate([np.zeros((1, *initial.shape[1:])), cum])
+
+
+def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: float = 1e-12,
+                      max_steps: int = 5_000_000) -> np.ndarray:
+    """Stationary per-axis variance ``S[i, k]`` (m^2) of ``r[i, k]`` under white noise ``std``.
+
+    Sum of the discrete Lyapunov series ``P_k = sum_s F_k^s b_k b_k^T F_k^sT`` with
+    ``b_k = dt k_o std e_k``, then ``S_k = A_k P_k A_k^T + std^2 e_k e_k^T`` (diagonal only),
+    for all k at once in O(m nnz) per step. Equal to ``scipy.linalg.solve_discrete_lyapunov``
+    per k (tested).
+    """
+    acc, ok = _variance_sum(*_csr(lap), dt * ko, std, rtol, max_steps)
+    if not ok:
+        raise RuntimeError("observer error does not decay: the graph or dt is not stable")
+    return acc

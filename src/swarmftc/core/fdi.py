@@ -1,0 +1,51 @@
+"""Detection and isolation (eq. 25) and the resize schedule it starts (eq. 29).
+
+Observer i *isolates* robot l at a step where ``||r[i, l]|| > mu[i, l]`` while every other
+residual of i is at or under its threshold; robots i already suspects are left out of that
+"every other", so several faults are isolated one by one (Remark 3.1). An isolation event
+is the first step of such a run. The first isolation of l makes i suspect l and, for
+``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later. A robot never drops
+itself: it mostly learns of its own fault from the others.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(cache=True)
+def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no cover
+    """Isolation events of one observer at one step.
+
+    r_norm, mu (m,): residual norms and thresholds; track, suspect, cond_prev (m,) bool
+    (cond_prev is updated). Writes the isolated roster positions to ``out`` and returns
+    how many.
+    """
+    m = r_norm.shape[0]
+    exceeding = 0
+    for k in range(m):
+        if track[k] and not suspect[k] and r_norm[k] > mu[k]:
+            exceeding += 1
+    count = 0
+    for l in range(m):
+        cond = False
+        if track[l] and r_norm[l] > mu[l]:
+            others = exceeding if suspect[l] else exceeding - 1
+            cond = others == 0
+        if cond and not cond_prev[l]:
+            out[count] = l
+            count += 1
+        cond_prev[l] = cond
+    return count
+
+
+@njit(cache=True)
+def register_isolation(self_col, l, step, suspect, resize_at, delay_steps):  # pragma: no cover
+    """Record an isolation of ``l`` at ``step``; returns the resize step it schedules or -1."""
+    if suspect[l]:
+        return -1
+    suspect[l] = True
+    if l == self_col:
+        return -1
+    resize_at[l] = step + delay_steps
+    return step + delay_steps

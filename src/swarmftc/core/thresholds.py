@@ -1,0 +1,160 @@
+"""Adaptive thresholds ``mu[i, k](t)`` on the residual norms ``||r[i, k]||``.
+
+Every mode gives ``mu[i, k](step) = steady[i, k] + decay[step, i, k]`` (``decay`` is zero past
+its table), for the live robots of one roster. Three modes:
+
+``"paper"``: eq. 22 exactly as published, with the noise bound ``eta_bar`` and the bound
+``Y0 >= ||y~_k*(0)||`` as parameters and ``lambda = k_o min_k min Re eig(A_k)``:
+``mu = beta + alpha exp(-lambda t)`` with
+``beta = ((2 d_i + delta_ik) sqrt(N) k_o / lambda + delta_ik) eta_bar`` and
+``alpha = (2 d_i + delta_ik)(Y0 - sqrt(N) k_o eta_bar / lambda)`` (eq. 32).
+
+``"statistical"`` (default), derived from the noise model instead of a norm bound:
+before any fault the residual is linear in the white measurement noise, so its stationary
+per-axis variance ``S[i, k]`` follows exactly from the discrete Lyapunov equation of the
+error dynamics (:func:`~swarmftc.core.errordynamics.residual_variance`) and
+``||r[i, k]||^2 / S[i, k]`` is chi-square with ``n`` degrees of freedom. A robot tests its
+``m`` residuals every step, ``3600 / dt`` steps an hour; to keep at most ``rate`` false
+alarms per robot-hour the per-test probability is ``p = rate dt / (3600 m)`` (union bound),
+and ``steady = sqrt(chi2.isf(p, n) S)``. Because the stationary covariance bounds the
+covariance at every earlier time, the rate holds from t = 0. The decaying term covers the
+initial estimation error exactly: every observer starts from the planned slots, so the
+error about k is the same vector ``e_k`` for all of them with ``||e_k|| <= Y0 / sqrt(m)``,
+and its part of the residual is ``W[s, i, k] e_k`` (``W`` from
+:func:`~swarmftc.core.errordynamics.initial_response`); ``decay = |W[s, i, k]| Y0 / sqrt(m)``.
+
+``"constant"``: one value for every residual, no decay (a baseline, and the only mode whose
+design costs nothing for very large teams).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from ..errors import DesignError
+from . import errordynamics as ed
+
+SECONDS_PER_HOUR = 3600.0
+
+
+@dataclass(frozen=True)
+class ThresholdSet:
+    """Thresholds of one roster: ``steady`` (m, m) and ``decay`` (S, m, m), m, as [step, i, k]."""
+
+    steady: np.ndarray
+    decay: np.ndarray
+
+    def at(self, step: int) -> np.ndarray:
+        """Thresholds (m, m) at an integer step."""
+        if step < len(self.decay):
+            return self.steady + self.decay[step]
+        return self.steady.copy()
+
+    def series(self, steps: np.ndarray) -> np.ndarray:
+        """Thresholds (K, m, m) at integer steps (K,)."""
+        steps = np.asarray(steps)
+        out = np.broadcast_to(self.steady, (len(steps), *self.steady.shape)).copy()
+        inside = steps < len(self.decay)
+        out[inside] += self.decay[steps[inside]]
+        return out
+
+
+def chi_quantile(rate_per_hour: float, dt: float, m: int, dim: int) -> float:
+    """Multiple ``q`` of the per-axis std: ``P(||r||^2 > q^2 S) = rate dt / (3600 m)``."""
+    p = rate_per_hour * dt / (SECONDS_PER_HOUR * m)
+    if not 0.0 < p < 1.0:
+        raise DesignError(f"false-alarm rate {rate_per_hour}/robot-hour gives probability {p}")
+    return float(np.sqrt(stats.chi2.isf(p, dim)))
+
+
+def statistical(lap: np.ndarray, ko: float, dt: float, std: float, rate_per_hour: float,
+                dim: int, y0: float, variance: np.ndarray | None = None,
+                initial: np.ndarray | None = None) -> ThresholdSet:
+    """Statistical thresholds (module docstring) for Laplacian ``lap`` (m, m)."""
+    m = lap.shape[0]
+    var = ed.residual_variance(lap, ko, dt, std) if variance is None else variance
+    w = ed.initial_response(lap, ko, dt) if initial is None else initial
+    steady = chi_quantile(rate_per_hour, dt, m, dim) * np.sqrt(var)
+    return ThresholdSet(steady, np.abs(w) * (y0 / np.sqrt(m)))
+
+
+def paper_lambda(lap: np.ndarray, ko: float) -> float:
+    """``lambda = k_o min_k min Re eig(A_k)`` (1/s): the decay rate of eq. 19, worst k."""
+    return ko * ed.spectral_abscissa(lap)
+
+
+def paper(lap: np.ndarray, ko: float, dt: float, eta_bar: float, y0: float,
+          tol: float = 1e-9) -> ThresholdSet:
+    """Eq. 22 as published (module docstring)."""
+    m = lap.shape[0]
+    lam = paper_lambda(lap, ko)
+    gain = 2.0 * np.diag(lap)[:, None] + np.eye(m)          # 2 d_i + delta_ik
+    delta = np.eye(m)
+    beta = (gain * np.sqrt(m) * ko / lam + delta) * eta_bar
+    alpha = gain * (y0 - np.sqrt(m) * ko * eta_bar / lam)
+    scale = max(float(np.max(np.abs(alpha))), 1e-300)
+    n_steps = int(np.ceil(np.log(scale / (tol * float(beta.min()))) / (lam * dt))) + 1
+    t = np.arange(max(n_steps, 1)) * dt
+    return ThresholdSet(beta, alpha[None] * np.exp(-lam * t)[:, None, None])
+
+
+def constant(m: int, value: float) -> ThresholdSet:
+    return ThresholdSet(np.full((m, m), float(value)), np.zeros((0, m, m)))
+
+
+def paper_eq36(m: int, ko: float, lam: float, eta_bar: float, y0: float,
+               fault_norm: float) -> float:
+    """``Delta_d_max`` (s) of eq. 36 (worst case d_i = 1, t_f = 0, i != l); NaN if no solution.
+
+    ``alpha`` and ``beta`` are eq. 32's with ``d_i = 1, delta = 0``; ``gamma = min(k_o, lambda)``.
+    """
+    d = 1.0
+    a = (2 * d) * y0 - (2 * d) * np.sqrt(m) * ko * eta_bar / lam
+    b = (2 * d) * np.sqrt(m) * ko / lam * eta_bar
+    sig = (m + d) / (ko * m) * fault_norm
+    num, den = sig - 2.0 * b, 2.0 * a + sig
+    if num <= 0 or den <= 0:
+        return float("nan")
+    return float(max(0.0, -np.log(num / den) / min(ko, lam)))
+
+
+def paper_eq37(m: int, ko: float, lam: float, eta_bar: float, d: float = 1.0) -> float:
+    """Smallest detectable fault ``||phi|| >= 2 k_o N beta / (N + d_i)`` (m/s), Remark 4.1."""
+    beta = (2 * d) * np.sqrt(m) * ko / lam * eta_bar
+    return float(2.0 * ko * m / (m + d) * beta)
+
+
+def detection_delay_steps(thr: ThresholdSet, fault: np.ndarray, fault_norm: float,
+                          start: int) -> np.ndarray:
+    """Guaranteed isolation delay (steps) of a constant fault of size ``fault_norm`` (m/s).
+
+    ``fault`` is :func:`~swarmftc.core.errordynamics.fault_response` (Q, m, m). Observer i
+    isolates l once the fault's part of ``||r[i, l]||`` exceeds twice the threshold (eq. 27's
+    argument: the rest of the residual stays under one threshold). Entry ``[i, l]`` is the
+    first such delay for a fault starting at step ``start``; ``inf`` if none.
+    """
+    q = np.arange(len(fault))
+    mu = thr.series(start + q)
+    ok = np.abs(fault) * fault_norm > 2.0 * mu
+    return np.where(ok.any(axis=0), ok.argmax(axis=0), np.inf).astype(float)
+
+
+def min_detectable_fault(thr: ThresholdSet, ko: float) -> np.ndarray:
+    """Smallest constant fault (m/s) that ``steady`` thresholds guarantee to isolate: ``2 k_o mu``.
+
+    (m, m) as [observer, robot]; the steady signature is ``phi / k_o`` (MATH.md).
+    """
+    return 2.0 * ko * thr.steady
+
+
+def expected_exceedances(thr: ThresholdSet, variance: np.ndarray, dt: float,
+                         dim: int) -> np.ndarray:
+    """Expected steps per hour (m,) that each robot sees a fault-free residual over its steady
+    threshold, for Gaussian noise of per-axis variance ``variance`` (m, m): an upper bound
+    on its false alarms per robot-hour.
+    """
+    p = stats.chi2.sf(thr.steady**2 / variance, dim)
+    return p.sum(axis=1) * SECONDS_PER_HOUR / dt

@@ -1,0 +1,322 @@
+"""Everything a team derives from its scenario before it moves: the shared design.
+
+Every robot (and every backend) builds the same :class:`TeamDesign`: graph arrays, gains,
+mission tables, and per roster (the team less the robots an observer has excluded) the
+formation offsets and thresholds. ``Delta_d_max`` is given or computed here (eq. 36 for
+``"paper"`` thresholds, the same argument with the thresholds in use otherwise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .core import errordynamics as ed
+from .core import thresholds as th
+from .errors import DesignError, ScenarioError
+from .faults import magnitude, start_step
+from .mission import centroid_table, formation_offsets
+from .scenario import Scenario
+from .topology import Topology
+from .validation import required_initial_bound, stability_limits
+
+
+@dataclass(frozen=True)
+class RosterPlan:
+    """What an observer uses while its roster is ``live`` (m,) bool.
+
+    offsets (m, n): ``xd_k = sigma_1d + offsets[k]``; steady (m, m) and decay (S, m, m):
+    thresholds as [observer, robot], NaN outside live x live.
+    """
+
+    live: np.ndarray
+    offsets: np.ndarray
+    steady: np.ndarray
+    decay: np.ndarray
+
+    def thresholds_at(self, step: int, row: int) -> np.ndarray:
+        if step < len(self.decay):
+            return self.steady[row] + self.decay[step, row]
+        return self.steady[row]
+
+
+class TeamDesign:
+    """The design shared by all robots of a scenario (see module docstring)."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.topology = Topology(tuple(scenario.team.ids),
+                                 tuple((int(j), int(i)) for j, i in scenario.graph.edges))
+        self.ids = self.topology.ids
+        self.m = self.topology.size
+        self.dim = scenario.team.dim
+        self.ko = scenario.gains.observer
+        self.kc = scenario.gains.control
+        self.dt = scenario.sim.dt
+        self.n_steps = scenario.n_steps
+        self.nbr_ptr, self.nbr_idx = self.topology.in_neighbours_csr()
+        self.fault_positions = [self.topology.position(f.robot) for f in scenario.faults]
+        times = np.arange(self.n_steps + 1) * self.dt
+        self.centroid, self.centroid_rate = centroid_table(scenario.mission.centroid, times,
+                                                           self.dim)
+        fdi = scenario.fdi
+        self.initial_error_bound = (required_initial_bound(scenario)
+                                    if fdi.initial_error_bound == "auto"
+                                    else float(fdi.initial_error_bound))
+        self._plans: dict[frozenset[int], RosterPlan] = {}
+        self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ rosters
+    def _live(self, excluded: frozenset[int]) -> np.ndarray:
+        live = np.ones(self.m, bool)
+        live[list(excluded)] = False
+        return live
+
+    def analysis(self, excluded: frozenset[int] = frozenset()) -> dict[str, np.ndarray]:
+        """Error-dynamics arrays of a roster (live x live): ``lap``, ``variance``, ``initial``."""
+        if excluded not in self._analysis:
+            lap = self.topology.laplacian(self._live(excluded))
+            out: dict[str, np.ndarray] = {"lap": lap}
+            if self.scenario.noise.std > 0:
+                out["variance"] = ed.residual_variance(lap, self.ko, self.dt,
+                                                       self.scenario.noise.std)
+            out["initial"] = ed.initial_response(lap, self.ko, self.dt)
+            self._analysis[excluded] = out
+        return self._analysis[excluded]
+
+    def threshold_set(self, excluded: frozenset[int] = frozenset()) -> th.ThresholdSet:
+        """Thresholds of the live robots of a roster, (m_live, m_live) as [observer, robot]."""
+        fdi = self.scenario.fdi
+        m_live = self.m - len(excluded)
+        if fdi.thresholds == "constant":
+            return th.constant(m_live, fdi.constant)
+        a = self.analysis(excluded)
+        if fdi.thresholds == "paper":
+            return th.paper(a["lap"], self.ko, self.dt, fdi.noise_bound, self.initial_error_bound)
+        return th.statistical(a["lap"], self.ko, self.dt, self.scenario.noise.std,
+                              fdi.false_alarm_rate, self.dim, self.initial_error_bound,
+                              variance=a["variance"], initial=a["initial"])
+
+    def plan(self, excluded: frozenset[int] = frozenset()) -> RosterPlan:
+        """Offsets and full-size thresholds of the roster without ``excluded`` positions."""
+        if excluded not in self._plans:
+            live = self._live(excluded)
+            thr = self.threshold_set(excluded)
+            pos = np.flatnonzero(live)
+            steady = np.full((self.m, self.m), np.nan)
+            steady[np.ix_(pos, pos)] = thr.steady
+            decay = np.zeros((len(thr.decay), self.m, self.m))
+            decay[:, pos[:, None], pos[None, :]] = thr.decay
+            offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
+            self._plans[excluded] = RosterPlan(live, offsets, steady, decay)
+        return self._plans[excluded]
+
+    # ------------------------------------------------------------ initial state
+    def initial_positions(self, rng: np.random.Generator) -> np.ndarray:
+        """True start positions (m, n): the slots at t = 0 plus uniform +-spread per axis."""
+        spread = self.scenario.initial.spread
+        slots = self.centroid[0] + self.plan().offsets
+        return slots + rng.uniform(-spread, spread, size=(self.m, self.dim))
+
+    def initial_estimate_row(self) -> np.ndarray:
+        """Every observer's initial ``yh[i, :]`` (m, n): the planned slots at t = 0."""
+        return self.centroid[0] + self.plan().offsets
+
+    # ------------------------------------------------------- detection delay
+    @cached_property
+    def design_fault_size(self) -> float | None:
+        fdi = self.scenario.fdi
+        if fdi.design_fault is not None:
+            return float(fdi.design_fault)
+        sizes = [magnitude(f) for f in self.scenario.faults if f.kind == "constant"]
+        return min(sizes) if sizes else None
+
+    def delay_bound_steps(self, fault_size: float, start: int = 0) -> np.ndarray:
+        """Guaranteed isolation delay (steps) (m, m) [observer, robot] of a constant fault."""
+        thr = self.threshold_set()
+        g = ed.fault_response(self.analysis()["initial"], self.dt)
+        return th.detection_delay_steps(thr, g, fault_size, start)
+
+    @cached_property
+    def paper_lambda(self) -> float:
+        return th.paper_lambda(self.analysis()["lap"], self.ko)
+
+    @cached_property
+    def max_detection_delay(self) -> tuple[float, str]:
+        """(``Delta_d_max`` in s, where it comes from)."""
+        fdi = self.scenario.fdi
+        if fdi.max_detection_delay != "auto":
+            return float(fdi.max_detection_delay), "given"
+        size = self.design_fault_size
+        assert size is not None  # guaranteed by validation
+        if fdi.thresholds == "paper":
+            value = th.paper_eq36(self.m, self.ko, self.paper_lambda, fdi.noise_bound,
+                                  self.initial_error_bound, size)
+            if math.isnan(value):
+                raise ScenarioError(self.scenario.source, "fdi.max_detection_delay", "auto",
+                                    "a number of seconds: eq. 36 has no solution for a fault "
+                                    f"of {size:.4g} m/s (eq. 37 needs at least "
+                                    f"{self.paper_eq37:.4g} m/s)", "no solution")
+            return value, "eq. 36"
+        steps = self.delay_bound_steps(size, 0)
+        off = ~np.eye(self.m, dtype=bool)
+        worst = float(np.max(steps[off]))
+        if not math.isfinite(worst):
+            raise ScenarioError(self.scenario.source, "fdi.max_detection_delay", "auto",
+                                "a number of seconds: a fault of "
+                                f"{size:.4g} m/s is not guaranteed detectable with these "
+                                f"thresholds (needs {self.min_detectable_fault:.4g} m/s)",
+                                "no bound")
+        return worst * self.dt, "bound (t_f = 0, worst robot and observer)"
+
+    @cached_property
+    def delay_steps(self) -> int:
+        return math.ceil(self.max_detection_delay[0] / self.dt - 1e-9)
+
+    @cached_property
+    def paper_eq37(self) -> float:
+        return th.paper_eq37(self.m, self.ko, self.paper_lambda, self.scenario.fdi.noise_bound)
+
+    @cached_property
+    def min_detectable_fault(self) -> float:
+        """Smallest constant fault every other observer is guaranteed to isolate (m/s)."""
+        mdf = th.min_detectable_fault(self.threshold_set(), self.ko)
+        return float(np.max(mdf[~np.eye(self.m, dtype=bool)]))
+
+    # ------------------------------------------------------------- report
+    def report(self) -> dict:
+        """The analysis ``swarmftc check`` prints (no simulation)."""
+        sc = self.scenario
+        fdi = sc.fdi
+        exact, gersh = stability_limits(self.topology, self.ko)
+        splitting = set(self.topology.splitting_exclusions())
+        thr = self.threshold_set()
+        own = np.diag(thr.steady)
+        others = thr.steady[~np.eye(self.m, dtype=bool)]
+        lam = self.paper_lambda
+        rep: dict = {
+            "scenario": sc.name,
+            "robots": list(self.ids),
+            "dim": self.dim,
+            "graph": {
+                "edges": len(set(map(tuple, sc.graph.edges))),
+                "strongly_connected": True,
+                "in_degrees": dict(zip(self.ids, map(int, self.topology.in_degrees()))),
+                "exclusion_keeps_team_connected": {r: r not in splitting for r in self.ids},
+            },
+            "stability": {"dt": self.dt, "max_stable_dt": exact, "gershgorin_dt": gersh},
+            "decay_rate": lam,
+            "thresholds": {
+                "mode": fdi.thresholds,
+                "own_residual": [float(own.min()), float(own.max())],
+                "other_residuals": [float(others.min()), float(others.max())],
+                "settle_time": self._settle_time(thr),
+            },
+            "initial_error_bound": self.initial_error_bound,
+        }
+        notes: list[str] = []
+        if "variance" in self.analysis():
+            var = self.analysis()["variance"]
+            rate = th.expected_exceedances(thr, var, self.dt, self.dim)
+            rep["thresholds"]["expected_false_alarms_per_robot_hour"] = float(rate.max())
+            rep["residual_std"] = {
+                "own": [float(np.sqrt(np.diag(var)).min()), float(np.sqrt(np.diag(var)).max())],
+                "other": [float(np.sqrt(var[~np.eye(self.m, dtype=bool)]).min()),
+                          float(np.sqrt(var[~np.eye(self.m, dtype=bool)]).max())],
+            }
+            if fdi.thresholds == "statistical":
+                rep["thresholds"]["design_false_alarms_per_robot_hour"] = fdi.false_alarm_rate
+        try:
+            delay, source = self.max_detection_delay
+            rep["max_detection_delay"] = {"used": delay, "source": source}
+        except ScenarioError as exc:
+            rep["max_detection_delay"] = {"used": None, "source": str(exc)}
+        rep["max_detection_delay"]["eq36"] = _nan_none(th.paper_eq36(
+            self.m, self.ko, lam, fdi.noise_bound, self.initial_error_bound,
+            self.design_fault_size or float("nan")))
+        rep["min_detectable_fault"] = {"eq37": self.paper_eq37,
+                                       "thresholds_in_use": self.min_detectable_fault}
+        rep["faults"] = [self._fault_report(f) for f in sc.faults]
+        notes += self._notes(rep)
+        rep["notes"] = notes
+        return rep
+
+    def _settle_time(self, thr: th.ThresholdSet) -> float:
+        """First time (s) after which the decaying term is under 10 % of the steady one."""
+        if len(thr.decay) == 0:
+            return 0.0
+        big = np.any(np.abs(thr.decay) > 0.1 * thr.steady, axis=(1, 2))
+        idx = np.flatnonzero(big)
+        return float((idx[-1] + 1) * self.dt) if len(idx) else 0.0
+
+    def _fault_report(self, fault) -> dict:
+        size = magnitude(fault)
+        p = self.topology.position(fault.robot)
+        steps = self.delay_bound_steps(size, start_step(fault.start, self.dt))[:, p]
+        others = np.delete(steps, p)
+        worst = float(np.max(others))
+        return {
+            "robot": fault.robot, "start": fault.start, "size": size,
+            "steady_signature": size / self.ko,
+            "guaranteed_isolation_delay": None if math.isinf(worst) else worst * self.dt,
+        }
+
+    def _notes(self, rep: dict) -> list[str]:
+        sc, fdi = self.scenario, self.scenario.fdi
+        notes = []
+        t = rep["thresholds"]
+        if fdi.thresholds == "paper":
+            eta_true = 3.0 * sc.noise.std * math.sqrt(self.dim)
+            honest = th.paper(self.analysis()["lap"], self.ko, self.dt, max(eta_true, 1e-12),
+                              self.initial_error_bound)
+            notes.append(
+                f"eq. 22 with noise_bound = {fdi.noise_bound:g} m puts the own-residual floor "
+                f"at {t['own_residual'][0]:.3g}-{t['own_residual'][1]:.3g} m and the others at "
+                f"{t['other_residuals'][0]:.3g}-{t['other_residuals'][1]:.3g} m.")
+            if sc.noise.std > 0:
+                notes.append(
+                    f"That bound does not hold for Gaussian noise of std {sc.noise.std:g} m: a "
+                    f"bound that does (3 std sqrt(n) = {eta_true:.3g} m) gives floors of "
+                    f"{honest.steady.min():.3g}-{honest.steady.max():.3g} m, above any fault "
+                    f"signature phi/k_o here, so eq. 22 read honestly detects nothing.")
+                rate = t.get("expected_false_alarms_per_robot_hour")
+                if rate is not None:
+                    notes.append(
+                        f"With noise_bound = {fdi.noise_bound:g} m each robot's residuals "
+                        f"exceed their thresholds about {rate:.3g} times per robot-hour in "
+                        "fault-free operation (mostly its own residual, which carries the raw "
+                        "measurement noise): expect false alarms.")
+        elif fdi.thresholds == "statistical":
+            notes.append(
+                f"Statistical thresholds for {fdi.false_alarm_rate:g} false alarms per "
+                "robot-hour (chi-square on the exact residual covariance), plus a decaying "
+                f"initial-error term that settles by t = {t['settle_time']:.3g} s.")
+            notes.append(
+                "The own residual carries the raw measurement noise: its threshold is "
+                f"{t['own_residual'][0] / max(t['other_residuals'][1], 1e-300):.3g}x the "
+                "others', so a robot mostly learns of its own fault from its teammates.")
+        for f in rep["faults"]:
+            delay = f["guaranteed_isolation_delay"]
+            if delay is None:
+                notes.append(
+                    f"The fault on robot {f['robot']} ({f['size']:.3g} m/s, signature "
+                    f"{f['steady_signature']:.3g} m) is not guaranteed to be isolated by "
+                    f"every teammate (needs {self.min_detectable_fault:.3g} m/s).")
+            else:
+                notes.append(
+                    f"The fault on robot {f['robot']} at t = {f['start']:g} s is guaranteed "
+                    f"isolated by every teammate within {delay:.3g} s.")
+        delay = rep["max_detection_delay"]["used"]
+        if delay is not None:
+            notes.append(f"Delta_d_max = {delay:.3g} s ({rep['max_detection_delay']['source']}).")
+        return notes
+
+
+def _nan_none(x: float) -> float | None:
+    return None if (x is None or math.isnan(x)) else float(x)
+
+
+__all__ = ["DesignError", "RosterPlan", "TeamDesign"]

@@ -1,0 +1,37 @@
+"""Typed errors. Every input problem names where it is, what was given and what is valid."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class SwarmFTCError(Exception):
+    """Base class of every error swarmftc raises on purpose."""
+
+
+class ScenarioError(SwarmFTCError, ValueError):
+    """A scenario (file or mapping) is invalid.
+
+    Attributes name the ``source`` (file path or ``"<dict>"``), the dotted ``key``
+    (``"gains.observer"``, ``"faults[0].robot"``), the offending ``value`` and what
+    would be ``valid``. ``str(err)`` is one line a user can act on.
+    """
+
+    def __init__(self, source: str, key: str, value: Any, valid: str, problem: str = ""):
+        self.source = source
+        self.key = key
+        self.value = value
+        self.valid = valid
+        self.problem = problem
+        shown = _short(value)
+        what = f": {problem}" if problem else ""
+        super().__init__(f"{source}: key '{key}' = {shown}{what}; valid: {valid}")
+
+
+class DesignError(SwarmFTCError, ValueError):
+    """A quantity the scheme needs cannot be derived (e.g. eq. 36 has no solution)."""
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -1,0 +1,265 @@
+"""Scenario files: TOML -> validated, frozen :class:`Scenario`.
+
+The schema (every key is documented in README.md) is the public contract. Unknown keys
+are rejected, every value is checked, and each problem is raised as one
+:class:`~swarmftc.errors.ScenarioError` naming the file, the key, the value and what
+would be valid. Checks that need the graph or the scheme's maths (strong connectivity,
+stability of ``dt``, bounds) run in :func:`validate_scenario` once the shape is right.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import ScenarioError
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Vector = list[FiniteFloat]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class Team(_Model):
+    ids: list[int] = Field(min_length=2)
+    dim: Literal[2, 3]
+
+
+class Graph(_Model):
+    edges: list[Annotated[list[int], Field(min_length=2, max_length=2)]] = Field(min_length=1)
+
+
+class Gains(_Model):
+    observer: Positive
+    control: Positive
+
+
+class Noise(_Model):
+    std: NonNegative
+
+
+class LineCentroid(_Model):
+    kind: Literal["line"]
+    start: Vector
+    velocity: Vector
+
+
+class CircleCentroid(_Model):
+    kind: Literal["circle"]
+    center: Vector
+    radius: Positive
+    period: Positive
+    phase: FiniteFloat = 0.0
+
+
+class WaypointCentroid(_Model):
+    kind: Literal["waypoints"]
+    times: list[FiniteFloat] = Field(min_length=2)
+    points: list[Vector] = Field(min_length=2)
+
+
+Centroid = Annotated[
+    Union[LineCentroid, CircleCentroid, WaypointCentroid], Field(discriminator="kind")
+]
+
+
+class PolygonFormation(_Model):
+    kind: Literal["polygon"]
+    radius: Positive
+    phase: FiniteFloat = 0.0
+
+
+class OffsetsFormation(_Model):
+    kind: Literal["offsets"]
+    points: list[Vector] = Field(min_length=2)
+
+
+Formation = Annotated[Union[PolygonFormation, OffsetsFormation], Field(discriminator="kind")]
+
+
+class Mission(_Model):
+    centroid: Centroid
+    formation: Formation
+
+
+class Initial(_Model):
+    spread: NonNegative = 0.0
+
+
+class Fault(_Model):
+    robot: int
+    start: NonNegative
+    kind: Literal["constant"]
+    value: Vector
+    end: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+
+
+class FDI(_Model):
+    thresholds: Literal["statistical", "paper", "constant"] = "statistical"
+    false_alarm_rate: Positive = 1e-3
+    noise_bound: Positive = 0.0015
+    initial_error_bound: Positive | Literal["auto"] = "auto"
+    max_detection_delay: NonNegative | Literal["auto"] = "auto"
+    design_fault: Positive | None = None
+    constant: Positive | None = None
+
+    @model_validator(mode="after")
+    def _constant_needs_value(self) -> FDI:
+        if self.thresholds == "constant" and self.constant is None:
+            raise ValueError("thresholds = 'constant' needs fdi.constant (the threshold, m)")
+        return self
+
+
+class Sim(_Model):
+    duration: Positive
+    dt: Positive
+    seed: Annotated[int, Field(ge=0)] = 0
+    record_every: Annotated[int, Field(ge=1)] = 1
+    record_estimates: bool = True
+
+
+class Scenario(_Model):
+    """A whole scenario: team, graph, gains, noise, mission, faults, FDI and run settings."""
+
+    name: str = Field(min_length=1)
+    team: Team
+    graph: Graph
+    gains: Gains
+    noise: Noise
+    mission: Mission
+    initial: Initial = Initial()
+    faults: list[Fault] = []
+    fdi: FDI = FDI()
+    sim: Sim
+    source: str = Field(default="<dict>", exclude=True)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods; steps ``0..n_steps`` are simulated (t = step * dt)."""
+        return round(self.sim.duration / self.sim.dt)
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A validated copy with top-level sections replaced (dicts are merged in)."""
+        data = self.model_dump()
+        for key, value in changes.items():
+            if isinstance(value, dict) and isinstance(data.get(key), dict):
+                data[key] = {**data[key], **value}
+            else:
+                data[key] = value
+        return scenario_from_dict(data, source=self.source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, validate and freeze a scenario TOML file."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(source, "<file>", source, "an existing scenario TOML file",
+                            "no such file") from None
+    except OSError as exc:
+        raise ScenarioError(source, "<file>", source, "a readable file", str(exc)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<file>", "<text>", "valid TOML", str(exc)) from None
+    return scenario_from_dict(data, source=source)
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate a mapping with the scenario schema (same errors as :func:`load_scenario`)."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "<root>", data, "a table of scenario sections")
+    data = {k: v for k, v in data.items() if k != "source"}
+    try:
+        scenario = Scenario.model_validate({**data, "source": source})
+    except ValidationError as exc:
+        raise _first_error(exc, source, data) from None
+    from .validation import validate_scenario  # maths-level checks
+
+    validate_scenario(scenario)
+    return scenario
+
+
+def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> ScenarioError:
+    err = exc.errors(include_url=False)[0]
+    loc = [p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS)]
+    key = _dotted(loc)
+    kind = err["type"]
+    if kind == "missing":
+        return ScenarioError(source, key, "<missing>", "this key is required", "missing")
+    if kind == "extra_forbidden":
+        parent = _dotted(loc[:-1]) or "<root>"
+        allowed = _allowed_keys(loc[:-1], data)
+        return ScenarioError(source, key, err.get("input"),
+                             f"known keys of '{parent}': {allowed}", "unknown key")
+    value = err.get("input", _lookup(data, loc))
+    return ScenarioError(source, key, value, err["msg"])
+
+
+_UNION_TAGS = {"line", "circle", "waypoints", "polygon", "offsets"}
+
+
+def _dotted(loc: list[Any] | tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _lookup(data: Any, loc: list[Any]) -> Any:
+    for part in loc:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return "<missing>"
+    return data
+
+
+def _allowed_keys(loc: list[Any], data: dict[str, Any]) -> str:
+    model: Any = Scenario
+    node: Any = data
+    for part in loc:
+        node = node[part] if isinstance(node, (dict, list)) else None
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return "?"
+        model = _model_of(field.annotation, node)
+    names = [n for n in model.model_fields if n != "source"]
+    return ", ".join(names)
+
+
+def _model_of(annotation: Any, node: Any) -> Any:
+    import typing
+
+    args = typing.get_args(annotation)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in args:
+        found = _model_of(arg, node)
+        if found is None:
+            continue
+        kind = found.model_fields.get("kind")
+        if kind is None or not isinstance(node, dict):
+            return found
+        if node.get("kind") in typing.get_args(kind.annotation):
+            return found
+    return None
+

@@ -1,0 +1,1 @@
+"""Backends that run a scenario: the vectorised team simulator and stepped RobotNodes."""

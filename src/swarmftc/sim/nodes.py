@@ -1,0 +1,66 @@
+"""Backend that steps one :class:`~swarmftc.robot.RobotNode` per robot.
+
+Each period every node gets its measurement and the latest message of each in-neighbour
+(the ones sent after the previous period), exactly what the distributed runtime delivers
+with a lock-step clock. Slow (Python per robot), and the reference the vectorised
+simulator is held to.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..core.observer import apply_input
+from ..design import TeamDesign
+from ..robot import RobotNode
+from .plant import CHUNK, PlantInputs
+from .recorder import Recorder
+from .result import Result
+
+
+def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | None = None,
+                   inputs: PlantInputs | None = None) -> Result:
+    sc = design.scenario
+    m, n = design.m, design.dim
+    inputs = inputs if inputs is not None else PlantInputs(design)
+    nodes = [RobotNode(design, rid) for rid in design.ids]
+    x = inputs.x0.copy()
+    outbox = {node.id: node.message(-1) for node in nodes}
+    rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates)
+    row_of = {int(s): r for r, s in enumerate(rec.steps)}
+    isolations, resizes = [], []
+    u = np.zeros((m, n))
+    total = design.n_steps + 1
+    for first in range(0, total, CHUNK):
+        count = min(CHUNK, total - first)
+        noise, gain, bias = inputs.chunk(first, count)
+        for j in range(count):
+            s = first + j
+            meas = x + noise[j]
+            outs = []
+            for p, node in enumerate(nodes):
+                inbox = {rid: outbox[rid] for rid in node.in_neighbours}
+                outs.append(node.step(s, meas[p], inbox))
+            for p, out in enumerate(outs):
+                u[p] = out.command
+                resizes += [(s, p, design.topology.position(l)) for l in out.resized]
+            for p, out in enumerate(outs):
+                isolations += [(s, p, design.topology.position(l)) for l in out.isolated]
+            r = row_of.get(s)
+            if r is not None:
+                rec.x[r] = x
+                rec.u[r] = u
+                for p, out in enumerate(outs):
+                    rec.r_norm[r, p] = out.residual_norm
+                    rec.mu[r, p] = out.threshold
+                    err = np.linalg.norm(out.estimate - x, axis=1)
+                    rec.est_err[r, p] = np.nanmax(err)
+                    if len(rec.xh):
+                        rec.xh[r, p] = out.estimate
+            apply_input(x, u, gain[j], bias[j], design.dt)
+            outbox = {out.message.sender: out.message for out in outs}
+        if progress is not None:
+            progress(first + count, total)
+    return Result.from_run(design, rec, isolations, resizes, backend="nodes")

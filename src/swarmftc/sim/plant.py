@@ -1,0 +1,35 @@
+"""The robots' physics as the simulators see it: start positions, noise and fault effects.
+
+Randomness comes from one ``numpy.random.Generator`` seeded by ``sim.seed``: first the
+start offsets, then measurement noise in chunks of :data:`CHUNK` steps (the stream is the
+same however it is cut). Every backend draws through :class:`PlantInputs`, so the same
+scenario and seed give the same noise everywhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..design import TeamDesign
+from ..faults import fault_effect
+
+CHUNK = 2048
+
+
+class PlantInputs:
+    """Per-step exogenous inputs of the plant, produced chunk by chunk."""
+
+    def __init__(self, design: TeamDesign, rng: np.random.Generator | None = None):
+        self.design = design
+        self.rng = rng if rng is not None else np.random.default_rng(design.scenario.sim.seed)
+        self.x0 = design.initial_positions(self.rng)
+        self.std = design.scenario.noise.std
+
+    def chunk(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Noise (K, m, n) in m, fault gain (K, m) and bias (K, m, n) in m/s for steps
+        ``first .. first+count-1``. Must be called for consecutive chunks."""
+        d = self.design
+        noise = self.rng.standard_normal((count, d.m, d.dim)) * self.std
+        steps = np.arange(first, first + count)
+        gain, bias = fault_effect(d.scenario.faults, d.fault_positions, steps, d.dt, d.m, d.dim)
+        return noise, gain, bias

@@ -1,0 +1,29 @@
+"""Buffers for the time series every backend records (one layout, one Result)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Recorder:
+    """Recorded samples at steps ``0, every, 2 every, ...`` and the last step.
+
+    x (R, m, n) positions; r_norm, mu (R, m, m) residual norms and thresholds as
+    [observer, robot]; xh (R, m, m, n) estimates (empty if not recorded); est_err (R, m)
+    each observer's worst position-estimate error over its roster; u (R, m, n) commands.
+    Every entry is written by the backend (NaN where a quantity does not exist).
+    """
+
+    def __init__(self, n_steps: int, every: int, m: int, n: int, estimates: bool):
+        self.every = every
+        steps = np.arange(0, n_steps + 1, every)
+        if steps[-1] != n_steps:  # the last step is always recorded
+            steps = np.append(steps, n_steps)
+        self.steps = steps
+        count = len(steps)
+        self.x = np.empty((count, m, n))
+        self.u = np.empty((count, m, n))
+        self.r_norm = np.empty((count, m, m))
+        self.mu = np.empty((count, m, m))
+        self.est_err = np.empty((count, m))
+        self.xh = np.empty((count if estimates else 0, m, m, n))

@@ -1,0 +1,219 @@
+"""Result of a run: recorded time series, FDI events and resizes, whatever the backend."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..design import TeamDesign
+from ..faults import start_step
+
+AXES = ("x", "y", "z")
+
+
+@dataclass
+class Result:
+    """Everything a run produced.
+
+    Arrays by recorded sample ``r`` (``steps[r] * dt`` s) and roster position:
+    x, u (R, m, n); r_norm, mu (R, m, m) as [observer, robot]; est_err (R, m);
+    xh (R, m, m, n) or empty. ``isolations`` and ``resizes`` are (step, observer, robot)
+    positions, in the order they happened.
+    """
+
+    design: TeamDesign
+    steps: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    r_norm: np.ndarray
+    mu: np.ndarray
+    est_err: np.ndarray
+    xh: np.ndarray
+    isolations: list[tuple[int, int, int]]
+    resizes: list[tuple[int, int, int]]
+    backend: str
+    _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_run(cls, design, rec, isolations, resizes, backend: str) -> Result:
+        return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
+                   [tuple(map(int, e)) for e in isolations],
+                   [tuple(map(int, e)) for e in resizes], backend)
+
+    # ----------------------------------------------------------------- basics
+    @property
+    def m(self) -> int:
+        return self.design.m
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return self.design.ids
+
+    @property
+    def time(self) -> np.ndarray:
+        """Recorded times (R,), s."""
+        return self.steps * self.design.dt
+
+    def _fault_start(self, robot_pos: int, step: int) -> float | None:
+        """Start (s) of the fault active on a robot at a step, or None if it is healthy."""
+        dt = self.design.dt
+        best = None
+        for f, p in zip(self.design.scenario.faults, self.design.fault_positions):
+            on = step >= start_step(f.start, dt) and (f.end is None
+                                                      or step < start_step(f.end, dt))
+            if p == robot_pos and on and (best is None or f.start > best):
+                best = f.start
+        return best
+
+    # ------------------------------------------------------------- FDI events
+    @property
+    def detections(self) -> list[dict[str, Any]]:
+        """Each observer's first isolation of each robot while that robot was faulty."""
+        seen, out = set(), []
+        for step, i, l in self.isolations:
+            if (i, l) in seen or self._fault_start(l, step) is None:
+                continue
+            seen.add((i, l))
+            out.append({"observer": self.ids[i], "robot": self.ids[l],
+                        "time": round(step * self.design.dt, 10)})
+        return out
+
+    @property
+    def false_alarms(self) -> list[dict[str, Any]]:
+        """Every isolation of a robot that was healthy at that time."""
+        return [{"observer": self.ids[i], "robot": self.ids[l],
+                 "time": round(step * self.design.dt, 10)}
+                for step, i, l in self.isolations if self._fault_start(l, step) is None]
+
+    @property
+    def exclusions_steps(self) -> list[dict[str, int]]:
+        """First resize dropping each robot (eq. 29's ``t_r``), as steps and positions."""
+        first: dict[int, int] = {}
+        for step, _i, l in self.resizes:
+            first.setdefault(l, step)
+        return [{"position": l, "step": s} for l, s in first.items()]
+
+    @property
+    def exclusions(self) -> list[dict[str, Any]]:
+        return [{"robot": self.ids[e["position"]],
+                 "time": round(e["step"] * self.design.dt, 10)} for e in self.exclusions_steps]
+
+    def measured_delay(self) -> float | None:
+        """Largest ``t_d - t_f`` (s) over teammates' first isolations of faulty robots."""
+        delays = []
+        for det in self.detections:
+            if det["observer"] == det["robot"]:
+                continue
+            step = round(det["time"] / self.design.dt)
+            start = self._fault_start(self.design.topology.position(det["robot"]), step)
+            delays.append(det["time"] - start)
+        return round(max(delays), 10) if delays else None
+
+    def missed_detections(self) -> list[dict[str, int]]:
+        """(observer, robot) pairs where a healthy teammate never isolated a faulty robot."""
+        found = {(d["observer"], d["robot"]) for d in self.detections}
+        out = []
+        for f in self.design.scenario.faults:
+            for obs in self.ids:
+                faulty_obs = any(g.robot == obs for g in self.design.scenario.faults)
+                if obs != f.robot and not faulty_obs and (obs, f.robot) not in found:
+                    out.append({"observer": obs, "robot": f.robot})
+        return out
+
+    # ----------------------------------------------------------------- errors
+    @property
+    def errors(self) -> dict[str, np.ndarray]:
+        """Centroid, formation and estimation errors over time (see analysis.metrics)."""
+        if self._errors is None:
+            from ..analysis.metrics import team_errors
+
+            self._errors = team_errors(self)
+        return self._errors
+
+    def final_team(self) -> list[int]:
+        gone = {e["position"] for e in self.exclusions_steps}
+        return [rid for p, rid in enumerate(self.ids) if p not in gone]
+
+    def summary(self) -> dict[str, Any]:
+        """The run's summary (the ``summary.json`` contract)."""
+        sc = self.design.scenario
+        used, source = self.design.max_detection_delay
+        err = self.errors
+        return {
+            "scenario": sc.name,
+            "robots": list(self.ids),
+            "faults": [{"robot": f.robot, "start": f.start, "kind": f.kind,
+                        **({"end": f.end} if f.end is not None else {})} for f in sc.faults],
+            "detections": self.detections,
+            "false_alarms": self.false_alarms,
+            "missed_detections": self.missed_detections(),
+            "exclusions": self.exclusions,
+            "resizes": [{"observer": self.ids[i], "robot": self.ids[l],
+                         "time": round(s * self.design.dt, 10)} for s, i, l in self.resizes],
+            "max_detection_delay": {"used": used, "measured": self.measured_delay(),
+                                    "source": source},
+            "final": {
+                "team": self.final_team(),
+                "centroid_error": float(err["centroid"][-1]),
+                "formation_error": float(err["formation"][-1]),
+                "estimation_error": float(err["estimation"][-1]),
+            },
+            "thresholds": sc.fdi.thresholds,
+            "backend": self.backend,
+        }
+
+    # ----------------------------------------------------------------- export
+    def to_dataset(self):
+        """The time series as an ``xarray.Dataset`` (dims time, observer, robot, axis)."""
+        import xarray as xr
+
+        d = self.design
+        axes = list(AXES[: d.dim])
+        err = self.errors
+        roster = np.ones((len(self.steps), d.m, d.m), dtype=np.int8)
+        for s, i, l in self.resizes:
+            roster[self.steps >= s, i, l] = 0
+        data = {
+            "position": (("time", "robot", "axis"), self.x),
+            "command": (("time", "robot", "axis"), self.u),
+            "residual_norm": (("time", "observer", "robot"), self.r_norm),
+            "threshold": (("time", "observer", "robot"), self.mu),
+            "observer_estimation_error": (("time", "observer"), self.est_err),
+            "centroid_error": (("time",), err["centroid"]),
+            "formation_error": (("time",), err["formation"]),
+            "estimation_error": (("time",), err["estimation"]),
+            "desired_centroid": (("time", "axis"), d.centroid[self.steps]),
+            "roster": (("time", "observer", "robot"), roster),
+        }
+        if len(self.xh):
+            data["estimate"] = (("time", "observer", "robot", "axis"), self.xh)
+        ds = xr.Dataset(
+            data,
+            coords={"time": self.time, "observer": list(d.ids), "robot": list(d.ids),
+                    "axis": axes},
+            attrs={"scenario": d.scenario.name,
+                   "summary": json.dumps(self.summary()),
+                   "scenario_json": d.scenario.model_dump_json()},
+        )
+        units = {"position": "m", "command": "m/s", "residual_norm": "m", "threshold": "m",
+                 "observer_estimation_error": "m", "centroid_error": "m",
+                 "formation_error": "m", "estimation_error": "m", "desired_centroid": "m",
+                 "estimate": "m"}
+        for name, unit in units.items():
+            if name in ds:
+                ds[name].attrs["units"] = unit
+        ds["time"].attrs["units"] = "s"
+        return ds
+
+    def to_netcdf(self, path: str | Path) -> Path:
+        """Write :meth:`to_dataset` as NetCDF (scipy's writer: no extra dependency)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ds = self.to_dataset()
+        ds["axis"] = ds["axis"].astype("S1")
+        ds.to_netcdf(path, engine="scipy")
+        return path

@@ -1,0 +1,36 @@
+"""One entry point for every backend: ``simulate(scenario) -> Result``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from .design import TeamDesign
+from .errors import ScenarioError
+from .scenario import Scenario, load_scenario
+from .sim.result import Result
+
+BACKENDS = ("vectorized", "nodes")
+
+
+def simulate(scenario: Scenario | str | Path, backend: str = "vectorized",
+             progress: Callable[[int, int], None] | None = None) -> Result:
+    """Run a scenario (object or TOML path) and return its :class:`Result`.
+
+    backend: ``"vectorized"`` (the team in one compiled loop) or ``"nodes"`` (one
+    :class:`~swarmftc.robot.RobotNode` per robot exchanging messages; slow, a reference).
+    progress: called as ``progress(steps_done, steps_total)``.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    design = TeamDesign(scenario)
+    design.max_detection_delay  # noqa: B018 - raise design errors before running
+    if backend == "vectorized":
+        from .sim.engine import simulate_team
+
+        return simulate_team(design, progress)
+    if backend == "nodes":
+        from .sim.nodes import simulate_nodes
+
+        return simulate_nodes(design, progress)
+    raise ScenarioError("<call>", "backend", backend, f"one of {list(BACKENDS)}")

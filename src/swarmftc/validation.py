@@ -1,0 +1,169 @@
+"""Checks of a scenario that need more than its shape: IDs, graph, vectors, stability, bounds.
+
+Each failure is one :class:`~swarmftc.errors.ScenarioError` naming the key and what is valid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .core import errordynamics as ed
+from .errors import ScenarioError
+from .faults import magnitude
+
+EXACT_EIGEN_LIMIT = 300  # larger teams use the Gershgorin bound for dt
+
+
+def validate_scenario(sc) -> None:
+    src = sc.source
+    ids = list(sc.team.ids)
+    dim = sc.team.dim
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise ScenarioError(src, "team.ids", ids, "distinct robot IDs", f"repeated: {dup}")
+    known = set(ids)
+    _check_edges(sc, known)
+    from .topology import Topology
+
+    topo = Topology(tuple(ids), tuple((int(j), int(i)) for j, i in sc.graph.edges))
+    if not topo.is_strongly_connected():
+        pairs = ", ".join(f"{a} cannot reach {b}" for a, b in topo.unreachable_pairs())
+        raise ScenarioError(src, "graph.edges", f"<{len(sc.graph.edges)} edges>",
+                            "a strongly connected directed graph (every robot reaches every "
+                            "other along edges [j, i])", pairs)
+    _check_mission(sc, dim)
+    _check_faults(sc, topo, dim)
+    _check_dt(sc, topo)
+    _check_fdi(sc, dim)
+    if sc.sim.record_every > sc.n_steps:
+        raise ScenarioError(src, "sim.record_every", sc.sim.record_every,
+                            f"an integer from 1 to {sc.n_steps} (the number of steps)")
+
+
+def _check_edges(sc, known: set[int]) -> None:
+    for e, (j, i) in enumerate(sc.graph.edges):
+        for rid in (j, i):
+            if rid not in known:
+                raise ScenarioError(sc.source, f"graph.edges[{e}]", [j, i],
+                                    f"robot IDs from team.ids {sorted(known)}",
+                                    f"robot {rid} does not exist")
+        if j == i:
+            raise ScenarioError(sc.source, f"graph.edges[{e}]", [j, i],
+                                "an edge between two different robots", "self-loop")
+
+
+def _vec(sc, key: str, value, dim: int) -> None:
+    if len(value) != dim:
+        raise ScenarioError(sc.source, key, value, f"a vector of {dim} numbers (team.dim = {dim})",
+                            f"length {len(value)}")
+
+
+def _check_mission(sc, dim: int) -> None:
+    cen = sc.mission.centroid
+    key = "mission.centroid"
+    if cen.kind == "line":
+        _vec(sc, f"{key}.start", cen.start, dim)
+        _vec(sc, f"{key}.velocity", cen.velocity, dim)
+    elif cen.kind == "circle":
+        _vec(sc, f"{key}.center", cen.center, dim)
+    else:
+        if len(cen.points) != len(cen.times):
+            raise ScenarioError(sc.source, f"{key}.points", f"<{len(cen.points)} points>",
+                                f"one point per time ({len(cen.times)} times)")
+        for p, point in enumerate(cen.points):
+            _vec(sc, f"{key}.points[{p}]", point, dim)
+        if any(b <= a for a, b in zip(cen.times, cen.times[1:])):
+            raise ScenarioError(sc.source, f"{key}.times", cen.times, "strictly increasing times")
+    form = sc.mission.formation
+    if form.kind == "offsets":
+        m = len(sc.team.ids)
+        if len(form.points) != m:
+            raise ScenarioError(sc.source, "mission.formation.points",
+                                f"<{len(form.points)} points>", f"one point per robot ({m})")
+        for p, point in enumerate(form.points):
+            _vec(sc, f"mission.formation.points[{p}]", point, dim)
+
+
+def _check_faults(sc, topo, dim: int) -> None:
+    splitting = set(topo.splitting_exclusions())
+    for f, fault in enumerate(sc.faults):
+        key = f"faults[{f}]"
+        if fault.robot not in topo.ids:
+            raise ScenarioError(sc.source, f"{key}.robot", fault.robot,
+                                f"a robot ID from team.ids {list(topo.ids)}",
+                                "robot does not exist")
+        if fault.start >= sc.sim.duration:
+            raise ScenarioError(sc.source, f"{key}.start", fault.start,
+                                f"a time before the end of the run (sim.duration = "
+                                f"{sc.sim.duration} s)", "fault after the end")
+        if fault.end is not None and fault.end <= fault.start:
+            raise ScenarioError(sc.source, f"{key}.end", fault.end,
+                                f"a time after the fault's start ({fault.start} s)")
+        _vec(sc, f"{key}.value", fault.value, dim)
+        if fault.robot in splitting:
+            raise ScenarioError(sc.source, f"{key}.robot", fault.robot,
+                                "a robot whose exclusion leaves the others strongly connected "
+                                f"(these are not: {sorted(splitting)})",
+                                "excluding it would split the team")
+
+
+def stability_limits(topo, ko: float) -> tuple[float, float]:
+    """(exact largest stable dt, Gershgorin dt) over the full team and every survivable
+    single exclusion; the exact value is the Gershgorin one for very large teams."""
+    lives = [np.ones(topo.size, bool)]
+    splitting = set(topo.splitting_exclusions()) if topo.size <= EXACT_EIGEN_LIMIT else set()
+    if topo.size <= EXACT_EIGEN_LIMIT:
+        for p, rid in enumerate(topo.ids):
+            if rid not in splitting and topo.size > 2:
+                live = np.ones(topo.size, bool)
+                live[p] = False
+                lives.append(live)
+    exact, gersh = math.inf, math.inf
+    for live in lives:
+        lap = topo.laplacian(live)
+        g = ed.gershgorin_dt(lap, ko)
+        gersh = min(gersh, g)
+        exact = min(exact, ed.max_stable_dt(lap, ko) if topo.size <= EXACT_EIGEN_LIMIT else g)
+    return exact, gersh
+
+
+def _check_dt(sc, topo) -> None:
+    dt, ko, kc = sc.sim.dt, sc.gains.observer, sc.gains.control
+    if dt > sc.sim.duration:
+        raise ScenarioError(sc.source, "sim.dt", dt, f"at most sim.duration ({sc.sim.duration} s)")
+    exact, gersh = stability_limits(topo, ko)
+    if not dt < exact:
+        raise ScenarioError(sc.source, "sim.dt", dt,
+                            f"dt < {exact:.6g} s for a stable observer at k_o = {ko} "
+                            f"(dt <= {gersh:.6g} s guarantees it: dt k_o (d_max+1) <= 1)",
+                            "observer unstable: a spectral radius of I - dt k_o A_k is >= 1")
+    if not dt * kc < 2.0:
+        raise ScenarioError(sc.source, "sim.dt", dt, f"dt < {2.0 / kc:.6g} s (dt k_c < 2)",
+                            "control loop unstable at this period")
+
+
+def required_initial_bound(sc) -> float:
+    """``||y~_k*(0)||`` can reach ``sqrt(m n) spread`` (every observer starts at the slot)."""
+    return math.sqrt(len(sc.team.ids) * sc.team.dim) * sc.initial.spread
+
+
+def _check_fdi(sc, dim: int) -> None:
+    fdi = sc.fdi
+    if fdi.thresholds == "statistical" and sc.noise.std == 0:
+        raise ScenarioError(sc.source, "noise.std", 0.0,
+                            "std > 0 for statistical thresholds (or fdi.thresholds = 'paper' "
+                            "or 'constant')", "no noise model to derive thresholds from")
+    need = required_initial_bound(sc)
+    if fdi.initial_error_bound != "auto" and fdi.initial_error_bound < need - 1e-12:
+        raise ScenarioError(sc.source, "fdi.initial_error_bound", fdi.initial_error_bound,
+                            f"at least sqrt(m n) * initial.spread = {need:.6g} m, or 'auto'",
+                            "smaller than the initial estimation error can be")
+    if fdi.max_detection_delay == "auto":
+        sizes = [magnitude(f) for f in sc.faults if f.kind == "constant"]
+        if fdi.design_fault is None and not sizes:
+            raise ScenarioError(sc.source, "fdi.max_detection_delay", "auto",
+                                "a number of seconds, or 'auto' with fdi.design_fault (m/s) "
+                                "or a constant fault in [[faults]]",
+                                "no fault size to compute the delay for")
