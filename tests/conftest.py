@@ -1,0 +1,66 @@
+"""Shared fixtures: the paper scenario and small valid scenarios to vary."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import swarmftc
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def ring_with_chords(ids: list[int]) -> list[list[int]]:
+    """Directed ring ids[p] -> ids[p+1] plus chords ids[p] -> ids[p+2]: survives any exclusion."""
+    m = len(ids)
+    edges = [[ids[p], ids[(p + 1) % m]] for p in range(m)]
+    if m > 3:
+        edges += [[ids[p], ids[(p + 2) % m]] for p in range(m)]
+    else:
+        edges += [[ids[(p + 1) % m], ids[p]] for p in range(m)]
+    return edges
+
+
+def base_dict(m: int = 5, dim: int = 2, **sections) -> dict:
+    """A small valid scenario (paper-like, shorter) as a dict; ``sections`` are merged in."""
+    ids = list(range(1, m + 1))
+    data = {
+        "name": "test",
+        "team": {"ids": ids, "dim": dim},
+        "graph": {"edges": ring_with_chords(ids)},
+        "gains": {"observer": 5.0, "control": 3.0},
+        "noise": {"std": 0.03},
+        "mission": {
+            "centroid": {"kind": "line", "start": [0.0] * dim, "velocity": [0.02] + [0.0] * (dim - 1)},
+            "formation": {"kind": "polygon", "radius": 0.3},
+        },
+        "initial": {"spread": 0.5},
+        "faults": [{"robot": 2, "start": 20.0, "kind": "constant", "value": [0.5, 0.5] + [0.0] * (dim - 2)}],
+        "fdi": {"thresholds": "statistical", "max_detection_delay": 3.0},
+        "sim": {"duration": 40.0, "dt": 0.01, "seed": 1},
+    }
+    for key, value in sections.items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    return copy.deepcopy(data)
+
+
+@pytest.fixture(scope="session")
+def paper_scenario() -> swarmftc.Scenario:
+    return swarmftc.load_scenario(PAPER)
+
+
+@pytest.fixture(scope="session")
+def paper_result(paper_scenario) -> swarmftc.Result:
+    return swarmftc.simulate(paper_scenario)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,83 @@
+"""The compiled per-robot kernels against the equations written densely in numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarmftc.core.fdi import isolation_events, register_isolation
+from swarmftc.core.observer import robot_step
+
+
+def test_robot_step_is_eqs_14_12_6(rng):
+    m, n = 6, 3
+    ko, kc, dt = 5.0, 3.0, 0.01
+    yh = rng.normal(size=(m, m, n))
+    ui = rng.normal(size=(m, m, n))
+    U = rng.normal(size=n)
+    meas = rng.normal(size=n)
+    c, cd = rng.normal(size=n), rng.normal(size=n)
+    off = rng.normal(size=(m, n))
+    i = 2
+    nbrs = np.array([0, 4, 5])
+    track = np.ones(m, bool)
+    track[3] = False                 # robot 3 excluded by this observer
+    sends = np.ones((m, m), bool)
+    sends[5, 1] = False              # neighbour 5 no longer carries robot 1
+    yh_out, rn, u = np.empty((m, n)), np.empty(m), np.empty(n)
+    ui0, U0 = ui[i].copy(), U.copy()
+    robot_step(yh, i, nbrs, nbrs, sends, track, i, True, meas, U, ui[i], c, cd, off, ko, kc, dt,
+               yh_out, rn, u)
+    for k in range(m):
+        if not track[k]:
+            assert np.isnan(rn[k])
+            continue
+        r = sum(yh[j, k] - yh[i, k] for j in nbrs if sends[j, k])
+        if k == i:
+            r = r + meas - U0 - yh[i, i]
+        uh = cd + kc * (c + off[k] - (yh[i, k] + ui0[k]))
+        np.testing.assert_allclose(rn[k], np.linalg.norm(r), rtol=1e-13)
+        np.testing.assert_allclose(yh_out[k], yh[i, k] + dt * ko * r, rtol=1e-13)
+        np.testing.assert_allclose(ui[i, k], ui0[k] + dt * uh, rtol=1e-13)
+        if k == i:
+            np.testing.assert_allclose(u, uh, rtol=1e-13)
+    np.testing.assert_allclose(U, U0 + dt * u)
+    # an excluded robot computes but applies no input
+    robot_step(yh, i, nbrs, nbrs, sends, track, i, False, meas, U, ui[i], c, cd, off, ko, kc, dt,
+               yh_out, rn, u)
+    np.testing.assert_array_equal(u, 0.0)
+
+
+def test_isolation_is_eq_25():
+    m = 4
+    track = np.ones(m, bool)
+    suspect = np.zeros(m, bool)
+    prev = np.zeros(m, bool)
+    out = np.zeros(m, np.int64)
+    mu = np.full(m, 1.0)
+    # one residual over: isolated once (rising edge), not again while it stays over
+    assert isolation_events(np.array([0.5, 2.0, 0.5, 0.1]), mu, track, suspect, prev, out) == 1
+    assert out[0] == 1
+    assert isolation_events(np.array([0.5, 2.0, 0.5, 0.1]), mu, track, suspect, prev, out) == 0
+    # two over at once: not isolable under eq. 25
+    prev[:] = False
+    assert isolation_events(np.array([2.0, 2.0, 0.5, 0.1]), mu, track, suspect, prev, out) == 0
+    # once robot 1 is suspected, a second fault on robot 0 is isolated (Remark 3.1)
+    suspect[1] = True
+    assert isolation_events(np.array([2.0, 2.0, 0.5, 0.1]), mu, track, suspect, prev, out) == 1
+    assert out[0] == 0
+    # robots off the roster are ignored
+    prev[:] = False
+    track[2] = False
+    suspect[:] = False
+    assert isolation_events(np.array([0.5, 0.5, 9.0, 3.0]), mu, track, suspect, prev, out) == 1
+    assert out[0] == 3
+
+
+def test_register_isolation_schedules_resize_once():
+    suspect = np.zeros(3, bool)
+    resize = np.full(3, -1, np.int64)
+    assert register_isolation(0, 2, 100, suspect, resize, 600) == 700
+    assert resize.tolist() == [-1, -1, 700] and suspect[2]
+    assert register_isolation(0, 2, 150, suspect, resize, 600) == -1   # first isolation only
+    assert register_isolation(0, 0, 150, suspect, resize, 600) == -1   # never drops itself
+    assert suspect[0] and resize[0] == -1

@@ -1,0 +1,156 @@
+"""Bad scenarios: one typed error naming the file, the key, the value and what is valid."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from conftest import PAPER, base_dict
+from typer.testing import CliRunner
+
+import swarmftc
+from swarmftc.cli import app
+
+CASES = {
+    # name: (mutation of the base dict, expected key, a fragment of the message)
+    "unknown key": (lambda d: d["gains"].update(observr=5.0), "gains.observr", "unknown key"),
+    "unknown section": (lambda d: d.update(extra={"a": 1}), "extra", "unknown key"),
+    "missing key": (lambda d: d["gains"].pop("control"), "gains.control", "required"),
+    "missing section": (lambda d: d.pop("sim"), "sim", "required"),
+    "wrong type": (lambda d: d["gains"].update(observer="fast"), "gains.observer", "number"),
+    "wrong vector length": (lambda d: d["faults"][0].update(value=[0.5, 0.5, 0.5]),
+                            "faults[0].value", "vector of 2"),
+    "centroid vector length": (lambda d: d["mission"]["centroid"].update(start=[0.0]),
+                               "mission.centroid.start", "vector of 2"),
+    "unknown robot in fault": (lambda d: d["faults"][0].update(robot=9), "faults[0].robot",
+                               "does not exist"),
+    "unknown robot in edge": (lambda d: d["graph"]["edges"].append([1, 7]), "graph.edges[10]",
+                              "does not exist"),
+    "not strongly connected": (lambda d: d["graph"].update(edges=[[1, 2], [2, 3], [3, 4], [4, 5]]),
+                               "graph.edges", "strongly connected"),
+    "negative gain": (lambda d: d["gains"].update(observer=-1.0), "gains.observer",
+                      "greater than 0"),
+    "negative std": (lambda d: d["noise"].update(std=-0.1), "noise.std",
+                     "greater than or equal to 0"),
+    "dt too large": (lambda d: d["sim"].update(dt=0.5), "sim.dt", "dt <"),
+    "fault after the end": (lambda d: d["faults"][0].update(start=50.0), "faults[0].start",
+                            "before the end"),
+    "fault end before start": (lambda d: d["faults"][0].update(end=10.0), "faults[0].end",
+                               "after the fault's start"),
+    "unknown fault kind": (lambda d: d["faults"][0].update(kind="wobble"), "faults[0].kind",
+                           "constant"),
+    "unknown centroid kind": (lambda d: d["mission"]["centroid"].update(kind="spiral"),
+                              "mission.centroid", "line"),
+    "duplicate ids": (lambda d: d["team"].update(ids=[1, 2, 3, 3, 5]), "team.ids", "distinct"),
+    "bad dim": (lambda d: d["team"].update(dim=4), "team.dim", "2 or 3"),
+    "threshold mode": (lambda d: d["fdi"].update(thresholds="magic"), "fdi.thresholds",
+                       "statistical"),
+    "initial bound too small": (lambda d: d["fdi"].update(initial_error_bound=0.1),
+                                "fdi.initial_error_bound", "at least"),
+    "statistical without noise": (lambda d: d["noise"].update(std=0.0), "noise.std", "std > 0"),
+    "auto delay without a fault size": (
+        lambda d: (d.update(faults=[]), d["fdi"].update(max_detection_delay="auto")),
+        "fdi.max_detection_delay", "design_fault"),
+    "waypoints not increasing": (
+        lambda d: d["mission"].update(centroid={"kind": "waypoints", "times": [0, 5, 5],
+                                                "points": [[0, 0], [1, 0], [2, 0]]}),
+        "mission.centroid.times", "increasing"),
+    "nan value": (lambda d: d["noise"].update(std=float("nan")), "noise.std", "finite"),
+}
+
+
+
+def _toml(data) -> str:
+    """Minimal TOML writer for the test dicts (tables, arrays, scalars)."""
+
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, float) and v != v:
+            return "nan"
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+
+    lines = []
+    for k, v in data.items():
+        if not isinstance(v, (dict, list)) or (isinstance(v, list) and not v):
+            lines.append(f"{k} = {val(v)}")
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {val(vv)}" for kk, vv in v.items()]
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines.append(f"[[{k}]]")
+                lines += [f"{kk} = {val(vv)}" for kk, vv in item.items()]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_scenario_names_file_key_value(case, tmp_path):
+    mutate, key, fragment = CASES[case]
+    data = base_dict()
+    mutate(data)
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(data))
+    with pytest.raises(swarmftc.ScenarioError) as info:
+        swarmftc.load_scenario(path)
+    err = info.value
+    assert err.key == key
+    assert err.source == str(path)
+    msg = str(err)
+    assert msg.startswith(str(path)) and f"'{key}'" in msg
+    assert fragment in msg, msg
+    assert "\n" not in msg
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+@pytest.mark.parametrize("case", ["unknown key", "dt too large", "not strongly connected",
+                                  "fault after the end", "wrong type"])
+def test_cli_exits_2_with_one_message(command, case, tmp_path):
+    mutate, key, _ = CASES[case]
+    data = base_dict()
+    mutate(data)
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(data))
+    res = CliRunner().invoke(app, [command, str(path), *(["--out", str(tmp_path / "o")]
+                                                         if command == "run" else [])])
+    assert res.exit_code == 2
+    text = res.output.strip()
+    assert "Traceback" not in text
+    assert key in text and str(path.name) in text
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(swarmftc.ScenarioError, match="no such file"):
+        swarmftc.load_scenario(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(swarmftc.ScenarioError, match="valid TOML"):
+        swarmftc.load_scenario(bad)
+
+
+def test_real_process_exit_code_and_no_traceback(tmp_path):
+    data = base_dict()
+    data["sim"]["dt"] = 0.5
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(data))
+    proc = subprocess.run([sys.executable, "-m", "swarmftc.cli", "check", str(path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert "sim.dt" in proc.stderr
+
+
+def test_paper_file_and_dict_round_trip():
+    sc = swarmftc.load_scenario(PAPER)
+    again = swarmftc.scenario_from_dict(sc.model_dump())
+    assert again.model_dump() == sc.model_dump()
+    with pytest.raises(Exception):  # frozen
+        sc.name = "other"  # type: ignore[misc]
