@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 import numpy as np
@@ -35,11 +36,13 @@ def base_dict(m: int = 5, dim: int = 2, **sections) -> dict:
         "gains": {"observer": 5.0, "control": 3.0},
         "noise": {"std": 0.03},
         "mission": {
-            "centroid": {"kind": "line", "start": [0.0] * dim, "velocity": [0.02] + [0.0] * (dim - 1)},
+            "centroid": {"kind": "line", "start": [0.0] * dim,
+                         "velocity": [0.02] + [0.0] * (dim - 1)},
             "formation": {"kind": "polygon", "radius": 0.3},
         },
         "initial": {"spread": 0.5},
-        "faults": [{"robot": 2, "start": 20.0, "kind": "constant", "value": [0.5, 0.5] + [0.0] * (dim - 2)}],
+        "faults": [{"robot": 2, "start": 20.0, "kind": "constant",
+                    "value": [0.5, 0.5] + [0.0] * (dim - 2)}],
         "fdi": {"thresholds": "statistical", "max_detection_delay": 3.0},
         "sim": {"duration": 40.0, "dt": 0.01, "seed": 1},
     }
@@ -64,3 +67,11 @@ def paper_result(paper_scenario) -> swarmftc.Result:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+# CI runs a fixed set of examples (reproducible); locally HYPOTHESIS_PROFILE=explore runs more.
+from hypothesis import settings as _settings  # noqa: E402
+
+_settings.register_profile("ci", derandomize=True, max_examples=12, print_blob=True)
+_settings.register_profile("explore", max_examples=150, print_blob=True)
+_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))

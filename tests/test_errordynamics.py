@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sl
-from conftest import base_dict
 
 import swarmftc
+from conftest import base_dict
 from swarmftc.core import errordynamics as ed
 from swarmftc.design import TeamDesign
 

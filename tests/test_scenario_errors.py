@@ -6,10 +6,10 @@ import subprocess
 import sys
 
 import pytest
-from conftest import PAPER, base_dict
 from typer.testing import CliRunner
 
 import swarmftc
+from conftest import PAPER, base_dict
 from swarmftc.cli import app
 
 CASES = {
@@ -152,5 +152,5 @@ def test_paper_file_and_dict_round_trip():
     sc = swarmftc.load_scenario(PAPER)
     again = swarmftc.scenario_from_dict(sc.model_dump())
     assert again.model_dump() == sc.model_dump()
-    with pytest.raises(Exception):  # frozen
+    with pytest.raises(ValueError, match="frozen"):
         sc.name = "other"  # type: ignore[misc]

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from conftest import base_dict
 from scipy import stats
 
 import swarmftc
+from conftest import base_dict
 from swarmftc.core import thresholds as th
 from swarmftc.design import TeamDesign
 
@@ -94,5 +94,5 @@ def test_auto_delay_sources():
                                                 math.hypot(0.5, 0.5)))
     bad = swarmftc.scenario_from_dict(base_dict(noise={"std": 0.03}, fdi={
         "max_detection_delay": "auto", "thresholds": "paper", "noise_bound": 0.127}))
-    with pytest.raises(swarmftc.ScenarioError, match="eq. 36 has no solution"):
+    with pytest.raises(swarmftc.ScenarioError, match=r"eq\. 36 has no solution"):
         TeamDesign(bad).max_detection_delay  # noqa: B018

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ring_with_chords
 
+from conftest import ring_with_chords
 from swarmftc.mission import (
     centroid_table,
     formation_offsets,

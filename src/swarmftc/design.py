@@ -29,13 +29,16 @@ class RosterPlan:
     """What an observer uses while its roster is ``live`` (m,) bool.
 
     offsets (m, n): ``xd_k = sigma_1d + offsets[k]``; steady (m, m) and decay (S, m, m):
-    thresholds as [observer, robot], NaN outside live x live.
+    thresholds as [observer, robot], NaN outside live x live. hold_steps: how long an
+    observer that has just resized to this roster keeps its previous thresholds where they
+    are larger (five time constants of the roster's slowest error mode).
     """
 
     live: np.ndarray
     offsets: np.ndarray
     steady: np.ndarray
     decay: np.ndarray
+    hold_steps: int = 0
 
     def thresholds_at(self, step: int, row: int) -> np.ndarray:
         if step < len(self.decay):
@@ -111,8 +114,15 @@ class TeamDesign:
             decay = np.zeros((len(thr.decay), self.m, self.m))
             decay[:, pos[:, None], pos[None, :]] = thr.decay
             offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
-            self._plans[excluded] = RosterPlan(live, offsets, steady, decay)
+            self._plans[excluded] = RosterPlan(live, offsets, steady, decay,
+                                               self._hold_steps(excluded))
         return self._plans[excluded]
+
+    def _hold_steps(self, excluded: frozenset[int]) -> int:
+        if not excluded or self.scenario.fdi.thresholds == "constant":
+            return 0
+        lam = self.ko * ed.spectral_abscissa(self.analysis(excluded)["lap"])
+        return math.ceil(5.0 / (lam * self.dt))
 
     # ------------------------------------------------------------ initial state
     def initial_positions(self, rng: np.random.Generator) -> np.ndarray:
@@ -191,7 +201,7 @@ class TeamDesign:
         """The analysis ``swarmftc check`` prints (no simulation)."""
         sc = self.scenario
         fdi = sc.fdi
-        exact, gersh = stability_limits(self.topology, self.ko)
+        exact, gersh = stability_limits(self.topology, self.ko, [f.robot for f in sc.faults])
         splitting = set(self.topology.splitting_exclusions())
         thr = self.threshold_set()
         own = np.diag(thr.steady)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.fdi import isolation_events, register_isolation
+from .core.fdi import isolation_events, register_isolation, threshold_row
 from .core.observer import excluded_by_neighbours, robot_step
 from .design import TeamDesign
 
@@ -66,6 +66,10 @@ class RobotNode:
         self.seq = 0
         self.out = False  # excluded by the team: applies no input any more
         self._out_l = np.zeros(m, dtype=np.int64)
+        self._hold = np.zeros(m)
+        self._hold_until = 0
+        self._acc = np.empty((m, n))
+        self._cnt = np.empty(m)
 
     @property
     def roster(self) -> tuple[int, ...]:
@@ -109,7 +113,9 @@ class RobotNode:
             self.excluded = self.excluded | {int(l)}
             resized.append(d.ids[l])
         if resized:
+            self._hold = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
             self.plan = d.plan(self.excluded)
+            self._hold_until = step + self.plan.hold_steps
         estimate = np.where(self.track[:, None], self.yh + self.ui, np.nan)
         stack, sends, nbr_rows, nbr_cols = self._stack(inbox)
         if not self.out and excluded_by_neighbours(nbr_rows, nbr_cols, sends, self.track,
@@ -121,10 +127,14 @@ class RobotNode:
         robot_step(stack, 0, nbr_rows, nbr_cols, sends, self.track, self.col, not self.out,
                    np.ascontiguousarray(measurement, dtype=np.float64), self.U, self.ui,
                    d.centroid[step], d.centroid_rate[step], self.plan.offsets, d.ko, d.kc,
-                   d.dt, yh_out, r_norm, u)
-        mu = np.ascontiguousarray(self.plan.thresholds_at(step, self.col))
-        count = isolation_events(r_norm, mu, self.track, self.suspect, self.cond_prev,
-                                 self._out_l)
+                   d.dt, yh_out, r_norm, u, self._acc, self._cnt)
+        mu = np.empty(d.m)
+        threshold_row(self.plan.steady, self.plan.decay, step, self.col, self._hold,
+                      self._hold_until, mu)
+        count = 0
+        if not self.out:  # a robot that has left the team makes no more decisions
+            count = isolation_events(r_norm, mu, self.track, self.suspect, self.cond_prev,
+                                     self._out_l)
         isolated = []
         for l in self._out_l[:count]:
             register_isolation(self.col, int(l), step, self.suspect, self.resize_at,

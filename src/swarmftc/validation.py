@@ -13,7 +13,7 @@ from .core import errordynamics as ed
 from .errors import ScenarioError
 from .faults import magnitude
 
-EXACT_EIGEN_LIMIT = 300  # larger teams use the Gershgorin bound for dt
+EXACT_EIGEN_LIMIT = 200  # larger teams use the Gershgorin bound for dt
 
 
 def validate_scenario(sc) -> None:
@@ -87,7 +87,6 @@ def _check_mission(sc, dim: int) -> None:
 
 
 def _check_faults(sc, topo, dim: int) -> None:
-    splitting = set(topo.splitting_exclusions())
     for f, fault in enumerate(sc.faults):
         key = f"faults[{f}]"
         if fault.robot not in topo.ids:
@@ -102,24 +101,26 @@ def _check_faults(sc, topo, dim: int) -> None:
             raise ScenarioError(sc.source, f"{key}.end", fault.end,
                                 f"a time after the fault's start ({fault.start} s)")
         _vec(sc, f"{key}.value", fault.value, dim)
-        if fault.robot in splitting:
+        live = np.ones(topo.size, bool)
+        live[topo.position(fault.robot)] = False
+        if not topo.is_strongly_connected(live):
+            splitting = sorted(topo.splitting_exclusions())
             raise ScenarioError(sc.source, f"{key}.robot", fault.robot,
                                 "a robot whose exclusion leaves the others strongly connected "
-                                f"(these are not: {sorted(splitting)})",
+                                f"(these are not: {splitting})",
                                 "excluding it would split the team")
 
 
-def stability_limits(topo, ko: float) -> tuple[float, float]:
-    """(exact largest stable dt, Gershgorin dt) over the full team and every survivable
-    single exclusion; the exact value is the Gershgorin one for very large teams."""
+def stability_limits(topo, ko: float, excluded_ids=()) -> tuple[float, float]:
+    """(exact largest stable dt, Gershgorin dt) over the full team and the team without each
+    of ``excluded_ids`` (the faulty robots); the exact value is the Gershgorin one for very
+    large teams. Exclusions only lower in-degrees, so the Gershgorin value holds for any."""
     lives = [np.ones(topo.size, bool)]
-    splitting = set(topo.splitting_exclusions()) if topo.size <= EXACT_EIGEN_LIMIT else set()
-    if topo.size <= EXACT_EIGEN_LIMIT:
-        for p, rid in enumerate(topo.ids):
-            if rid not in splitting and topo.size > 2:
-                live = np.ones(topo.size, bool)
-                live[p] = False
-                lives.append(live)
+    if topo.size <= EXACT_EIGEN_LIMIT and topo.size > 2:
+        for rid in dict.fromkeys(excluded_ids):
+            live = np.ones(topo.size, bool)
+            live[topo.position(rid)] = False
+            lives.append(live)
     exact, gersh = math.inf, math.inf
     for live in lives:
         lap = topo.laplacian(live)
@@ -133,7 +134,7 @@ def _check_dt(sc, topo) -> None:
     dt, ko, kc = sc.sim.dt, sc.gains.observer, sc.gains.control
     if dt > sc.sim.duration:
         raise ScenarioError(sc.source, "sim.dt", dt, f"at most sim.duration ({sc.sim.duration} s)")
-    exact, gersh = stability_limits(topo, ko)
+    exact, gersh = stability_limits(topo, ko, [f.robot for f in sc.faults])
     if not dt < exact:
         raise ScenarioError(sc.source, "sim.dt", dt,
                             f"dt < {exact:.6g} s for a stable observer at k_o = {ko} "

@@ -5,7 +5,9 @@ residual of i is at or under its threshold; robots i already suspects are left o
 "every other", so several faults are isolated one by one (Remark 3.1). An isolation event
 is the first step of such a run. The first isolation of l makes i suspect l and, for
 ``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later. A robot never drops
-itself: it mostly learns of its own fault from the others.
+itself: it mostly learns of its own fault from the others. A robot that hears a roster
+without itself has been excluded: it leaves (no input, no more FDI decisions) but keeps
+sending, since teammates that have not resized yet still listen to it.
 """
 
 from __future__ import annotations
@@ -37,6 +39,23 @@ def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no 
             count += 1
         cond_prev[l] = cond
     return count
+
+
+@njit(cache=True)
+def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: no cover
+    """Thresholds (m,) of observer ``row`` at ``step`` into ``out``.
+
+    steady (m, m) and decay (S, m, m) are its roster's; after a resize the observer keeps
+    the larger of these and its previous thresholds ``hold`` (m,) until ``hold_until``,
+    while its residuals still carry the previous graph's covariance.
+    """
+    m = out.shape[0]
+    for k in range(m):
+        out[k] = steady[row, k]
+        if step < decay.shape[0]:
+            out[k] += decay[step, row, k]
+        if step < hold_until and hold[k] > out[k]:
+            out[k] = hold[k]
 
 
 @njit(cache=True)

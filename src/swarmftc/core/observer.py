@@ -19,7 +19,7 @@ from numba import njit
 
 @njit(cache=True)
 def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas, U, ui, c,
-               cdot, off, ko, kc, dt, yh_out, r_norm, u):  # pragma: no cover - compiled
+               cdot, off, ko, kc, dt, yh_out, r_norm, u, acc, cnt):  # pragma: no cover
     """Advance observer ``row`` of the stack ``yh`` by one period ``dt``.
 
     yh (P, m, n): estimate rows available to this robot (its own is ``row``; in-neighbour
@@ -32,10 +32,22 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
     and rate; off (m, n): formation offsets, so ``xd_k = c + off[k]``.
     Outputs: yh_out (m, n) the next estimate row; r_norm (m,) ``||r[row, k]||`` (NaN off the
     roster); u (n,) the command to apply, ``u_hat[row, self_col]`` (zero if not active).
+    acc (m, n) and cnt (m,) are scratch.
     """
     m = yh.shape[1]
     n = yh.shape[2]
-    d = nbr_rows.shape[0]
+    # eq. 14, neighbour part: sum_j yh[j, k] over heard in-neighbours j that carry k
+    acc[:, :] = 0.0
+    cnt[:] = 0.0
+    for jj in range(nbr_rows.shape[0]):
+        if not track[nbr_cols[jj]]:
+            continue
+        j = nbr_rows[jj]
+        for k in range(m):
+            if sends[j, k]:
+                cnt[k] += 1.0
+                for a in range(n):
+                    acc[k, a] += yh[j, k, a]
     for k in range(m):
         if not track[k]:
             for a in range(n):
@@ -45,12 +57,8 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
         sq = 0.0
         for a in range(n):
             own = yh[row, k, a]
-            # eq. 14: sum over heard in-neighbours of (yh[j,k] - yh[i,k]) + own measurement term
-            r = 0.0
-            for jj in range(d):
-                j = nbr_rows[jj]
-                if track[nbr_cols[jj]] and sends[j, k]:
-                    r += yh[j, k, a] - own
+            # eq. 14: sum_j (yh[j,k] - yh[i,k]) + delta_ik (x_meas_i - U_i - yh[i,i])
+            r = acc[k, a] - cnt[k] * own
             if k == self_col:
                 r += meas[a] - U[a] - own
             # eq. 12 with J^-1 applied to sigma_d: u_hat = xd_dot + k_c (xd - xh)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from ..core.fdi import isolation_events, register_isolation
+from ..core.fdi import isolation_events, register_isolation, threshold_row
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
 from .plant import CHUNK, PlantInputs
@@ -27,10 +27,11 @@ NO_STEP = np.iinfo(np.int64).max
 
 @njit(cache=True)
 def run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending, out,
-             ver, off_tab, steady_tab,
+             ver, hold, hold_until, off_tab, steady_tab,
              decay_tab, ptr, idx, noise, gain, bias, cen, cen_rate, ko, kc, dt, suspect,
              cond_prev, resize_at, next_resize, delay_steps, ev, n_ev, every, last,
-             rec_x, rec_u, rec_rn, rec_mu, rec_est, rec_xh, rn, mu_row, out_l):  # pragma: no cover
+             rec_x, rec_u, rec_rn, rec_mu, rec_est, rec_xh, rn, mu_row, out_l, acc,
+             cnt):  # pragma: no cover
     """Advance the team from step ``s`` until ``s_end``, a due resize or a full event buffer.
 
     State arrays (x, yh, ui, U, track, suspect, cond_prev, resize_at, out) are updated in place;
@@ -45,7 +46,6 @@ def run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_
     cur = yh
     nxt = yh_next
     swapped = False
-    n_decay = decay_tab.shape[1]
     while s < s_end:
         if s == next_resize or n_ev[0] + m * m > ev.shape[0]:
             break
@@ -82,14 +82,14 @@ def run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_
             if not out[i] and excluded_by_neighbours(nb, nb, sent, track[i], i):
                 out[i] = True
             robot_step(cur, i, nb, nb, sent, track[i], i, not out[i], meas[i], U[i], ui[i], cen[s],
-                       cen_rate[s], off_tab[ver[i]], ko, kc, dt, nxt[i], rn[i], u[i])
+                       cen_rate[s], off_tab[ver[i]], ko, kc, dt, nxt[i], rn[i], u[i], acc, cnt)
         for i in range(m):
-            v = ver[i]
-            for k in range(m):
-                mu_row[k] = steady_tab[v, i, k]
-                if s < n_decay:
-                    mu_row[k] += decay_tab[v, s, i, k]
-            count = isolation_events(rn[i], mu_row, track[i], suspect[i], cond_prev[i], out_l)
+            threshold_row(steady_tab[ver[i]], decay_tab[ver[i]], s, i, hold[i], hold_until[i],
+                          mu_row)
+            count = 0
+            if not out[i]:  # a robot that has left the team makes no more decisions
+                count = isolation_events(rn[i], mu_row, track[i], suspect[i], cond_prev[i],
+                                         out_l)
             for c in range(count):
                 l = out_l[c]
                 ev[n_ev[0], 0] = s
@@ -134,6 +134,8 @@ class TeamState:
         self.sent = np.ones((m, m), dtype=np.bool_)
         self.sent_pending = np.full((m * m, 2), -1, dtype=np.int64)
         self.out = np.zeros(m, dtype=np.bool_)
+        self.hold = np.zeros((m, m))
+        self.hold_until = np.zeros(m, dtype=np.int64)
         self.suspect = np.zeros((m, m), dtype=np.bool_)
         self.cond_prev = np.zeros((m, m), dtype=np.bool_)
         self.resize_at = np.full((m, m), -1, dtype=np.int64)
@@ -193,16 +195,23 @@ def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | Non
             next_resize = int(pending.min()) if len(pending) else NO_STEP
             s = run_team(s, first + count, first, st.x, st.yh, st.yh_next, st.ui, st.U, st.u,
                          st.meas, st.track, st.sent, st.sent_pending, st.out, versions.ver,
+                         st.hold, st.hold_until,
                          versions.off, versions.steady,
                          versions.decay, design.nbr_ptr, design.nbr_idx, noise, gain, bias,
                          design.centroid, design.centroid_rate, design.ko, design.kc,
                          design.dt, st.suspect, st.cond_prev, st.resize_at, next_resize,
                          design.delay_steps, ev, n_ev, rec.every, design.n_steps, rec.x, rec.u,
-                         rec.r_norm, rec.mu, rec.est_err, rec.xh, rn, mu_row, out_l)
+                         rec.r_norm, rec.mu, rec.est_err, rec.xh, rn, mu_row, out_l,
+                         np.empty((m, n)), np.empty(m))
             events.extend(map(tuple, ev[: n_ev[0]].tolist()))
             n_ev[0] = 0
             due = np.argwhere(st.resize_at == s)
             if len(due):
+                for i in np.unique(due[:, 0]):  # thresholds held through the transition
+                    old = design.plan(st.excluded[i])
+                    new = design.plan(st.excluded[i] | set(due[due[:, 0] == i, 1].tolist()))
+                    st.hold[i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
+                    st.hold_until[i] = s + new.hold_steps
                 for q, (i, l) in enumerate(due):
                     st.track[i, l] = False
                     st.sent_pending[q] = (i, l)
