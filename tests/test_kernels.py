@@ -26,8 +26,9 @@ def test_robot_step_is_eqs_14_12_6(rng):
     yh_out, rn, u = np.empty((m, n)), np.empty(m), np.empty(n)
     ui0, U0 = ui[i].copy(), U.copy()
     acc, cnt = np.empty((m, n)), np.empty(m)
-    robot_step(yh, i, nbrs, nbrs, sends, track, i, True, meas, U, ui[i], c, cd, off, ko, kc, dt,
-               yh_out, rn, u, acc, cnt)
+    xd_dot = np.broadcast_to(cd, (m, n)).copy()
+    robot_step(yh, i, nbrs, nbrs, sends, track, i, True, meas, U, ui[i], c + off, xd_dot, ko,
+               kc, dt, yh_out, rn, u, acc, cnt)
     for k in range(m):
         if not track[k]:
             assert np.isnan(rn[k])
@@ -43,7 +44,8 @@ def test_robot_step_is_eqs_14_12_6(rng):
             np.testing.assert_allclose(u, uh, rtol=1e-13)
     np.testing.assert_allclose(U, U0 + dt * u)
     # an excluded robot computes but applies no input
-    robot_step(yh, i, nbrs, nbrs, sends, track, i, False, meas, U, ui[i], c, cd, off, ko, kc, dt,
+    robot_step(yh, i, nbrs, nbrs, sends, track, i, False, meas, U, ui[i], c + off, xd_dot, ko,
+               kc, dt,
                yh_out, rn, u, acc, cnt)
     np.testing.assert_array_equal(u, 0.0)
 

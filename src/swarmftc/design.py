@@ -8,6 +8,7 @@ formation offsets and thresholds. ``Delta_d_max`` is given or computed here (eq.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -22,6 +23,8 @@ from .mission import centroid_table, formation_offsets
 from .scenario import Scenario
 from .topology import Topology
 from .validation import required_initial_bound, stability_limits
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,7 @@ class TeamDesign:
                                     if fdi.initial_error_bound == "auto"
                                     else float(fdi.initial_error_bound))
         self._plans: dict[frozenset[int], RosterPlan] = {}
+        self.warnings: list[str] = []
         self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ rosters
@@ -86,7 +90,13 @@ class TeamDesign:
             if self.scenario.noise.std > 0:
                 out["variance"] = ed.residual_variance(lap, self.ko, self.dt,
                                                        self.scenario.noise.std)
-            out["initial"] = ed.initial_response(lap, self.ko, self.dt)
+            try:
+                out["initial"] = ed.initial_response(lap, self.ko, self.dt)
+            except DesignError as exc:
+                raise ScenarioError(self.scenario.source, "fdi.thresholds",
+                                    self.scenario.fdi.thresholds,
+                                    "'constant' for this team, or a better connected graph",
+                                    str(exc)) from None
             self._analysis[excluded] = out
         return self._analysis[excluded]
 
@@ -103,10 +113,21 @@ class TeamDesign:
                               fdi.false_alarm_rate, self.dim, self.initial_error_bound,
                               variance=a["variance"], initial=a["initial"])
 
+    PLAN_CACHE = 32  # rosters kept; a run with many false exclusions must not hoard memory
+
     def plan(self, excluded: frozenset[int] = frozenset()) -> RosterPlan:
         """Offsets and full-size thresholds of the roster without ``excluded`` positions."""
-        if excluded not in self._plans:
+        if excluded in self._plans:
+            self._plans[excluded] = self._plans.pop(excluded)  # most recently used last
+        else:
+            if len(self._plans) >= self.PLAN_CACHE:
+                self._plans.pop(next(iter(self._plans)))
+                self._analysis = {k: v for k, v in self._analysis.items()
+                                  if k in self._plans or not k}
             live = self._live(excluded)
+            if excluded and not self.topology.is_strongly_connected(live):
+                self._split(excluded, live)
+                return self._plans[excluded]
             thr = self.threshold_set(excluded)
             pos = np.flatnonzero(live)
             steady = np.full((self.m, self.m), np.nan)
@@ -117,6 +138,19 @@ class TeamDesign:
             self._plans[excluded] = RosterPlan(live, offsets, steady, decay,
                                                self._hold_steps(excluded))
         return self._plans[excluded]
+
+    def _split(self, excluded: frozenset[int], live: np.ndarray) -> None:
+        """A roster that is no longer strongly connected: its observer cannot trust its
+        residuals any more, so it makes no more decisions (infinite thresholds)."""
+        gone = [self.ids[p] for p in sorted(excluded)]
+        msg = (f"a roster without robots {gone} is not strongly connected: an observer with it "
+               "makes no more FDI decisions")
+        if msg not in self.warnings:
+            self.warnings.append(msg)
+            log.warning(msg)
+        steady = np.where(np.outer(live, live), np.inf, np.nan)
+        offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
+        self._plans[excluded] = RosterPlan(live, offsets, steady, np.zeros((0, self.m, self.m)))
 
     def _hold_steps(self, excluded: frozenset[int]) -> int:
         if not excluded or self.scenario.fdi.thresholds == "constant":
@@ -322,6 +356,14 @@ class TeamDesign:
         delay = rep["max_detection_delay"]["used"]
         if delay is not None:
             notes.append(f"Delta_d_max = {delay:.3g} s ({rep['max_detection_delay']['source']}).")
+            for f in rep["faults"]:
+                need = f["guaranteed_isolation_delay"]
+                if need is not None and need > delay:
+                    notes.append(
+                        f"WARNING: Delta_d_max = {delay:.3g} s is shorter than the guaranteed "
+                        f"isolation delay ({need:.3g} s) of the fault on robot {f['robot']}: "
+                        "robots may resize before every teammate has isolated it, and the "
+                        "others then see a changed graph (false alarms are likely).")
         return notes
 
 

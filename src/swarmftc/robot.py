@@ -126,7 +126,8 @@ class RobotNode:
         u = np.zeros(d.dim)
         robot_step(stack, 0, nbr_rows, nbr_cols, sends, self.track, self.col, not self.out,
                    np.ascontiguousarray(measurement, dtype=np.float64), self.U, self.ui,
-                   d.centroid[step], d.centroid_rate[step], self.plan.offsets, d.ko, d.kc,
+                   d.centroid[step] + self.plan.offsets,
+                   np.broadcast_to(d.centroid_rate[step], (d.m, d.dim)).copy(), d.ko, d.kc,
                    d.dt, yh_out, r_norm, u, self._acc, self._cnt)
         mu = np.empty(d.m)
         threshold_row(self.plan.steady, self.plan.decay, step, self.col, self._hold,

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..errors import DesignError
+
 
 def apply_a(lap: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Column ``k`` of the result is ``A_k v[:, k]``; ``lap`` and ``v`` are (m, m)."""
@@ -127,17 +129,28 @@ def _variance_sum(deg, ptr, idx, dt_ko, std, rtol, max_steps):  # pragma: no cov
     return acc, False
 
 
-def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-10,
-                     max_steps: int = 5_000_000) -> np.ndarray:
+TABLE_BUDGET_BYTES = 512 * 2**20  # largest initial-response table a design may build
+
+
+def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
+                     budget_bytes: int = TABLE_BUDGET_BYTES) -> np.ndarray:
     """``W[s] = A_k F_k^s 1`` for every k, stacked (S, m, m) as ``[s, i, k]``; dimensionless.
 
     With every observer starting from the same estimate, the initial error is
     ``z_k(0) = 1 e_k^T`` and its part of the residual at step ``s`` is ``W[s, i, k] e_k``.
-    The table stops once ``max |W| < tol`` (``W[0] = I``).
+    The table stops once ``max |W| < tol`` (``W[0] = I``); a table that would exceed
+    ``budget_bytes`` raises :class:`~swarmftc.errors.DesignError`.
     """
+    m = lap.shape[0]
+    max_steps = max(budget_bytes // (8 * m * m), 1)
     table, ok = _initial_table(*_csr(lap), dt * ko, tol, max_steps)
     if not ok:
-        raise RuntimeError("observer error does not decay: the graph or dt is not stable")
+        lam = ko * spectral_abscissa(lap) if m <= 200 else float("nan")
+        raise DesignError(
+            f"the observer's initial error decays too slowly for an exact threshold table "
+            f"(slowest mode {lam:.3g} 1/s; more than {max_steps} steps of {m}x{m} would exceed "
+            f"{budget_bytes / 2**20:.0f} MiB): use a better connected graph or "
+            "fdi.thresholds = 'constant'")
     return table
 
 

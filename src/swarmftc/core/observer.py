@@ -18,8 +18,8 @@ from numba import njit
 
 
 @njit(cache=True)
-def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas, U, ui, c,
-               cdot, off, ko, kc, dt, yh_out, r_norm, u, acc, cnt):  # pragma: no cover
+def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas, U, ui, xd,
+               xd_dot, ko, kc, dt, yh_out, r_norm, u, acc, cnt):  # pragma: no cover
     """Advance observer ``row`` of the stack ``yh`` by one period ``dt``.
 
     yh (P, m, n): estimate rows available to this robot (its own is ``row``; in-neighbour
@@ -28,50 +28,61 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
     track (m,) bool: the robot's roster. self_col: its own roster position. active: False
     once the robot has been excluded (it then applies no input).
     meas (n,): its position measurement. U (n,): integral of its applied input (updated).
-    ui (m, n): integral of its input estimates (updated). c, cdot (n,): desired centroid
-    and rate; off (m, n): formation offsets, so ``xd_k = c + off[k]``.
+    ui (m, n): integral of its input estimates (updated). xd, xd_dot (m, n): desired
+    positions ``J^-1 sigma_d`` of its roster and their rates (m, m/s).
     Outputs: yh_out (m, n) the next estimate row; r_norm (m,) ``||r[row, k]||`` (NaN off the
     roster); u (n,) the command to apply, ``u_hat[row, self_col]`` (zero if not active).
-    acc (m, n) and cnt (m,) are scratch.
+    acc (m, n) and cnt (m,) are scratch. Components off the roster are computed but unused.
     """
     m = yh.shape[1]
     n = yh.shape[2]
-    # eq. 14, neighbour part: sum_j yh[j, k] over heard in-neighbours j that carry k
-    acc[:, :] = 0.0
-    cnt[:] = 0.0
+    # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
+    first = True
     for jj in range(nbr_rows.shape[0]):
         if not track[nbr_cols[jj]]:
             continue
         j = nbr_rows[jj]
-        for k in range(m):
-            if sends[j, k]:
-                cnt[k] += 1.0
+        if first:
+            for k in range(m):
+                w = 1.0 if sends[j, k] else 0.0
+                cnt[k] = w
                 for a in range(n):
-                    acc[k, a] += yh[j, k, a]
-    for k in range(m):
-        if not track[k]:
+                    acc[k, a] = w * yh[j, k, a]
+            first = False
+            continue
+        for k in range(m):
+            w = 1.0 if sends[j, k] else 0.0
+            cnt[k] += w
             for a in range(n):
-                yh_out[k, a] = yh[row, k, a]
-            r_norm[k] = np.nan
+                acc[k, a] += w * yh[j, k, a]
+    if first:  # no heard in-neighbour
+        acc[:, :] = 0.0
+        cnt[:] = 0.0
+    dtko = dt * ko
+    # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i])
+    sq = 0.0
+    for a in range(n):
+        own = yh[row, self_col, a]
+        r = acc[self_col, a] - cnt[self_col] * own + (meas[a] - U[a] - own)
+        uh = xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a]))
+        yh_out[self_col, a] = own + dtko * r
+        ui[self_col, a] += dt * uh
+        sq += r * r
+        u[a] = uh if active else 0.0
+        U[a] += dt * u[a]
+    r_norm[self_col] = math.sqrt(sq)
+    for k in range(m):
+        if k == self_col:
             continue
         sq = 0.0
         for a in range(n):
             own = yh[row, k, a]
-            # eq. 14: sum_j (yh[j,k] - yh[i,k]) + delta_ik (x_meas_i - U_i - yh[i,i])
-            r = acc[k, a] - cnt[k] * own
-            if k == self_col:
-                r += meas[a] - U[a] - own
-            # eq. 12 with J^-1 applied to sigma_d: u_hat = xd_dot + k_c (xd - xh)
-            uh = cdot[a] + kc * (c[a] + off[k, a] - (own + ui[k, a]))
-            if k == self_col:
-                u[a] = uh if active else 0.0
-            # eq. 6 in y coordinates, explicit Euler: dyh/dt = k_o r, dui/dt = u_hat
-            yh_out[k, a] = own + dt * ko * r
+            r = acc[k, a] - cnt[k] * own                   # eq. 14: sum_j (yh[j,k] - yh[i,k])
+            uh = xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a]))  # eq. 12
+            yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
             ui[k, a] += dt * uh
             sq += r * r
-        r_norm[k] = math.sqrt(sq)
-    for a in range(n):
-        U[a] += dt * u[a]
+        r_norm[k] = math.sqrt(sq) if track[k] else np.nan
 
 
 @njit(cache=True)

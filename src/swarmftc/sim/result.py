@@ -164,6 +164,7 @@ class Result:
             },
             "thresholds": sc.fdi.thresholds,
             "backend": self.backend,
+            "warnings": list(self.design.warnings),
         }
 
     # ----------------------------------------------------------------- export
