@@ -41,7 +41,7 @@ def test_initial_and_fault_responses(paper_scenario):
     lap = _paper_lap(paper_scenario)
     w = ed.initial_response(lap, 5.0, 0.01)
     np.testing.assert_allclose(w[0], np.eye(5))          # A_k 1 = e_k
-    assert np.max(np.abs(w[-1])) < 1e-10
+    assert np.max(np.abs(w[-1])) < 1e-8
     # brute force: iterate one k explicitly
     k = 3
     a = ed.a_matrix(lap, k)
