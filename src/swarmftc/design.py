@@ -74,6 +74,7 @@ class TeamDesign:
                                     else float(fdi.initial_error_bound))
         self._plans: dict[frozenset[int], RosterPlan] = {}
         self.warnings: list[str] = []
+        self._notes_cache: list[str] | None = None
         self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ rosters
@@ -287,6 +288,12 @@ class TeamDesign:
         notes += self._notes(rep)
         rep["notes"] = notes
         return rep
+
+    def notes(self) -> list[str]:
+        """What the design implies for this scenario, in plain words (also in the summary)."""
+        if self._notes_cache is None:
+            self._notes_cache = self.report()["notes"]
+        return list(self._notes_cache)
 
     def _settle_time(self, thr: th.ThresholdSet) -> float:
         """First time (s) after which the decaying term is under 10 % of the steady one."""

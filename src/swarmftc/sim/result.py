@@ -165,6 +165,7 @@ class Result:
             "thresholds": sc.fdi.thresholds,
             "backend": self.backend,
             "warnings": list(self.design.warnings),
+            "notes": self.design.notes(),
         }
 
     # ----------------------------------------------------------------- export
