@@ -95,3 +95,12 @@ def test_centroid_rates_are_derivatives():
         np.testing.assert_allclose(cd[inner], num[inner], atol=2e-3)
     c, _ = centroid_table(spec, np.array([-1.0, 30.0]), 2)
     np.testing.assert_allclose(c, [[0, 0], [2, -3]])  # holds before the first, after the last
+
+
+def test_topology_from_networkx_digraph():
+    import networkx as nx
+
+    g = nx.DiGraph([(1, 2), (2, 3), (3, 1)])
+    topo = Topology.from_digraph(g)
+    assert topo.ids == (1, 2, 3) and topo.is_strongly_connected()
+    assert topo.in_neighbour_ids(1) == (3,)

@@ -39,14 +39,6 @@ def fault_effect(
     return gain, bias
 
 
-def active_faults(faults: Sequence[Fault], robot: int, time: float) -> bool:
-    """Whether ``robot`` (ID) has a fault active at ``time`` (s)."""
-    return any(
-        f.robot == robot and time >= f.start - 1e-12 and (f.end is None or time < f.end)
-        for f in faults
-    )
-
-
 def magnitude(fault: Fault) -> float:
     """Size ``||phi||`` (m/s) of a constant fault."""
     return float(np.linalg.norm(fault.value))

@@ -7,7 +7,8 @@ For a fixed robot ``k`` stack every observer's error about it, ``z_k = y_k - yh[
     r[:, k](s) = A_k z_k(s) + e_k eta_k(s),                        A_k = L + e_k e_k^T.
 
 All functions act on every ``k`` at once: column ``k`` of an (m, m) array ``V`` is a
-vector of the ``k`` problem, so ``A_k`` is applied as ``L @ V + diag(diag(V))``.
+vector of the ``k`` problem, so ``A_k`` is applied as ``L @ V + diag(diag(V))`` (in
+O(m nnz) by :func:`_a_times`).
 """
 
 from __future__ import annotations
@@ -16,18 +17,6 @@ import numpy as np
 from numba import njit
 
 from ..errors import DesignError
-
-
-def apply_a(lap: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Column ``k`` of the result is ``A_k v[:, k]``; ``lap`` and ``v`` are (m, m)."""
-    out = lap @ v
-    out[np.diag_indices_from(out)] += np.diag(v)
-    return out
-
-
-def apply_f(lap: np.ndarray, v: np.ndarray, dt_ko: float) -> np.ndarray:
-    """Column ``k`` of the result is ``F_k v[:, k] = (I - dt k_o A_k) v[:, k]``."""
-    return v - dt_ko * apply_a(lap, v)
 
 
 def a_matrix(lap: np.ndarray, k: int) -> np.ndarray:
