@@ -157,6 +157,9 @@ def _print_report(rep: dict) -> None:
                   _fmt(mdf["thresholds_in_use"]))
     c.print(table)
     for f in rep["faults"]:
+        if f["size"] is None:
+            c.print(f"{f['kind']} fault on robot {f['robot']} at {f['start']:g} s")
+            continue
         c.print(f"fault on robot {f['robot']} at {f['start']:g} s: |phi| = {f['size']:.4g} m/s, "
                 f"signature {f['steady_signature']:.4g} m, guaranteed isolation within "
                 f"{_fmt(f['guaranteed_isolation_delay'])} s")

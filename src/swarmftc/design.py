@@ -304,13 +304,16 @@ class TeamDesign:
         return float((idx[-1] + 1) * self.dt) if len(idx) else 0.0
 
     def _fault_report(self, fault) -> dict:
+        if fault.kind != "constant":
+            return {"robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": None,
+                    "steady_signature": None, "guaranteed_isolation_delay": None}
         size = magnitude(fault)
         p = self.topology.position(fault.robot)
         steps = self.delay_bound_steps(size, start_step(fault.start, self.dt))[:, p]
         others = np.delete(steps, p)
         worst = float(np.max(others))
         return {
-            "robot": fault.robot, "start": fault.start, "size": size,
+            "robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": size,
             "steady_signature": size / self.ko,
             "guaranteed_isolation_delay": None if math.isinf(worst) else worst * self.dt,
         }
@@ -349,8 +352,21 @@ class TeamDesign:
                 "The own residual carries the raw measurement noise: its threshold is "
                 f"{t['own_residual'][0] / max(t['other_residuals'][1], 1e-300):.3g}x the "
                 "others', so a robot mostly learns of its own fault from its teammates.")
+        mdf = self.min_detectable_fault
         for f in rep["faults"]:
             delay = f["guaranteed_isolation_delay"]
+            if f["kind"] != "constant":
+                what = {"ramp": "once rate (t - t_f) exceeds",
+                        "intermittent": "during its on-phases if their value exceeds",
+                        "runaway": "once its growing bias exceeds",
+                        "stuck": "while the held value differs from the command by more than",
+                        "loss_of_effectiveness": "while loss * |u| exceeds",
+                        "dead": "while the robot's command exceeds"}[f["kind"]]
+                notes.append(
+                    f"The {f['kind']} fault on robot {f['robot']} at t = {f['start']:g} s is "
+                    f"guaranteed to be isolated only {what} {mdf:.3g} m/s (long enough for the "
+                    "residual to settle); no closed-form delay bound for this kind.")
+                continue
             if delay is None:
                 notes.append(
                     f"The fault on robot {f['robot']} ({f['size']:.3g} m/s, signature "

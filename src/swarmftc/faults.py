@@ -1,8 +1,23 @@
 """Fault models ``phi_i(t, u)`` as an affine effect on the applied input.
 
 Robot ``i`` applies ``gain_i(t) * u_i + bias_i(t)`` instead of its command ``u_i``, so the
-fault term of eq. 1 is ``phi_i = (gain_i - 1) u_i + bias_i``. A constant fault (eq. 38) is
-``gain = 1, bias = value`` on ``[start, end)``.
+fault term of eq. 1 is ``phi_i = (gain_i - 1) u_i + bias_i``. On ``[start, end)``:
+
+==========================  ==============  ==============================================
+kind                        gain            bias (m/s)
+==========================  ==============  ==============================================
+``constant`` (eq. 38)       1               ``value``
+``ramp``                    1               ``rate (t - start)``
+``intermittent``            1               ``value`` while ``(t - start) mod period <
+                                            duty period``, else 0
+``stuck``                   0               ``value``
+``loss_of_effectiveness``   ``1 - loss``    0
+``runaway``                 1               ``value exp((t - start) / time_constant)``
+                                            (exponent capped at 50)
+``dead``                    0               0
+==========================  ==============  ==============================================
+
+Several faults on one robot combine: gains multiply, biases add.
 """
 
 from __future__ import annotations
@@ -11,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .scenario import Fault
+RUNAWAY_EXPONENT_CAP = 50.0
 
 
 def start_step(time: float, dt: float) -> int:
@@ -20,7 +35,7 @@ def start_step(time: float, dt: float) -> int:
 
 
 def fault_effect(
-    faults: Sequence[Fault], positions: Sequence[int], steps: np.ndarray, dt: float, m: int,
+    faults: Sequence, positions: Sequence[int], steps: np.ndarray, dt: float, m: int,
     dim: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gain (K, m) and bias (K, m, dim) of the applied input at integer ``steps`` (K,).
@@ -31,14 +46,32 @@ def fault_effect(
     gain = np.ones((len(steps), m))
     bias = np.zeros((len(steps), m, dim))
     for fault, p in zip(faults, positions):
-        on = steps >= start_step(fault.start, dt)
+        first = start_step(fault.start, dt)
+        on = steps >= first
         if fault.end is not None:
             on &= steps < start_step(fault.end, dt)
-        if fault.kind == "constant":
+        if not on.any():
+            continue
+        age = (steps[on] - first) * dt  # s since the fault started
+        kind = fault.kind
+        if kind in ("constant", "stuck"):
             bias[on, p] += np.asarray(fault.value, float)
+        elif kind == "ramp":
+            bias[on, p] += age[:, None] * np.asarray(fault.rate, float)
+        elif kind == "intermittent":
+            active = np.mod(age, fault.period) < fault.duty * fault.period - 1e-12
+            idx = np.flatnonzero(on)[active]
+            bias[idx, p] += np.asarray(fault.value, float)
+        elif kind == "runaway":
+            grow = np.exp(np.minimum(age / fault.time_constant, RUNAWAY_EXPONENT_CAP))
+            bias[on, p] += grow[:, None] * np.asarray(fault.value, float)
+        if kind in ("stuck", "dead"):
+            gain[on, p] = 0.0
+        elif kind == "loss_of_effectiveness":
+            gain[on, p] *= 1.0 - fault.loss
     return gain, bias
 
 
-def magnitude(fault: Fault) -> float:
+def magnitude(fault) -> float:
     """Size ``||phi||`` (m/s) of a constant fault."""
     return float(np.linalg.norm(fault.value))

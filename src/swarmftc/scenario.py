@@ -97,12 +97,70 @@ class Initial(_Model):
     spread: NonNegative = 0.0
 
 
-class Fault(_Model):
+class _FaultBase(_Model):
     robot: int
     start: NonNegative
+    end: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+
+
+class ConstantFault(_FaultBase):
+    """Additive bias ``value`` (m/s) on the applied input (eq. 38)."""
+
     kind: Literal["constant"]
     value: Vector
-    end: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+
+
+class RampFault(_FaultBase):
+    """Bias growing at ``rate`` (m/s^2) from the start."""
+
+    kind: Literal["ramp"]
+    rate: Vector
+
+
+class IntermittentFault(_FaultBase):
+    """Bias ``value`` (m/s) during the first ``duty`` fraction of every ``period`` (s)."""
+
+    kind: Literal["intermittent"]
+    value: Vector
+    period: Positive
+    duty: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
+
+
+class StuckFault(_FaultBase):
+    """The actuator holds ``value`` (m/s) whatever the command."""
+
+    kind: Literal["stuck"]
+    value: Vector
+
+
+class LossOfEffectivenessFault(_FaultBase):
+    """The robot applies ``(1 - loss) u``."""
+
+    kind: Literal["loss_of_effectiveness"]
+    loss: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+
+
+class RunawayFault(_FaultBase):
+    """Bias ``value exp((t - start) / time_constant)`` (m/s), growing without bound."""
+
+    kind: Literal["runaway"]
+    value: Vector
+    time_constant: Positive
+
+
+class DeadFault(_FaultBase):
+    """The robot stops moving (applies nothing)."""
+
+    kind: Literal["dead"]
+
+
+Fault = Annotated[
+    Union[ConstantFault, RampFault, IntermittentFault, StuckFault, LossOfEffectivenessFault,
+          RunawayFault, DeadFault],
+    Field(discriminator="kind"),
+]
+FAULT_KINDS = ("constant", "ramp", "intermittent", "stuck", "loss_of_effectiveness", "runaway",
+               "dead")
 
 
 class FDI(_Model):
@@ -205,11 +263,17 @@ def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> Sce
         allowed = _allowed_keys(loc[:-1], data)
         return ScenarioError(source, key, err.get("input"),
                              f"known keys of '{parent}': {allowed}", "unknown key")
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        tags = err.get("ctx", {}).get("expected_tags", "")
+        given = err.get("input", {})
+        value = given.get("kind", "<missing>") if isinstance(given, dict) else given
+        return ScenarioError(source, f"{key}.kind", value, f"kind = one of {tags}",
+                             "unknown kind" if value != "<missing>" else "missing")
     value = err.get("input", _lookup(data, loc))
     return ScenarioError(source, key, value, err["msg"])
 
 
-_UNION_TAGS = {"line", "circle", "waypoints", "polygon", "offsets"}
+_UNION_TAGS = {"line", "circle", "waypoints", "polygon", "offsets", *FAULT_KINDS}
 
 
 def _dotted(loc: list[Any] | tuple[Any, ...]) -> str:

@@ -35,6 +35,7 @@ def validate_scenario(sc) -> None:
                             "other along edges [j, i])", pairs)
     _check_mission(sc, dim)
     _check_faults(sc, topo, dim)
+    _check_fault_union(sc, topo)
     _check_dt(sc, topo)
     _check_fdi(sc, dim)
     if sc.sim.record_every > sc.n_steps:
@@ -100,7 +101,9 @@ def _check_faults(sc, topo, dim: int) -> None:
         if fault.end is not None and fault.end <= fault.start:
             raise ScenarioError(sc.source, f"{key}.end", fault.end,
                                 f"a time after the fault's start ({fault.start} s)")
-        _vec(sc, f"{key}.value", fault.value, dim)
+        for field in ("value", "rate"):
+            if hasattr(fault, field):
+                _vec(sc, f"{key}.{field}", getattr(fault, field), dim)
         live = np.ones(topo.size, bool)
         live[topo.position(fault.robot)] = False
         if not topo.is_strongly_connected(live):
@@ -109,6 +112,19 @@ def _check_faults(sc, topo, dim: int) -> None:
                                 "a robot whose exclusion leaves the others strongly connected "
                                 f"(these are not: {splitting})",
                                 "excluding it would split the team")
+
+
+def _check_fault_union(sc, topo) -> None:
+    """Excluding every faulty robot together must leave the others strongly connected."""
+    faulty = sorted({f.robot for f in sc.faults})
+    if len(faulty) < 2:
+        return
+    live = np.ones(topo.size, bool)
+    live[[topo.position(r) for r in faulty]] = False
+    if not live.any() or not topo.is_strongly_connected(live):
+        raise ScenarioError(sc.source, "faults", f"<robots {faulty}>",
+                            "faulty robots whose exclusion together leaves the others strongly "
+                            "connected", "excluding them all would split the team")
 
 
 def stability_limits(topo, ko: float, excluded_ids=()) -> tuple[float, float]:
