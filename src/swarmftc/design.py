@@ -54,8 +54,7 @@ class TeamDesign:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.topology = Topology(tuple(scenario.team.ids),
-                                 tuple((int(j), int(i)) for j, i in scenario.graph.edges))
+        self.topology = Topology(tuple(scenario.team.ids), scenario.edges)
         self.ids = self.topology.ids
         self.m = self.topology.size
         self.dim = scenario.team.dim
@@ -247,7 +246,8 @@ class TeamDesign:
             "robots": list(self.ids),
             "dim": self.dim,
             "graph": {
-                "edges": len(set(map(tuple, sc.graph.edges))),
+                "kind": sc.graph.kind,
+                "edges": len(sc.edges),
                 "strongly_connected": True,
                 "in_degrees": dict(zip(self.ids, map(int, self.topology.in_degrees()))),
                 "exclusion_keeps_team_connected": {r: r not in splitting for r in self.ids},

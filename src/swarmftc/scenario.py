@@ -12,7 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    model_validator,
+)
 
 from .errors import ScenarioError
 
@@ -36,8 +43,41 @@ class Team(_Model):
     dim: Literal[2, 3]
 
 
-class Graph(_Model):
+class EdgesGraph(_Model):
+    kind: Literal["edges"] = "edges"
     edges: list[Annotated[list[int], Field(min_length=2, max_length=2)]] = Field(min_length=1)
+
+
+class RingGraph(_Model):
+    kind: Literal["ring"]
+
+
+class RingChordsGraph(_Model):
+    kind: Literal["ring_chords"]
+    chords: list[Annotated[int, Field(ge=1)]] = [2]
+
+
+class CompleteGraph(_Model):
+    kind: Literal["complete"]
+
+
+class RandomGraph(_Model):
+    kind: Literal["random"]
+    mean_in_degree: Annotated[float, Field(ge=1, allow_inf_nan=False)]
+    seed: Annotated[int, Field(ge=0)] = 0
+    survivable: bool = False
+
+
+class FileGraph(_Model):
+    kind: Literal["file"]
+    path: str = Field(min_length=1)
+
+
+Graph = Annotated[
+    Union[EdgesGraph, RingGraph, RingChordsGraph, CompleteGraph, RandomGraph, FileGraph],
+    Field(discriminator="kind"),
+]
+GRAPH_KINDS = ("edges", "ring", "ring_chords", "complete", "random", "file")
 
 
 class Gains(_Model):
@@ -201,6 +241,26 @@ class Scenario(_Model):
     fdi: FDI = FDI()
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)
+    _edges: tuple[tuple[int, int], ...] = PrivateAttr(default=())
+
+    @model_validator(mode="before")
+    @classmethod
+    def _graph_kind_defaults_to_edges(cls, data: Any) -> Any:
+        graph = data.get("graph") if isinstance(data, dict) else None
+        if isinstance(graph, dict) and "kind" not in graph:
+            data = {**data, "graph": {"kind": "edges", **graph}}
+        return data
+
+    @property
+    def edges(self) -> tuple[tuple[int, int], ...]:
+        """The communication graph as directed edges ``(j, i)`` by ID (generated if needed)."""
+        return self._edges
+
+    def with_graph(self, graph) -> Scenario:
+        """A validated copy whose graph is a ``networkx.DiGraph`` on robot IDs (j->i: i hears j)."""
+        from .graphs import edges_of_digraph
+
+        return self.replace(graph={"kind": "edges", "edges": edges_of_digraph(graph)})
 
     @property
     def n_steps(self) -> int:
@@ -211,7 +271,9 @@ class Scenario(_Model):
         """A validated copy with top-level sections replaced (dicts are merged in)."""
         data = self.model_dump()
         for key, value in changes.items():
-            if isinstance(value, dict) and isinstance(data.get(key), dict):
+            if key == "graph" and "kind" in value and value["kind"] != data["graph"]["kind"]:
+                data[key] = value
+            elif isinstance(value, dict) and isinstance(data.get(key), dict):
                 data[key] = {**data[key], **value}
             else:
                 data[key] = value
@@ -273,7 +335,8 @@ def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> Sce
     return ScenarioError(source, key, value, err["msg"])
 
 
-_UNION_TAGS = {"line", "circle", "waypoints", "polygon", "offsets", *FAULT_KINDS}
+_UNION_TAGS = {"line", "circle", "waypoints", "polygon", "offsets", *FAULT_KINDS,
+               *GRAPH_KINDS}
 
 
 def _dotted(loc: list[Any] | tuple[Any, ...]) -> str:

@@ -24,13 +24,17 @@ def validate_scenario(sc) -> None:
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ScenarioError(src, "team.ids", ids, "distinct robot IDs", f"repeated: {dup}")
     known = set(ids)
-    _check_edges(sc, known)
+    from .graphs import generate_edges
     from .topology import Topology
 
-    topo = Topology(tuple(ids), tuple((int(j), int(i)) for j, i in sc.graph.edges))
+    edges = generate_edges(sc.graph, ids, src)
+    _check_edges(sc, known, edges)
+    sc._edges = edges  # derived once, here, where the file path and IDs are known
+    topo = Topology(tuple(ids), edges)
     if not topo.is_strongly_connected():
         pairs = ", ".join(f"{a} cannot reach {b}" for a, b in topo.unreachable_pairs())
-        raise ScenarioError(src, "graph.edges", f"<{len(sc.graph.edges)} edges>",
+        raise ScenarioError(src, "graph.edges" if sc.graph.kind == "edges" else "graph",
+                            f"<{len(edges)} edges>",
                             "a strongly connected directed graph (every robot reaches every "
                             "other along edges [j, i])", pairs)
     _check_mission(sc, dim)
@@ -43,8 +47,8 @@ def validate_scenario(sc) -> None:
                             f"an integer from 1 to {sc.n_steps} (the number of steps)")
 
 
-def _check_edges(sc, known: set[int]) -> None:
-    for e, (j, i) in enumerate(sc.graph.edges):
+def _check_edges(sc, known: set[int], edges) -> None:
+    for e, (j, i) in enumerate(edges):
         for rid in (j, i):
             if rid not in known:
                 raise ScenarioError(sc.source, f"graph.edges[{e}]", [j, i],
