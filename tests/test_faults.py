@@ -145,3 +145,43 @@ def test_fault_that_clears_is_still_excluded_by_the_exclude_strategy():
     s = res.summary()
     assert _isolated_by(res, 2) >= {1, 3, 4, 5}
     assert s["exclusions"][0]["robot"] == 2
+
+
+def _grace(fault, grace=5.0, backend="vectorized", duration=40.0):
+    data = base_dict(recovery={"strategy": "grace", "grace": grace})
+    data["faults"] = [fault]
+    data["sim"]["duration"] = duration
+    return swarmftc.simulate(swarmftc.scenario_from_dict(data), backend=backend)
+
+
+def test_grace_keeps_the_team_whole_when_the_fault_clears():
+    res = _grace({"robot": 2, "start": 20.0, "end": 21.0, "kind": "constant",
+                  "value": [0.5, 0.5]})
+    s = res.summary()
+    assert _isolated_by(res, 2) >= {1, 3, 4, 5}
+    cleared = {r["observer"] for r in s["recoveries"] if r["robot"] == 2}
+    assert cleared >= {1, 3, 4, 5}
+    t_d = {d["observer"]: d["time"] for d in s["detections"]}
+    for r in s["recoveries"]:
+        assert r["time"] == pytest.approx(t_d[r["observer"]] + 5.0)
+    assert s["exclusions"] == [] and s["resizes"] == []
+    assert s["final"]["team"] == [1, 2, 3, 4, 5]
+    assert s["final"]["formation_error"] < 0.02
+
+
+def test_grace_then_exclusion_when_the_fault_persists():
+    res = _grace({"robot": 2, "start": 20.0, "kind": "constant", "value": [0.5, 0.5]})
+    s = res.summary()
+    assert s["recoveries"] == []
+    first = min(d["time"] for d in s["detections"] if d["observer"] != 2)
+    assert s["exclusions"] == [{"robot": 2, "time": pytest.approx(first + 5.0 + 3.0)}]
+    assert s["final"]["team"] == [1, 3, 4, 5]
+
+
+def test_grace_nodes_backend_equals_vectorised():
+    fault = {"robot": 2, "start": 20.0, "end": 21.0, "kind": "constant", "value": [0.5, 0.5]}
+    a = _grace(fault, duration=30.0)
+    b = _grace(fault, duration=30.0, backend="nodes")
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9, rtol=0)
+    assert a.isolations == b.isolations and a.recoveries == b.recoveries
+    assert a.resizes == b.resizes

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmftc.core.fdi import isolation_events, register_isolation
+from swarmftc.core.fdi import grace_decisions, isolation_events, register_isolation
 from swarmftc.core.observer import robot_step
 
 
@@ -79,8 +79,28 @@ def test_isolation_is_eq_25():
 def test_register_isolation_schedules_resize_once():
     suspect = np.zeros(3, bool)
     resize = np.full(3, -1, np.int64)
-    assert register_isolation(0, 2, 100, suspect, resize, 600) == 700
+    decide = np.full(3, -1, np.int64)
+    assert register_isolation(0, 2, 100, suspect, resize, 600, decide, -1) == 700
     assert resize.tolist() == [-1, -1, 700] and suspect[2]
-    assert register_isolation(0, 2, 150, suspect, resize, 600) == -1   # first isolation only
-    assert register_isolation(0, 0, 150, suspect, resize, 600) == -1   # never drops itself
+    assert register_isolation(0, 2, 150, suspect, resize, 600, decide, -1) == -1  # first only
+    assert register_isolation(0, 0, 150, suspect, resize, 600, decide, -1) == -1  # not itself
     assert suspect[0] and resize[0] == -1
+    # with a grace time the decision waits
+    suspect[:] = False
+    resize[:] = -1
+    assert register_isolation(0, 1, 100, suspect, resize, 600, decide, 500) == -1
+    assert decide.tolist() == [-1, 600, -1] and resize.tolist() == [-1, -1, -1]
+
+
+def test_grace_decisions_clear_or_exclude():
+    suspect = np.array([False, True, True])
+    decide = np.array([-1, 600, 600])
+    resize = np.full(3, -1, np.int64)
+    out = np.zeros(3, np.int64)
+    r_norm = np.array([0.1, 0.5, 2.0])
+    mu = np.ones(3)
+    cleared, due = grace_decisions(600, r_norm, mu, suspect, decide, resize, 100, out)
+    assert cleared == 1 and out[0] == 1 and not suspect[1]    # back under: cleared
+    assert due == 700 and resize.tolist() == [-1, -1, 700]    # still over: excluded
+    assert decide.tolist() == [-1, -1, -1] and suspect[2]
+    assert grace_decisions(601, r_norm, mu, suspect, decide, resize, 100, out) == (0, -1)

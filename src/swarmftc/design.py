@@ -217,6 +217,12 @@ class TeamDesign:
         return worst * self.dt, "bound (t_f = 0, worst robot and observer)"
 
     @cached_property
+    def grace_steps(self) -> int:
+        """Grace time in steps (``recovery.strategy = "grace"``), or -1 for ``"exclude"``."""
+        rec = self.scenario.recovery
+        return round(rec.grace / self.dt) if rec.strategy == "grace" else -1
+
+    @cached_property
     def delay_steps(self) -> int:
         return math.ceil(self.max_detection_delay[0] / self.dt - 1e-9)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.fdi import isolation_events, register_isolation, threshold_row
+from .core.fdi import grace_decisions, isolation_events, register_isolation, threshold_row
 from .core.observer import excluded_by_neighbours, robot_step
 from .design import TeamDesign
 
@@ -43,6 +43,7 @@ class NodeStep:
     threshold: np.ndarray           # (m,) m
     isolated: list[int] = field(default_factory=list)   # robot IDs isolated this period
     resized: list[int] = field(default_factory=list)    # robot IDs dropped this period
+    recovered: list[int] = field(default_factory=list)  # robot IDs cleared after a grace time
 
 
 class RobotNode:
@@ -60,6 +61,7 @@ class RobotNode:
         self.suspect = np.zeros(m, dtype=np.bool_)
         self.cond_prev = np.zeros(m, dtype=np.bool_)
         self.resize_at = np.full(m, -1, dtype=np.int64)
+        self.decide_at = np.full(m, -1, dtype=np.int64)
         self.excluded: frozenset[int] = frozenset()
         self.plan = design.plan(self.excluded)
         self.in_neighbours = design.topology.in_neighbour_ids(robot_id)
@@ -139,8 +141,12 @@ class RobotNode:
         isolated = []
         for l in self._out_l[:count]:
             register_isolation(self.col, int(l), step, self.suspect, self.resize_at,
-                               d.delay_steps)
+                               d.delay_steps, self.decide_at, d.grace_steps)
             isolated.append(d.ids[l])
+        cleared, _ = grace_decisions(step, r_norm, mu, self.suspect, self.decide_at,
+                                     self.resize_at, d.delay_steps, self._out_l)
+        recovered = [d.ids[l] for l in self._out_l[:cleared]]
         self.yh = yh_out
         self.seq += 1
-        return NodeStep(u, self.message(step), estimate, r_norm, mu, isolated, resized)
+        return NodeStep(u, self.message(step), estimate, r_norm, mu, isolated, resized,
+                        recovered)

@@ -219,6 +219,11 @@ class FDI(_Model):
         return self
 
 
+class Recovery(_Model):
+    strategy: Literal["exclude", "grace"] = "exclude"
+    grace: NonNegative = 5.0
+
+
 class Sim(_Model):
     duration: Positive
     dt: Positive
@@ -239,6 +244,7 @@ class Scenario(_Model):
     initial: Initial = Initial()
     faults: list[Fault] = []
     fdi: FDI = FDI()
+    recovery: Recovery = Recovery()
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)
     _edges: tuple[tuple[int, int], ...] = PrivateAttr(default=())

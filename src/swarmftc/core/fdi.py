@@ -4,7 +4,9 @@ Observer i *isolates* robot l at a step where ``||r[i, l]|| > mu[i, l]`` while e
 residual of i is at or under its threshold; robots i already suspects are left out of that
 "every other", so several faults are isolated one by one (Remark 3.1). An isolation event
 is the first step of such a run. The first isolation of l makes i suspect l and, for
-``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later. A robot never drops
+``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later; with the ``grace``
+strategy it first waits the grace time and clears l if its residual is back under the
+threshold. A robot never drops
 itself: it mostly learns of its own fault from the others. A robot that hears a roster
 without itself has been excluded: it leaves (no input, no more FDI decisions) but keeps
 sending, since teammates that have not resized yet still listen to it.
@@ -65,12 +67,43 @@ def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: n
 
 
 @njit(cache=True)
-def register_isolation(self_col, l, step, suspect, resize_at, delay_steps):  # pragma: no cover
-    """Record an isolation of ``l`` at ``step``; returns the resize step it schedules or -1."""
+def register_isolation(self_col, l, step, suspect, resize_at, delay_steps, decide_at,
+                       grace_steps):  # pragma: no cover
+    """Record an isolation of ``l`` at ``step``; returns the resize step it schedules or -1.
+
+    With a grace time (``grace_steps >= 0``) the resize is not scheduled yet: the decision
+    is taken ``grace_steps`` later by :func:`grace_decisions`.
+    """
     if suspect[l]:
         return -1
     suspect[l] = True
     if l == self_col:
         return -1
+    if grace_steps >= 0:
+        decide_at[l] = step + grace_steps
+        return -1
     resize_at[l] = step + delay_steps
     return step + delay_steps
+
+
+@njit(cache=True)
+def grace_decisions(step, r_norm, mu, suspect, decide_at, resize_at, delay_steps,
+                    out):  # pragma: no cover
+    """End of a grace time (Section 4): a robot whose residual is back under its threshold
+    is cleared (written to ``out``); one still over it is excluded ``Delta_d_max`` later.
+    Returns (number cleared, earliest resize scheduled or -1)."""
+    cleared = 0
+    earliest = -1
+    for l in range(r_norm.shape[0]):
+        if decide_at[l] != step:
+            continue
+        decide_at[l] = -1
+        if r_norm[l] > mu[l]:
+            resize_at[l] = step + delay_steps
+            if earliest < 0 or resize_at[l] < earliest:
+                earliest = resize_at[l]
+        else:
+            suspect[l] = False
+            out[cleared] = l
+            cleared += 1
+    return cleared, earliest

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
 
-from ..core.fdi import isolation_events, register_isolation, threshold_row
+from ..core.fdi import grace_decisions, isolation_events, register_isolation, threshold_row
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
 from .plant import CHUNK, PlantInputs
@@ -24,12 +24,14 @@ from .recorder import Recorder
 from .result import Result
 
 NO_STEP = np.iinfo(np.int64).max
+NO_DECISION = np.iinfo(np.int64).max
 
 
 def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending, out,
               ver, hold, hold_until, off_tab, steady, decay, ptr, idx, noise, gain,
               bias, cen, cen_rate, ko, kc, dt, suspect, cond_prev, resize_at, next_resize,
-              delay_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est, rec_xh,
+              delay_steps, decide_at, next_decide, grace_steps, ev, n_ev, every, last, rec_x,
+              rec_u, rec_rn, rec_mu, rec_est, rec_xh,
               rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc, cnt):  # pragma: no cover
     """Advance the team from step ``s`` until ``s_end``, a due resize or a full event buffer.
 
@@ -48,7 +50,7 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
     nxt = yh_next
     swapped = False
     while s < s_end:
-        if s == next_resize or n_ev[0] + m * m > ev.shape[0]:
+        if s == next_resize or n_ev[0] + 2 * m * m > ev.shape[0]:
             break
         j = s - first
         for i in range(m):
@@ -91,10 +93,33 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
                 ev[n_ev[0], 0] = s
                 ev[n_ev[0], 1] = i
                 ev[n_ev[0], 2] = l
+                ev[n_ev[0], 3] = 0
                 n_ev[0] += 1
-                due = register_isolation(i, l, s, suspect[i], resize_at[i], delay_steps)
+                due = register_isolation(i, l, s, suspect[i], resize_at[i], delay_steps,
+                                         decide_at[i], grace_steps)
                 if due >= 0 and due < next_resize:
                     next_resize = due
+                if due < 0 and grace_steps >= 0 and decide_at[i, l] >= 0:
+                    next_decide = min(next_decide, decide_at[i, l])
+        if s == next_decide:  # end of grace times (rare): decide, then find the next one
+            mu_row = mu_buf[0]
+            for i in range(m):
+                threshold_row(steady, decay, s, i, hold[i], hold_until[i], mu_row)
+                cleared, due = grace_decisions(s, rn[i], mu_row, suspect[i], decide_at[i],
+                                               resize_at[i], delay_steps, out_l[i])
+                for c in range(cleared):
+                    ev[n_ev[0], 0] = s
+                    ev[n_ev[0], 1] = i
+                    ev[n_ev[0], 2] = out_l[i, c]
+                    ev[n_ev[0], 3] = 1
+                    n_ev[0] += 1
+                if due >= 0 and due < next_resize:
+                    next_resize = due
+            next_decide = NO_DECISION
+            for i in range(m):
+                for k in range(m):
+                    if decide_at[i, k] > s and decide_at[i, k] < next_decide:
+                        next_decide = decide_at[i, k]
         apply_input(x, u, gain[j], bias[j], dt)
         for p in range(sent_pending.shape[0]):
             if sent_pending[p, 0] < 0:
@@ -168,6 +193,7 @@ class TeamState:
         self.suspect = np.zeros((m, m), dtype=np.bool_)
         self.cond_prev = np.zeros((m, m), dtype=np.bool_)
         self.resize_at = np.full((m, m), -1, dtype=np.int64)
+        self.decide_at = np.full((m, m), -1, dtype=np.int64)
         self.excluded: list[frozenset[int]] = [frozenset() for _ in range(m)]
 
 
@@ -224,7 +250,7 @@ class TeamRunner:
         self._scratch = (np.empty((threads, m)), np.zeros(m, dtype=np.int64),
                          np.empty((m, m), dtype=np.int64))
         self._rows = (np.empty((m, n)), np.empty((threads, m, n)), np.empty((threads, m)))
-        self._ev = np.zeros((max(4 * m * m, 1024), 3), dtype=np.int64)
+        self._ev = np.zeros((max(4 * m * m, 1024), 4), dtype=np.int64)
         self._n_ev = np.zeros(1, dtype=np.int64)
         self._rn = np.zeros((m, m))
         self.events: list[tuple[int, int, int]] = []
@@ -255,12 +281,15 @@ class TeamRunner:
         while self.step < end:
             pending = st.resize_at[st.resize_at >= 0]
             next_resize = int(pending.min()) if len(pending) else NO_STEP
+            deciding = st.decide_at[st.decide_at >= self.step]
+            next_decide = int(deciding.min()) if len(deciding) else NO_DECISION
             self.step = self.loop(
                 self.step, end, first, st.x, st.yh, st.yh_next, st.ui, st.U, st.u, st.meas,
                 st.track, st.sent, st.sent_pending, st.out, v.ver, st.hold, st.hold_until,
                 v.off, v.steady, v.decay, d.nbr_ptr, d.nbr_idx, noise, gain, bias,
                 d.centroid, d.centroid_rate, d.ko, d.kc, d.dt, st.suspect, st.cond_prev,
-                st.resize_at, next_resize, d.delay_steps, self._ev, self._n_ev, rec.every,
+                st.resize_at, next_resize, d.delay_steps, st.decide_at, next_decide,
+                d.grace_steps, self._ev, self._n_ev, rec.every,
                 d.n_steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh, self._rn,
                 mu_buf, n_iso, out_l, np.empty((len(v.keys), d.m, d.dim)), xd_dot, acc, cnt)
             self.events.extend(map(tuple, self._ev[: self._n_ev[0]].tolist()))

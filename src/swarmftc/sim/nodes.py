@@ -47,7 +47,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
                 u[p] = out.command
                 resizes += [(s, p, design.topology.position(l)) for l in out.resized]
             for p, out in enumerate(outs):
-                isolations += [(s, p, design.topology.position(l)) for l in out.isolated]
+                isolations += [(s, p, design.topology.position(l), 0) for l in out.isolated]
+                isolations += [(s, p, design.topology.position(l), 1) for l in out.recovered]
             r = row_of.get(s)
             if r is not None:
                 rec.x[r] = x

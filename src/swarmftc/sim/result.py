@@ -36,13 +36,17 @@ class Result:
     isolations: list[tuple[int, int, int]]
     resizes: list[tuple[int, int, int]]
     backend: str
+    recoveries: list[tuple[int, int, int]] = field(default_factory=list)
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
-    def from_run(cls, design, rec, isolations, resizes, backend: str) -> Result:
+    def from_run(cls, design, rec, events, resizes, backend: str) -> Result:
+        """``events`` are (step, observer, robot, kind): kind 0 an isolation, 1 a robot
+        cleared at the end of its grace time."""
+        iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
+        rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
-                   [tuple(map(int, e)) for e in isolations],
-                   [tuple(map(int, e)) for e in resizes], backend)
+                   iso, [tuple(map(int, e)) for e in resizes], backend, rec_)
 
     # ----------------------------------------------------------------- basics
     @property
@@ -154,6 +158,10 @@ class Result:
             "exclusions": self.exclusions,
             "resizes": [{"observer": self.ids[i], "robot": self.ids[l],
                          "time": round(s * self.design.dt, 10)} for s, i, l in self.resizes],
+            "recoveries": [{"observer": self.ids[i], "robot": self.ids[l],
+                            "time": round(s * self.design.dt, 10)}
+                           for s, i, l in self.recoveries],
+            "recovery": sc.recovery.strategy,
             "max_detection_delay": {"used": used, "measured": self.measured_delay(),
                                     "source": source},
             "final": {
