@@ -14,6 +14,7 @@ from .design import RosterPlan, TeamDesign
 from .errors import DesignError, ScenarioError, SwarmFTCError
 from .robot import EstimateMessage, NodeStep, RobotNode
 from .scenario import Scenario, load_scenario, scenario_from_dict
+from .sim.batch import Trial, simulate_batch
 from .sim.result import Result
 from .simulate import BACKENDS, simulate
 from .topology import Topology
@@ -33,9 +34,11 @@ __all__ = [
     "SwarmFTCError",
     "TeamDesign",
     "Topology",
+    "Trial",
     "__version__",
     "analysis",
     "load_scenario",
     "scenario_from_dict",
     "simulate",
+    "simulate_batch",
 ]

@@ -13,14 +13,12 @@ import numpy as np
 
 def _focus_robot(result) -> int:
     """Roster position of the robot Fig. 1 shows: the first faulty one, else the first."""
-    faults = result.design.scenario.faults
-    return result.design.fault_positions[0] if faults else 0
+    return result.fault_positions[0] if result.faults else 0
 
 
 def _marks(result, robot_pos: int) -> tuple[list[float], float | None]:
     """Fault starts on the robot (s) and its exclusion time t_r (s) or None."""
-    starts = [f.start for f, p in zip(result.design.scenario.faults, result.design.fault_positions)
-              if p == robot_pos]
+    starts = [f.start for f, p in zip(result.faults, result.fault_positions) if p == robot_pos]
     t_r = next((e["step"] * result.design.dt for e in result.exclusions_steps
                 if e["position"] == robot_pos), None)
     return starts, t_r
@@ -79,7 +77,7 @@ def plot_trajectories(result):
     fig, ax = plt.subplots(figsize=(7, 5))
     cen = d.centroid[result.steps]
     ax.plot(cen[:, 0], cen[:, 1], "b--", lw=1.0, label="desired centroid")
-    faulty = set(d.fault_positions)
+    faulty = set(result.fault_positions)
     for p in range(d.m):
         color = "red" if p in faulty else "green"
         ax.plot(result.x[:, p, 0], result.x[:, p, 1], ls="--", color=color, lw=0.8)

@@ -28,7 +28,7 @@ NO_DECISION = np.iinfo(np.int64).max
 
 
 def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending, out,
-              ver, hold, hold_until, off_tab, steady, decay, ptr, idx, noise, gain,
+              pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, noise, gain,
               bias, cen, cen_rate, ko, kc, dt, suspect, cond_prev, resize_at, next_resize,
               delay_steps, decide_at, next_decide, grace_steps, ev, n_ev, every, last, rec_x,
               rec_u, rec_rn, rec_mu, rec_est, rec_xh,
@@ -36,7 +36,9 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
     """Advance the team from step ``s`` until ``s_end``, a due resize or a full event buffer.
 
     State arrays (x, yh, ui, U, track, suspect, cond_prev, resize_at, out) are updated in
-    place; ``yh_next`` is scratch. ``sent`` (m, m) bool is each robot's roster as carried by
+    place; ``yh_next`` is scratch. ``pid`` (m,): each observer's plan (roster) in the shared
+    tables off_tab (P, m, n) and decay_tab (P, S, m, m); ``steady`` (m, m): each observer's
+    own row of steady thresholds. ``sent`` (m, m) bool is each robot's roster as carried by
     the messages of the previous step; rows of ``sent_pending`` ((P, 2) observer, robot; -1
     for unused) are copied from ``track`` after the first step run, when the reduced
     messages go out. Chunk inputs (noise, gain, bias) start at step ``first``. Scratch:
@@ -74,17 +76,18 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
             if not out[i] and excluded_by_neighbours(nb, nb, sent, track[i], i):
                 out[i] = True
             robot_step(cur, i, nb, nb, sent, track[i], i, not out[i], meas[i], U[i], ui[i],
-                       xd_tab[ver[i]], xd_dot, ko, kc, dt, nxt[i], rn[i], u[i], acc[t], cnt[t])
+                       xd_tab[pid[i]], xd_dot, ko, kc, dt, nxt[i], rn[i], u[i], acc[t], cnt[t])
             mu_row = mu_buf[t]
-            threshold_row(steady, decay, s, i, hold[i], hold_until[i], mu_row)
+            threshold_row(steady, decay_tab[pid[i]], s, i, hold[i], hold_until[i], mu_row)
             n_iso[i] = 0
             if not out[i]:  # a robot that has left the team makes no more decisions
                 n_iso[i] = isolation_events(rn[i], mu_row, track[i], suspect[i], cond_prev[i],
                                             out_l[i])
             if r >= 0:
-                for k in range(m):
-                    rec_mu[r, i, k] = mu_row[k]
-                    rec_rn[r, i, k] = rn[i, k]
+                if rec_rn.shape[0] > 0:
+                    for k in range(m):
+                        rec_mu[r, i, k] = mu_row[k]
+                        rec_rn[r, i, k] = rn[i, k]
                 for a in range(n):
                     rec_u[r, i, a] = u[i, a]
         for i in range(m):
@@ -104,7 +107,8 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
         if s == next_decide:  # end of grace times (rare): decide, then find the next one
             mu_row = mu_buf[0]
             for i in range(m):
-                threshold_row(steady, decay, s, i, hold[i], hold_until[i], mu_row)
+                threshold_row(steady, decay_tab[pid[i]], s, i, hold[i], hold_until[i],
+                              mu_row)
                 cleared, due = grace_decisions(s, rn[i], mu_row, suspect[i], decide_at[i],
                                                resize_at[i], delay_steps, out_l[i])
                 for c in range(cleared):
@@ -172,95 +176,132 @@ run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead
 
 
-class TeamState:
-    """Mutable state of the whole team (positions by roster position)."""
+class BatchState:
+    """Mutable state of B trials of one team, batch first (positions by roster position)."""
 
     def __init__(self, design: TeamDesign, x0: np.ndarray):
-        m, n = design.m, design.dim
-        self.x = x0.copy()
-        self.yh = np.broadcast_to(design.initial_estimate_row(), (m, m, n)).copy()
+        b, m, n = len(x0), design.m, design.dim
+        self.x = np.array(x0, dtype=float)
+        self.yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
         self.yh_next = np.empty_like(self.yh)
-        self.ui = np.zeros((m, m, n))
-        self.U = np.zeros((m, n))
-        self.u = np.zeros((m, n))
-        self.meas = np.zeros((m, n))
-        self.track = np.ones((m, m), dtype=np.bool_)
-        self.sent = np.ones((m, m), dtype=np.bool_)
-        self.sent_pending = np.full((m * m, 2), -1, dtype=np.int64)
-        self.out = np.zeros(m, dtype=np.bool_)
-        self.hold = np.zeros((m, m))
-        self.hold_until = np.zeros(m, dtype=np.int64)
-        self.suspect = np.zeros((m, m), dtype=np.bool_)
-        self.cond_prev = np.zeros((m, m), dtype=np.bool_)
-        self.resize_at = np.full((m, m), -1, dtype=np.int64)
-        self.decide_at = np.full((m, m), -1, dtype=np.int64)
-        self.excluded: list[frozenset[int]] = [frozenset() for _ in range(m)]
+        self.ui = np.zeros((b, m, m, n))
+        self.U = np.zeros((b, m, n))
+        self.u = np.zeros((b, m, n))
+        self.meas = np.zeros((b, m, n))
+        self.track = np.ones((b, m, m), dtype=np.bool_)
+        self.sent = np.ones((b, m, m), dtype=np.bool_)
+        self.sent_pending = np.full((b, m * m, 2), -1, dtype=np.int64)
+        self.out = np.zeros((b, m), dtype=np.bool_)
+        self.pid = np.zeros((b, m), dtype=np.int64)
+        self.steady = np.broadcast_to(design.plan().steady, (b, m, m)).copy()
+        self.hold = np.zeros((b, m, m))
+        self.hold_until = np.zeros((b, m), dtype=np.int64)
+        self.suspect = np.zeros((b, m, m), dtype=np.bool_)
+        self.cond_prev = np.zeros((b, m, m), dtype=np.bool_)
+        self.resize_at = np.full((b, m, m), -1, dtype=np.int64)
+        self.decide_at = np.full((b, m, m), -1, dtype=np.int64)
+        self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
 
 
-class _Versions:
-    """Per-observer inputs that depend on its roster: an index into stacked formation offsets
-    (one per distinct roster in use) and its own rows of thresholds."""
+class PlanTable:
+    """The rosters in use (shared by every trial of a batch), stacked for the compiled loop:
+    formation offsets (P, m, n) and decaying thresholds (P, S, m, m), by plan id."""
 
     def __init__(self, design: TeamDesign):
         self.design = design
         self.keys: list[frozenset[int]] = []
-        self.ver = np.zeros(design.m, dtype=np.int64)
-        m = design.m
-        self.steady = np.empty((m, m))
-        self.decay = np.zeros((0, m, m))
-        self._rows: list[frozenset[int] | None] = [None] * m
+        self.index: dict[frozenset[int], int] = {}
+        self.id(frozenset())
 
-    def update(self, excluded: list[frozenset[int]]) -> None:
+    def id(self, excluded: frozenset[int]) -> int:
+        """Plan id of the roster without ``excluded`` positions (added when first needed)."""
+        if excluded not in self.index:
+            self.index[excluded] = len(self.keys)
+            self.keys.append(excluded)
+            self._stack()
+        return self.index[excluded]
+
+    def _stack(self) -> None:
         d = self.design
-        keys = list(dict.fromkeys(excluded))
-        if keys != self.keys:
-            self.keys = keys
-            self.off = np.stack([d.plan(k).offsets for k in keys])
-        self.ver[:] = [keys.index(e) for e in excluded]
-        s_max = max(len(d.plan(k).decay) for k in keys)
-        if s_max != len(self.decay):
-            self.decay = np.zeros((s_max, d.m, d.m))
-            self._rows = [None] * d.m
-        for i, key in enumerate(excluded):
-            if self._rows[i] == key:
-                continue
-            plan = d.plan(key)
-            self.steady[i] = plan.steady[i]
-            self.decay[:, i] = 0.0
-            self.decay[: len(plan.decay), i] = plan.decay[:, i]
-            self._rows[i] = key
+        plans = [d.plan(k) for k in self.keys]
+        self.off = np.stack([p.offsets for p in plans])
+        self.decay = np.zeros((len(plans), max(len(p.decay) for p in plans), d.m, d.m))
+        for v, p in enumerate(plans):
+            self.decay[v, : len(p.decay)] = p.decay
 
 
-class TeamRunner:
-    """The vectorised simulation of one scenario, resumable: :meth:`run` advances it to a
-    step (or the end), :meth:`result` returns what it recorded."""
+def _run_batch(steps, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending,
+               out, pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, noise, gain,
+               bias, cen, cen_rate, ko, kc, dt, suspect, cond_prev, resize_at, next_resize,
+               delay_steps, decide_at, next_decide, grace_steps, ev, n_ev, every, last,
+               rec_x, rec_u, rec_rn, rec_mu, rec_est, rec_xh, rn, mu_buf, n_iso, out_l,
+               xd_tab, xd_dot, acc, cnt):  # pragma: no cover - compiled
+    """:func:`_run_team` for each trial b (arrays batch first), trials spread over threads."""
+    for b in prange(steps.shape[0]):
+        if steps[b] < s_end:
+            steps[b] = run_team(
+                steps[b], s_end, first, x[b], yh[b], yh_next[b], ui[b], U[b], u[b], meas[b],
+                track[b], sent[b], sent_pending[b], out[b], pid[b], hold[b], hold_until[b],
+                off_tab, steady[b], decay_tab, ptr, idx, noise[b], gain[b], bias[b], cen,
+                cen_rate, ko, kc, dt, suspect[b], cond_prev[b], resize_at[b], next_resize[b],
+                delay_steps, decide_at[b], next_decide[b], grace_steps, ev[b], n_ev[b], every,
+                last, rec_x[b], rec_u[b], rec_rn[b], rec_mu[b], rec_est[b], rec_xh[b], rn[b],
+                mu_buf[b], n_iso[b], out_l[b], xd_tab[b], xd_dot[b], acc[b], cnt[b])
 
-    def __init__(self, design: TeamDesign, inputs: PlantInputs | None = None):
+
+run_batch = njit(cache=False, parallel=True)(_run_batch)
+
+
+class BatchRunner:
+    """B trials of one team (per-trial noise, start and faults), resumable.
+
+    Trials share the design (graph, gains, thresholds, ``Delta_d_max``); each has its own
+    :class:`~swarmftc.sim.plant.PlantInputs`. One trial runs the per-trial loop directly
+    (threads over observer rows for large teams); several run it in threads over trials.
+    A trial of a batch gives the same numbers as the same trial run alone.
+    """
+
+    def __init__(self, design: TeamDesign, inputs: list[PlantInputs], *,
+                 record_every: int | None = None, residuals: bool = True,
+                 estimates: bool | None = None):
         sc = design.scenario
-        m, n = design.m, design.dim
+        m, n, trials = design.m, design.dim, len(inputs)
         self.design = design
-        self.inputs = inputs if inputs is not None else PlantInputs(design)
-        self.state = TeamState(design, self.inputs.x0)
-        self.versions = _Versions(design)
-        self.versions.update(self.state.excluded)
+        self.inputs = inputs
+        self.plans = PlanTable(design)
+        self.state = BatchState(design, np.stack([p.x0 for p in inputs]))
         self.total = design.n_steps + 1
-        self.rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates)
-        self.loop = run_team_parallel if m >= PARALLEL_FROM else run_team
-        threads = get_num_threads() if m >= PARALLEL_FROM else 1
-        self._scratch = (np.empty((threads, m)), np.zeros(m, dtype=np.int64),
-                         np.empty((m, m), dtype=np.int64))
-        self._rows = (np.empty((m, n)), np.empty((threads, m, n)), np.empty((threads, m)))
-        self._ev = np.zeros((max(4 * m * m, 1024), 4), dtype=np.int64)
-        self._n_ev = np.zeros(1, dtype=np.int64)
-        self._rn = np.zeros((m, m))
-        self.events: list[tuple[int, int, int]] = []
-        self.resizes: list[tuple[int, int, int]] = []
-        self.step = 0
-        self._chunk: tuple[int, int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        every = sc.sim.record_every if record_every is None else record_every
+        estimates = sc.sim.record_estimates if estimates is None else estimates
+        self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals)
+                    for _ in range(trials)]
+        self._rec_arrays = tuple(np.stack([getattr(r, f) for r in self.rec])
+                                 for f in ("x", "u", "r_norm", "mu", "est_err", "xh"))
+        for b, r in enumerate(self.rec):  # each trial's recorder views the stacked arrays
+            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh = (a[b] for a in self._rec_arrays)
+        threaded = trials == 1 and m >= PARALLEL_FROM
+        self.loop = run_team_parallel if threaded else run_batch
+        threads = get_num_threads() if threaded else 1
+        self._scratch = (np.empty((trials, threads, m)), np.zeros((trials, m), dtype=np.int64),
+                         np.empty((trials, m, m), dtype=np.int64))
+        self._rows = (np.empty((trials, m, n)), np.empty((trials, threads, m, n)),
+                      np.empty((trials, threads, m)))
+        self._ev = np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64)
+        self._n_ev = np.zeros((trials, 1), dtype=np.int64)
+        self._rn = np.zeros((trials, m, m))
+        self.events: list[list[tuple[int, ...]]] = [[] for _ in range(trials)]
+        self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
+        self.steps = np.zeros(trials, dtype=np.int64)
+        self._chunk = None
+        self._chunk_len = CHUNK if trials == 1 else max(16, min(CHUNK, 2**21 // (trials * m * n)))
+
+    @property
+    def step(self) -> int:
+        return int(self.steps.min())
 
     def run(self, until: int | None = None,
             progress: Callable[[int, int], None] | None = None) -> None:
-        """Advance to step ``until`` (exclusive; default: the end)."""
+        """Advance every trial to step ``until`` (exclusive; default: the end)."""
         until = self.total if until is None else min(until, self.total)
         while self.step < until:
             first, count, noise, gain, bias = self._current_chunk()
@@ -270,58 +311,76 @@ class TeamRunner:
 
     def _current_chunk(self):
         if self._chunk is None or self.step >= self._chunk[0] + self._chunk[1]:
-            first, count = self.step, min(CHUNK, self.total - self.step)
-            self._chunk = (first, count, *self.inputs.chunk(first, count))
+            first = self.step
+            count = min(self._chunk_len, self.total - first)
+            parts = [p.chunk(first, count) for p in self.inputs]
+            self._chunk = (first, count, *(np.stack(a) for a in zip(*parts)))
         return self._chunk
 
     def _advance(self, end: int, first: int, noise, gain, bias) -> None:
-        d, st, v, rec = self.design, self.state, self.versions, self.rec
+        d, st, plans = self.design, self.state, self.plans
         mu_buf, n_iso, out_l = self._scratch
         xd_dot, acc, cnt = self._rows
-        while self.step < end:
-            pending = st.resize_at[st.resize_at >= 0]
-            next_resize = int(pending.min()) if len(pending) else NO_STEP
-            deciding = st.decide_at[st.decide_at >= self.step]
-            next_decide = int(deciding.min()) if len(deciding) else NO_DECISION
-            self.step = self.loop(
-                self.step, end, first, st.x, st.yh, st.yh_next, st.ui, st.U, st.u, st.meas,
-                st.track, st.sent, st.sent_pending, st.out, v.ver, st.hold, st.hold_until,
-                v.off, v.steady, v.decay, d.nbr_ptr, d.nbr_idx, noise, gain, bias,
-                d.centroid, d.centroid_rate, d.ko, d.kc, d.dt, st.suspect, st.cond_prev,
-                st.resize_at, next_resize, d.delay_steps, st.decide_at, next_decide,
-                d.grace_steps, self._ev, self._n_ev, rec.every,
-                d.n_steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh, self._rn,
-                mu_buf, n_iso, out_l, np.empty((len(v.keys), d.m, d.dim)), xd_dot, acc, cnt)
-            self.events.extend(map(tuple, self._ev[: self._n_ev[0]].tolist()))
-            self._n_ev[0] = 0
-            self._apply_resizes()
+        rx, ru, rrn, rmu, rest, rxh = self._rec_arrays
+        while np.any(self.steps < end):
+            next_resize = np.where(st.resize_at >= 0, st.resize_at, NO_STEP).min(axis=(1, 2))
+            ahead = st.decide_at >= self.steps[:, None, None]
+            next_decide = np.where(ahead, st.decide_at, NO_DECISION).min(axis=(1, 2))
+            xd_tab = np.empty((len(self.steps), len(plans.keys), d.m, d.dim))
+            args = (st.x, st.yh, st.yh_next, st.ui, st.U, st.u, st.meas, st.track, st.sent,
+                    st.sent_pending, st.out, st.pid, st.hold, st.hold_until, plans.off,
+                    st.steady, plans.decay, d.nbr_ptr, d.nbr_idx, noise, gain, bias,
+                    d.centroid, d.centroid_rate, d.ko, d.kc, d.dt, st.suspect, st.cond_prev,
+                    st.resize_at, next_resize, d.delay_steps, st.decide_at, next_decide,
+                    d.grace_steps, self._ev, self._n_ev, self.rec[0].every, d.n_steps, rx, ru,
+                    rrn, rmu, rest, rxh, self._rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc,
+                    cnt)
+            if self.loop is run_team_parallel:  # one large team: threads over observers
+                shared = {id(a) for a in (plans.off, plans.decay, d.nbr_ptr, d.nbr_idx,
+                                          d.centroid, d.centroid_rate)}
+                one = [a[0] if isinstance(a, np.ndarray) and id(a) not in shared else a
+                       for a in args]
+                self.steps[0] = self.loop(int(self.steps[0]), end, first, *one)
+            else:
+                run_batch(self.steps, end, first, *args)
+            for b in np.flatnonzero(self._n_ev[:, 0]):
+                self.events[b].extend(map(tuple, self._ev[b, : self._n_ev[b, 0]].tolist()))
+                self._n_ev[b, 0] = 0
+            for b in range(len(self.steps)):
+                self._apply_resizes(b)
 
-    def _apply_resizes(self) -> None:
-        st, s, d = self.state, self.step, self.design
-        due = np.argwhere(st.resize_at == s)
+    def _apply_resizes(self, b: int) -> None:
+        st, s, d = self.state, int(self.steps[b]), self.design
+        due = np.argwhere(st.resize_at[b] == s)
         if not len(due):
             return
         for i in np.unique(due[:, 0]):  # thresholds held through the transition
-            old = d.plan(st.excluded[i])
-            new = d.plan(st.excluded[i] | set(due[due[:, 0] == i, 1].tolist()))
-            st.hold[i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
-            st.hold_until[i] = s + new.hold_steps
+            old = d.plan(st.excluded[b][i])
+            key = st.excluded[b][i] | set(due[due[:, 0] == i, 1].tolist())
+            new = d.plan(key)
+            st.hold[b, i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
+            st.hold_until[b, i] = s + new.hold_steps
+            st.excluded[b][i] = key
+            st.pid[b, i] = self.plans.id(key)
+            st.steady[b, i] = new.steady[i]
         for q, (i, l) in enumerate(due):
-            st.track[i, l] = False
-            st.sent_pending[q] = (i, l)
-            st.resize_at[i, l] = -1
-            st.excluded[i] = st.excluded[i] | {int(l)}
-            self.resizes.append((s, int(i), int(l)))
-        self.versions.update(st.excluded)
+            st.track[b, i, l] = False
+            st.sent_pending[b, q] = (i, l)
+            st.resize_at[b, i, l] = -1
+            self.resizes[b].append((s, int(i), int(l)))
 
-    def result(self) -> Result:
-        return Result.from_run(self.design, self.rec, self.events, self.resizes,
-                               backend="vectorized")
+    def result(self, trial: int = 0) -> Result:
+        return Result.from_run(self.design, self.rec[trial], self.events[trial],
+                               self.resizes[trial], backend="vectorized",
+                               faults=self.inputs[trial].faults)
 
 
 def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | None = None,
                   inputs: PlantInputs | None = None) -> Result:
     """Run the scenario of ``design`` with the vectorised simulator."""
-    runner = TeamRunner(design, inputs)
+    runner = BatchRunner(design, [inputs if inputs is not None else PlantInputs(design)])
     runner.run(progress=progress)
     return runner.result()
+
+
+TeamRunner = BatchRunner  # a single run is a batch of one

@@ -19,9 +19,16 @@ CHUNK = 2048
 class PlantInputs:
     """Per-step exogenous inputs of the plant, produced chunk by chunk."""
 
-    def __init__(self, design: TeamDesign, rng: np.random.Generator | None = None):
+    def __init__(self, design: TeamDesign, rng: np.random.Generator | None = None, *,
+                 seed: int | None = None, faults=None):
+        """``seed`` (default ``sim.seed``) or an explicit ``rng``; ``faults`` (default the
+        scenario's) are this trial's faults."""
         self.design = design
-        self.rng = rng if rng is not None else np.random.default_rng(design.scenario.sim.seed)
+        if rng is None:
+            rng = np.random.default_rng(design.scenario.sim.seed if seed is None else seed)
+        self.rng = rng
+        self.faults = list(design.scenario.faults if faults is None else faults)
+        self.fault_positions = [design.topology.position(f.robot) for f in self.faults]
         self.x0 = design.initial_positions(self.rng)
         self.std = design.scenario.noise.std
 
@@ -31,5 +38,5 @@ class PlantInputs:
         d = self.design
         noise = self.rng.standard_normal((count, d.m, d.dim)) * self.std
         steps = np.arange(first, first + count)
-        gain, bias = fault_effect(d.scenario.faults, d.fault_positions, steps, d.dt, d.m, d.dim)
+        gain, bias = fault_effect(self.faults, self.fault_positions, steps, d.dt, d.m, d.dim)
         return noise, gain, bias

@@ -11,10 +11,12 @@ class Recorder:
     x (R, m, n) positions; r_norm, mu (R, m, m) residual norms and thresholds as
     [observer, robot]; xh (R, m, m, n) estimates (empty if not recorded); est_err (R, m)
     each observer's worst position-estimate error over its roster; u (R, m, n) commands.
-    Every entry is written by the backend (NaN where a quantity does not exist).
+    Every entry is written by the backend (NaN where a quantity does not exist). Residuals
+    and estimates can be left out (empty arrays), as batches of trials do.
     """
 
-    def __init__(self, n_steps: int, every: int, m: int, n: int, estimates: bool):
+    def __init__(self, n_steps: int, every: int, m: int, n: int, estimates: bool,
+                 residuals: bool = True):
         self.every = every
         steps = np.arange(0, n_steps + 1, every)
         if steps[-1] != n_steps:  # the last step is always recorded
@@ -23,7 +25,7 @@ class Recorder:
         count = len(steps)
         self.x = np.empty((count, m, n))
         self.u = np.empty((count, m, n))
-        self.r_norm = np.empty((count, m, m))
-        self.mu = np.empty((count, m, m))
+        self.r_norm = np.empty((count if residuals else 0, m, m))
+        self.mu = np.empty((count if residuals else 0, m, m))
         self.est_err = np.empty((count, m))
         self.xh = np.empty((count if estimates else 0, m, m, n))

@@ -37,16 +37,27 @@ class Result:
     resizes: list[tuple[int, int, int]]
     backend: str
     recoveries: list[tuple[int, int, int]] = field(default_factory=list)
+    trial_faults: list | None = None  # this run's faults, if not the scenario's
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
-    def from_run(cls, design, rec, events, resizes, backend: str) -> Result:
+    def from_run(cls, design, rec, events, resizes, backend: str, faults=None) -> Result:
         """``events`` are (step, observer, robot, kind): kind 0 an isolation, 1 a robot
         cleared at the end of its grace time."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
-                   iso, [tuple(map(int, e)) for e in resizes], backend, rec_)
+                   iso, [tuple(map(int, e)) for e in resizes], backend, rec_,
+                   None if faults is None else list(faults))
+
+    @property
+    def faults(self) -> list:
+        """The faults of this run (a batch trial's own, else the scenario's)."""
+        return self.design.scenario.faults if self.trial_faults is None else self.trial_faults
+
+    @property
+    def fault_positions(self) -> list[int]:
+        return [self.design.topology.position(f.robot) for f in self.faults]
 
     # ----------------------------------------------------------------- basics
     @property
@@ -66,7 +77,7 @@ class Result:
         """Start (s) of the fault active on a robot at a step, or None if it is healthy."""
         dt = self.design.dt
         best = None
-        for f, p in zip(self.design.scenario.faults, self.design.fault_positions):
+        for f, p in zip(self.faults, self.fault_positions):
             on = step >= start_step(f.start, dt) and (f.end is None
                                                       or step < start_step(f.end, dt))
             if p == robot_pos and on and (best is None or f.start > best):
@@ -121,9 +132,9 @@ class Result:
         """(observer, robot) pairs where a healthy teammate never isolated a faulty robot."""
         found = {(d["observer"], d["robot"]) for d in self.detections}
         out = []
-        for f in self.design.scenario.faults:
+        for f in self.faults:
             for obs in self.ids:
-                faulty_obs = any(g.robot == obs for g in self.design.scenario.faults)
+                faulty_obs = any(g.robot == obs for g in self.faults)
                 if obs != f.robot and not faulty_obs and (obs, f.robot) not in found:
                     out.append({"observer": obs, "robot": f.robot})
         return out
@@ -151,7 +162,7 @@ class Result:
             "scenario": sc.name,
             "robots": list(self.ids),
             "faults": [{"robot": f.robot, "start": f.start, "kind": f.kind,
-                        **({"end": f.end} if f.end is not None else {})} for f in sc.faults],
+                        **({"end": f.end} if f.end is not None else {})} for f in self.faults],
             "detections": self.detections,
             "false_alarms": self.false_alarms,
             "missed_detections": self.missed_detections(),

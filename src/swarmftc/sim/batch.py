@@ -1,0 +1,75 @@
+"""Batches of trials of one team: per-trial seeds (noise, start positions) and faults.
+
+``simulate_batch(scenario, trials)`` runs every trial in one set of batch-first arrays
+(:class:`~swarmftc.sim.engine.BatchRunner`); rosters change per trial, as data. The design
+(graph, gains, thresholds, ``Delta_d_max``) is the base scenario's and is shared.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydantic import TypeAdapter, ValidationError
+
+from ..design import TeamDesign
+from ..errors import ScenarioError
+from ..scenario import Fault, Scenario
+from .engine import BatchRunner
+from .plant import PlantInputs
+from .result import Result
+
+_FAULTS = TypeAdapter(list[Fault])
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial: its seed and its faults (``None``: the scenario's)."""
+
+    seed: int
+    faults: tuple[Any, ...] | None = field(default=None)
+
+
+def trial_faults(scenario: Scenario, faults, where: str) -> list:
+    """Validated faults of a trial (same checks and errors as a scenario's [[faults]])."""
+    from ..validation import _check_fault_union, _check_faults
+
+    try:
+        parsed = _FAULTS.validate_python([f.model_dump() if hasattr(f, "model_dump") else f
+                                          for f in faults])
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        key = where + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]
+                              if p not in ("constant", "ramp", "intermittent", "stuck",
+                                           "loss_of_effectiveness", "runaway", "dead"))
+        raise ScenarioError(scenario.source, key, err.get("input"), err["msg"]) from None
+    from ..topology import Topology
+
+    copy = scenario.model_copy(update={"faults": parsed})
+    topo = Topology(tuple(scenario.team.ids), scenario.edges)
+    _check_faults(copy, topo, scenario.team.dim)
+    _check_fault_union(copy, topo)
+    return parsed
+
+
+def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
+                   record_every: int | None = None, residuals: bool = True,
+                   estimates: bool = False,
+                   progress: Callable[[int, int], None] | None = None) -> list[Result]:
+    """Run ``trials`` of ``scenario`` together; one :class:`Result` per trial, in order.
+
+    record_every: sample spacing in steps (default ``sim.record_every``); residuals and
+    estimates: whether to record residual norms/thresholds and every observer's estimates.
+    """
+    design = TeamDesign(scenario)
+    design.max_detection_delay  # noqa: B018 - raise design errors before running
+    inputs = []
+    for t, trial in enumerate(trials):
+        faults = None if trial.faults is None else trial_faults(scenario, trial.faults,
+                                                                f"trials[{t}].faults")
+        inputs.append(PlantInputs(design, seed=trial.seed, faults=faults))
+    runner = BatchRunner(design, inputs, record_every=record_every, residuals=residuals,
+                         estimates=estimates)
+    runner.run(progress=progress)
+    return [runner.result(b) for b in range(len(trials))]
