@@ -94,6 +94,42 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 
 @app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep TOML file.")],
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/sweep"),
+    workers: Annotated[int, typer.Option(help="Worker processes (1: in this process).")] = 2,
+    resume: Annotated[bool, typer.Option(help="Continue a sweep in --out.")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
+) -> None:
+    """Monte Carlo sweep: trials.parquet, summary.json and figures in --out."""
+    from .sweep import load_sweep, run_sweep
+
+    try:
+        spec = load_sweep(sweep_file)
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} units"), TimeRemainingColumn(),
+                      console=err_console, disable=quiet, transient=True) as bar:
+            task = bar.add_task("sweeping", total=None)
+            summary = run_sweep(spec, out, workers=workers, resume=resume,
+                                progress=lambda d, t: bar.update(task, completed=d, total=t))
+    except SwarmFTCError as exc:
+        _fail(exc)
+    if quiet:
+        return
+    table = Table(title=f"sweep {sweep_file.name}")
+    for col in ("point", "overrides", "trials", "P(detect)", "delay max p95 (s)",
+                "false alarms/robot-h"):
+        table.add_column(col)
+    for p in summary["points"]:
+        fa = p["false_alarms"]["per_robot_hour"]
+        table.add_row(str(p["point"]), json.dumps(p["overrides"]), str(p["trials"]),
+                      _fmt(p["detection_probability"]), _fmt(p["delay_max"]["p95"]),
+                      _fmt(fa))
+    out_console.print(table)
+    out_console.print(f"Wrote {out}/trials.parquet, summary.json and figures.")
+
+
+@app.command()
 def check(
     scenario: ScenarioArg,
     as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON.")] = False,

@@ -249,7 +249,7 @@ def _run_batch(steps, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent,
                 mu_buf[b], n_iso[b], out_l[b], xd_tab[b], xd_dot[b], acc[b], cnt[b])
 
 
-run_batch = njit(cache=False, parallel=True)(_run_batch)
+run_batch = njit(cache=True, parallel=True)(_run_batch)
 
 
 class BatchRunner:

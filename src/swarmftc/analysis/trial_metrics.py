@@ -1,0 +1,70 @@
+"""One flat row of metrics per trial (the columns of a sweep's ``trials.parquet``).
+
+Times in s, errors in m. The first fault of the trial is "the" fault of the row; columns
+that need a fault are NaN without one. ``fa_*`` columns count false alarms in the
+fault-free window (before the first fault, or the whole run), for rates per robot-hour.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+FORMATION_OK = 0.02  # m: the formation counts as recovered below this error
+
+
+def trial_row(result) -> dict:
+    """Metrics of one :class:`~swarmftc.sim.result.Result`."""
+    d = result.design
+    dt = d.dt
+    faults = sorted(result.faults, key=lambda f: f.start)
+    duration = d.n_steps * dt
+    err = result.errors
+    row: dict = {
+        "status": "ok" if np.all(np.isfinite(result.x[-1])) else "diverged",
+        "n_faults": len(faults),
+        "fault_robot": math.nan, "fault_start": math.nan, "fault_kind": "",
+        "fault_size": math.nan,
+        "detected_by": 0, "healthy_observers": 0, "all_detected": False,
+        "delay_min": math.nan, "delay_median": math.nan, "delay_max": math.nan,
+        "resize_time": math.nan, "recovery_time": math.nan,
+    }
+    window = faults[0].start if faults else duration
+    fa = [f for f in result.false_alarms if f["time"] < window]
+    row["false_alarms"] = len(result.false_alarms)
+    row["fa_window_false_alarms"] = len(fa)
+    row["fa_window_robot_hours"] = d.m * window / 3600.0
+    row["missed_detections"] = len(result.missed_detections())
+    row["wrong_isolations"] = len(result.false_alarms)
+    if faults:
+        f = faults[0]
+        faulty_ids = {g.robot for g in faults}
+        healthy = [i for i in d.ids if i not in faulty_ids]
+        found = {x["observer"]: x["time"] for x in result.detections if x["robot"] == f.robot}
+        delays = np.array([found[o] - f.start for o in healthy if o in found])
+        row.update({
+            "fault_robot": f.robot, "fault_start": f.start, "fault_kind": f.kind,
+            "fault_size": float(np.linalg.norm(f.value)) if hasattr(f, "value") else math.nan,
+            "detected_by": len(delays), "healthy_observers": len(healthy),
+            "all_detected": len(delays) == len(healthy),
+        })
+        if len(delays):
+            row.update({"delay_min": float(delays.min()),
+                        "delay_median": float(np.median(delays)),
+                        "delay_max": float(delays.max())})
+        t_r = next((e["time"] for e in result.exclusions if e["robot"] == f.robot), None)
+        if t_r is not None:
+            row["resize_time"] = t_r
+            after = result.time >= t_r
+            bad = after & (err["formation"] >= FORMATION_OK)
+            if not err["formation"][-1] >= FORMATION_OK:
+                last_bad = result.time[bad].max() if bad.any() else t_r
+                row["recovery_time"] = float(last_bad - t_r)
+    row["peak_formation_error"] = float(np.nanmax(err["formation"][result.time > 10.0])
+                                        if (result.time > 10.0).any() else np.nan)
+    row["final_formation_error"] = float(err["formation"][-1])
+    row["final_centroid_error"] = float(err["centroid"][-1])
+    row["final_estimation_error"] = float(err["estimation"][-1])
+    row["final_team_size"] = len(result.final_team())
+    return row

@@ -1,0 +1,106 @@
+"""Sweep files (TOML) -> validated :class:`SweepSpec`.
+
+    base = "paper.toml"        # scenario, relative to the sweep file
+    trials = 100               # per point
+    seed = 0                   # trial seeds derive from (seed, point, trial)
+    chunk = 50                 # trials per work unit (one batch in one process)
+    record_every = 100         # samples of the trajectories kept per trial (steps)
+
+    [[axes]]                   # grid: every combination of the axes' values
+    key = "faults[0].value"    # a dotted scenario key ("team.size" sets ids 1..N)
+    values = [[0.05, 0.05], [0.2, 0.2]]
+
+    [random]                   # per-trial draws, for fault keys only
+    "faults[0].robot" = { choice = [1, 2, 3, 4, 5] }
+    "faults[0].start" = { uniform = [40.0, 80.0] }
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Any, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..errors import ScenarioError
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+FAULT_KEY = re.compile(r"^faults\[(\d+)\]\.(\w+)$")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Axis(_Model):
+    key: str = Field(min_length=1)
+    values: list[Any] = Field(min_length=1)
+
+
+class Choice(_Model):
+    choice: list[Any] = Field(min_length=1)
+
+
+class Uniform(_Model):
+    uniform: Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+Draw = Union[Choice, Uniform]
+
+
+class SweepSpec(_Model):
+    base: str
+    trials: Annotated[int, Field(ge=1)]
+    seed: Annotated[int, Field(ge=0)] = 0
+    chunk: Annotated[int, Field(ge=1)] = 50
+    record_every: Annotated[int, Field(ge=1)] = 100
+    axes: list[Axis] = []
+    random: dict[str, Draw] = {}
+    source: str = Field(default="<dict>", exclude=True)
+
+    @property
+    def base_path(self) -> Path:
+        base = Path(self.base)
+        return base if base.is_absolute() else Path(self.source).parent / base
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file (same error style as scenarios)."""
+    source = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(source, "<file>", source, "an existing sweep TOML file",
+                            "no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<file>", "<text>", "valid TOML", str(exc)) from None
+    return sweep_from_dict(data, source)
+
+
+def sweep_from_dict(data: dict, source: str = "<dict>") -> SweepSpec:
+    try:
+        spec = SweepSpec.model_validate({**data, "source": source})
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        key = ".".join(str(p) for p in err["loc"] if p not in ("Choice", "Uniform"))
+        if err["type"] == "missing":
+            raise ScenarioError(source, key, "<missing>", "this key is required",
+                                "missing") from None
+        if err["type"] == "extra_forbidden":
+            raise ScenarioError(source, key, err.get("input"), "a known sweep key (base, "
+                                "trials, seed, chunk, record_every, axes, random)",
+                                "unknown key") from None
+        raise ScenarioError(source, key, err.get("input"), err["msg"]) from None
+    for key in spec.random:
+        if not FAULT_KEY.match(key):
+            raise ScenarioError(source, f"random.{key}", key, "a per-trial fault key "
+                                "'faults[i].field' (vary anything else with [[axes]])")
+    if not spec.base_path.exists():
+        raise ScenarioError(source, "base", spec.base, "an existing scenario file (relative "
+                            "to the sweep file)", "no such file")
+    return spec

@@ -1,0 +1,120 @@
+"""Sweeps: determinism over workers and chunking, resume, failed units, bad files."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+import swarmftc
+from conftest import base_dict
+from swarmftc.cli import app
+from swarmftc.sweep import load_sweep, run_sweep
+from test_scenario_errors import _toml
+
+
+@pytest.fixture
+def sweep_file(tmp_path):
+    data = base_dict(sim={"duration": 30.0, "dt": 0.01, "seed": 0})
+    (tmp_path / "base.toml").write_text(_toml(data))
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\ntrials = 6\nseed = 7\nchunk = 3\nrecord_every = 50\n'
+        '[[axes]]\nkey = "faults[0].value"\nvalues = [[0.01, 0.0], [0.4, 0.4]]\n'
+        '[random]\n"faults[0].robot" = { choice = [1, 3, 5] }\n'
+        '"faults[0].start" = { uniform = [15.0, 20.0] }\n')
+    return tmp_path / "sweep.toml"
+
+
+def _rows(out):
+    """Rows sorted by (point, trial), NaN as None so that equal rows compare equal."""
+    rows = pq.read_table(out / "trials.parquet").to_pylist()
+    rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()}
+            for r in rows]
+    return sorted(rows, key=lambda r: (r["point"], r["trial"]))
+
+
+def test_same_rows_whatever_workers_and_chunking(sweep_file, tmp_path):
+    spec = load_sweep(sweep_file)
+    one = run_sweep(spec, tmp_path / "a", workers=1)
+    run_sweep(spec, tmp_path / "b", workers=2)
+    run_sweep(spec.model_copy(update={"chunk": 4}), tmp_path / "c", workers=1)
+    a, b, c = _rows(tmp_path / "a"), _rows(tmp_path / "b"), _rows(tmp_path / "c")
+    assert len(a) == 12 and a == b == c
+    # the draws did vary per trial, and the big fault is found everywhere
+    assert len({r["fault_robot"] for r in a}) > 1 and len({r["fault_start"] for r in a}) == 12
+    big = one["points"][1]
+    assert big["detection_probability"] == 1.0 and big["failed"] == 0
+    assert big["delay_max"]["max"] < 1.0
+    small = one["points"][0]
+    assert small["detection_probability"] < 1.0   # 0.01 m/s is under what can be isolated
+    for name in ["detection_probability.png", "detection_delay.png", "false_alarm_rate.png",
+                 "summary.json"]:
+        assert (tmp_path / "a" / name).exists()
+
+
+def test_resume_finishes_only_what_is_missing(sweep_file, tmp_path):
+    spec = load_sweep(sweep_file)
+    out = tmp_path / "s"
+    run_sweep(spec, out, workers=1)
+    before = _rows(out)
+    parts = sorted((out / "parts").iterdir())
+    assert len(parts) == 4
+    parts[1].unlink()
+    stamp = parts[0].stat().st_mtime_ns
+    with pytest.raises(swarmftc.ScenarioError, match="--resume"):
+        run_sweep(spec, out, workers=1)
+    run_sweep(spec, out, workers=1, resume=True)
+    assert parts[0].stat().st_mtime_ns == stamp          # done units are not rerun
+    assert _rows(out) == before
+
+
+def test_a_failing_unit_is_rows_with_its_reason(sweep_file, tmp_path, monkeypatch):
+    import swarmftc.sim.batch as batch
+
+    real = batch.simulate_batch
+
+    def flaky(scenario, trials, **kw):
+        if trials[0].faults[0]["value"] == [0.01, 0.0]:
+            raise FloatingPointError("numerical blow-up")
+        return real(scenario, trials, **kw)
+
+    monkeypatch.setattr(batch, "simulate_batch", flaky)
+    summary = run_sweep(load_sweep(sweep_file), tmp_path / "f", workers=1)
+    rows = _rows(tmp_path / "f")
+    assert [r["status"] for r in rows[:6]] == ["error: FloatingPointError: numerical blow-up"] * 6
+    assert all(r["status"] == "ok" for r in rows[6:])
+    assert summary["points"][0]["failed"] == 6 and summary["points"][1]["failed"] == 0
+
+
+@pytest.mark.parametrize("text,key", [
+    ('base = "base.toml"\ntrials = 2\ntrails = 3\n', "trails"),
+    ('base = "base.toml"\n', "trials"),
+    ('base = "nope.toml"\ntrials = 2\n', "base"),
+    ('base = "base.toml"\ntrials = 2\n[random]\n"gains.observer" = { uniform = [1, 2] }\n',
+     "random.gains.observer"),
+    ('base = "base.toml"\ntrials = 0\n', "trials"),
+])
+def test_bad_sweep_files(sweep_file, text, key):
+    path = sweep_file.parent / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(swarmftc.ScenarioError) as info:
+        load_sweep(path)
+    assert info.value.key == key and str(path) in str(info.value)
+
+
+def test_bad_axis_value_names_the_point(sweep_file, tmp_path):
+    path = sweep_file.parent / "badaxis.toml"
+    path.write_text('base = "base.toml"\ntrials = 2\n[[axes]]\nkey = "gains.observer"\n'
+                    'values = [5.0, -1.0]\n')
+    with pytest.raises(swarmftc.ScenarioError, match=r"gains\.observer"):
+        run_sweep(load_sweep(path), tmp_path / "x")
+
+
+def test_cli_sweep(sweep_file, tmp_path):
+    res = CliRunner().invoke(app, ["sweep", str(sweep_file), "--out", str(tmp_path / "o"),
+                                   "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert len(summary["points"]) == 2
