@@ -118,3 +118,73 @@ def test_cli_sweep(sweep_file, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert len(summary["points"]) == 2
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A real Dask scheduler and two worker processes on loopback, stopped afterwards."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("distributed")
+    dask_cli = shutil.which("dask", path=os.path.dirname(sys.executable)) or shutil.which("dask")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([dask_cli, "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard", "--no-show"], env=env,
+                              cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
+    try:
+        from distributed import Client
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                client = Client(address, timeout="2s")
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [dask_cli, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                 "--no-dashboard", "--host", "127.0.0.1"], env=env, cwd=tmp_path,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        client.wait_for_workers(2, timeout=120)
+        client.close()
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_dask_cluster_gives_the_same_rows(sweep_file, tmp_path, dask_cluster):
+    spec = load_sweep(sweep_file)
+    run_sweep(spec, tmp_path / "local", workers=1)
+    run_sweep(spec, tmp_path / "dask", scheduler=dask_cluster)
+    assert _rows(tmp_path / "dask") == _rows(tmp_path / "local")
+
+
+def test_unreachable_scheduler_is_a_clear_error(sweep_file, tmp_path):
+    pytest.importorskip("distributed")
+    with pytest.raises(swarmftc.ScenarioError, match="--scheduler"):
+        run_sweep(load_sweep(sweep_file), tmp_path / "x",
+                  scheduler=f"tcp://127.0.0.1:{_free_port()}", connect_timeout=2.0)

@@ -99,6 +99,8 @@ def sweep(
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/sweep"),
     workers: Annotated[int, typer.Option(help="Worker processes (1: in this process).")] = 2,
     resume: Annotated[bool, typer.Option(help="Continue a sweep in --out.")] = False,
+    scheduler: Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Dask scheduler address (tcp://host:port): run on that cluster.")] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
 ) -> None:
     """Monte Carlo sweep: trials.parquet, summary.json and figures in --out."""
@@ -111,6 +113,7 @@ def sweep(
                       console=err_console, disable=quiet, transient=True) as bar:
             task = bar.add_task("sweeping", total=None)
             summary = run_sweep(spec, out, workers=workers, resume=resume,
+                                scheduler=scheduler,
                                 progress=lambda d, t: bar.update(task, completed=d, total=t))
     except SwarmFTCError as exc:
         _fail(exc)

@@ -2,7 +2,7 @@
 
 Times in s, errors in m. The first fault of the trial is "the" fault of the row; columns
 that need a fault are NaN without one. ``fa_*`` columns count false alarms in the
-fault-free window (before the first fault, or the whole run), for rates per robot-hour.
+time at risk (until the first fault or the first false alarm), for rates per robot-hour.
 """
 
 from __future__ import annotations
@@ -30,11 +30,15 @@ def trial_row(result) -> dict:
         "delay_min": math.nan, "delay_median": math.nan, "delay_max": math.nan,
         "resize_time": math.nan, "recovery_time": math.nan,
     }
+    # time at risk for the false-alarm rate: from the start to the first fault or the first
+    # false alarm (counted). After a false alarm the observer excludes a healthy teammate
+    # and the team is no longer consistent: later alarms are consequences, not new events.
     window = faults[0].start if faults else duration
-    fa = [f for f in result.false_alarms if f["time"] < window]
+    first_fa = min((f["time"] for f in result.false_alarms), default=math.inf)
     row["false_alarms"] = len(result.false_alarms)
-    row["fa_window_false_alarms"] = len(fa)
-    row["fa_window_robot_hours"] = d.m * window / 3600.0
+    row["first_false_alarm"] = first_fa if first_fa < math.inf else math.nan
+    row["fa_window_false_alarms"] = int(first_fa < window)
+    row["fa_window_robot_hours"] = d.m * min(window, first_fa) / 3600.0
     row["missed_detections"] = len(result.missed_detections())
     row["wrong_isolations"] = len(result.false_alarms)
     if faults:

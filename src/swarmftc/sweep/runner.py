@@ -32,8 +32,15 @@ def _unit_path(parts: Path, point: int, first: int) -> Path:
 
 
 def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, first: int,
-             count: int) -> list[dict]:
-    """Rows of trials ``first..first+count-1`` of one point (runs in a worker process)."""
+             count: int, threads: int | None = None) -> list[dict]:
+    """Rows of trials ``first..first+count-1`` of one point (runs in a worker process).
+
+    ``threads``: numba threads for this unit (1 in a pool or cluster worker, whose
+    parallelism is the pool's)."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     from ..analysis.trial_metrics import trial_row
     from ..sim.batch import simulate_batch
     from .spec import SweepSpec as _Spec
@@ -55,15 +62,14 @@ def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, fi
         return [{**b, "status": reason} for b in base]
 
 
-def _init_worker() -> None:
-    import numba
-
-    numba.set_num_threads(1)  # the pool provides the parallelism
-
-
 def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool = False,
-              progress: Callable[[int, int], None] | None = None) -> dict:
-    """Run a sweep into ``out``: ``parts/``, ``trials.parquet``, ``summary.json``, figures."""
+              progress: Callable[[int, int], None] | None = None,
+              scheduler: str | None = None, connect_timeout: float = 30.0) -> dict:
+    """Run a sweep into ``out``: ``parts/``, ``trials.parquet``, ``summary.json``, figures.
+
+    workers: local processes (1: in this process); scheduler: the address of a Dask
+    distributed scheduler (``tcp://host:port``) whose workers run the units instead.
+    """
     out = Path(out)
     parts = out / "parts"
     if parts.exists() and any(parts.iterdir()) and not resume:
@@ -82,16 +88,17 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
             for p, first, count in todo]
     if progress:
         progress(done, len(units))
-    if workers <= 1:
+    if scheduler is not None:
+        _run_dask(scheduler, jobs, parts, done, len(units), progress, connect_timeout)
+    elif workers <= 1:
         for job in jobs:
             _write(parts, job, run_unit(*job))
             done += 1
             if progress:
                 progress(done, len(units))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                 initializer=_init_worker) as pool:
-            futures = {pool.submit(run_unit, *job): job for job in jobs}
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_unit, *job, 1): job for job in jobs}
             for fut in as_completed(futures):
                 _write(parts, futures[fut], fut.result())
                 done += 1
@@ -105,6 +112,31 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
 
     sweep_figures(summary, table.to_pylist(), out)
     return summary
+
+
+def _run_dask(address: str, jobs, parts: Path, done: int, total: int, progress,
+              timeout: float) -> None:
+    try:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as completed
+    except ImportError:
+        raise ScenarioError("<command line>", "--scheduler", address, "a Dask scheduler with "
+                            "the 'dask' extra installed (pip install 'swarmftc[dask]')",
+                            "dask.distributed is not installed") from None
+    try:
+        client = Client(address, timeout=f"{timeout}s")
+    except OSError as exc:
+        raise ScenarioError("<command line>", "--scheduler", address, "the address of a "
+                            "running Dask scheduler, e.g. tcp://127.0.0.1:8786",
+                            str(exc)) from None
+    with client:
+        futures = {client.submit(run_unit, *job, 1, pure=False,
+                                 key=f"swarmftc-unit-{job[2]}-{job[4]}"): job for job in jobs}
+        for fut in completed(list(futures)):
+            _write(parts, futures[fut], fut.result())
+            done += 1
+            if progress:
+                progress(done, total)
 
 
 def _write(parts: Path, job, rows: list[dict]) -> None:

@@ -1,0 +1,77 @@
+"""Monte Carlo throughput, measured in one run on this machine.
+
+Prints: 1,000 trials of the paper scenario batched (one process, threads over trials;
+target: under 20 s on 2 cores) and the speed-up over running the same trials one by one
+(target: at least 10x); the same 1,000 trials as a sweep on the local process pool and on
+a local Dask cluster of 2 worker processes.
+
+    python benchmarks/bench_sweep.py [--trials 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import swarmftc
+from swarmftc import Trial, simulate_batch
+from swarmftc.sweep import load_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=1000)
+    n = ap.parse_args().trials
+    sc = swarmftc.load_scenario(PAPER)
+    trials = [Trial(seed=10_000 + b) for b in range(n)]
+    simulate_batch(sc, trials[:8], record_every=100, residuals=False)  # compile / warm up
+    print(f"swarmftc sweep benchmark: {n} trials of the paper scenario (120 s, 100 Hz)\n")
+
+    t0 = time.perf_counter()
+    res = simulate_batch(sc, trials, record_every=100, residuals=False)
+    t_batch = time.perf_counter() - t0
+    worst = max(r.measured_delay() for r in res)
+    print(f"batched, one process:         {t_batch:7.2f} s  ({t_batch / n * 1e3:.1f} ms/trial;"
+          f" target < 20 s)   worst delay {worst:.2f} s")
+
+    one = sc.replace(sim={"record_every": 100, "record_estimates": False})
+    t0 = time.perf_counter()
+    for t in trials:
+        swarmftc.simulate(one.replace(sim={"seed": t.seed}))
+    t_one = time.perf_counter() - t0
+    print(f"one by one, one process:      {t_one:7.2f} s  ({t_one / n * 1e3:.1f} ms/trial)"
+          f"   speed-up of the batch {t_one / t_batch:5.1f}x (target >= 10x)")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "sweep.toml").write_text(f'base = "{PAPER}"\ntrials = {n}\nseed = 1\n'
+                                        f"chunk = {max(1, n // 8)}\nrecord_every = 100\n")
+        spec = load_sweep(tmp / "sweep.toml")
+        t0 = time.perf_counter()
+        run_sweep(spec, tmp / "pool", workers=2)
+        t_pool = time.perf_counter() - t0
+        print(f"sweep, local pool of 2:       {t_pool:7.2f} s  (process start and compile "
+              "included)")
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            print("sweep, Dask: dask[distributed] not installed")
+            return
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            client.wait_for_workers(2)
+            t0 = time.perf_counter()
+            run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address)
+            t_dask = time.perf_counter() - t0
+        print(f"sweep, local Dask cluster 2:  {t_dask:7.2f} s  (2 worker processes, 1 thread "
+              "each; compile in the workers included)")
+
+
+if __name__ == "__main__":
+    main()
