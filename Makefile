@@ -28,8 +28,9 @@ test: $(STAMP_TEST)
 	$(PY) -m pytest -q
 
 ## bench: speed and memory targets, printed side by side
-bench: $(STAMP_RUN)
+bench: $(STAMP_TEST)
 	$(PY) benchmarks/bench_sim.py
+	$(PY) benchmarks/bench_sweep.py
 
 lint: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks
