@@ -188,3 +188,9 @@ def test_unreachable_scheduler_is_a_clear_error(sweep_file, tmp_path):
     with pytest.raises(swarmftc.ScenarioError, match="--scheduler"):
         run_sweep(load_sweep(sweep_file), tmp_path / "x",
                   scheduler=f"tcp://127.0.0.1:{_free_port()}", connect_timeout=2.0)
+
+
+def test_summary_is_strict_json(sweep_file, tmp_path):
+    run_sweep(load_sweep(sweep_file), tmp_path / "j", workers=1)
+    text = (tmp_path / "j" / "summary.json").read_text()
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))

@@ -38,8 +38,8 @@ def validate_scenario(sc) -> None:
                             "a strongly connected directed graph (every robot reaches every "
                             "other along edges [j, i])", pairs)
     _check_mission(sc, dim)
-    _check_faults(sc, topo, dim)
-    _check_fault_union(sc, topo)
+    check_faults(sc, topo, dim)
+    check_fault_union(sc, topo)
     _check_dt(sc, topo)
     _check_fdi(sc, dim)
     if sc.sim.record_every > sc.n_steps:
@@ -91,7 +91,7 @@ def _check_mission(sc, dim: int) -> None:
             _vec(sc, f"mission.formation.points[{p}]", point, dim)
 
 
-def _check_faults(sc, topo, dim: int) -> None:
+def check_faults(sc, topo, dim: int) -> None:
     for f, fault in enumerate(sc.faults):
         key = f"faults[{f}]"
         if fault.robot not in topo.ids:
@@ -118,7 +118,7 @@ def _check_faults(sc, topo, dim: int) -> None:
                                 "excluding it would split the team")
 
 
-def _check_fault_union(sc, topo) -> None:
+def check_fault_union(sc, topo) -> None:
     """Excluding every faulty robot together must leave the others strongly connected."""
     faulty = sorted({f.robot for f in sc.faults})
     if len(faulty) < 2:

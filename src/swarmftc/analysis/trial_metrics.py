@@ -40,7 +40,6 @@ def trial_row(result) -> dict:
     row["fa_window_false_alarms"] = int(first_fa < window)
     row["fa_window_robot_hours"] = d.m * min(window, first_fa) / 3600.0
     row["missed_detections"] = len(result.missed_detections())
-    row["wrong_isolations"] = len(result.false_alarms)
     if faults:
         f = faults[0]
         faulty_ids = {g.robot for g in faults}

@@ -15,7 +15,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from ..design import TeamDesign
 from ..errors import ScenarioError
-from ..scenario import Fault, Scenario
+from ..scenario import FAULT_KINDS, Fault, Scenario
 from .engine import BatchRunner
 from .plant import PlantInputs
 from .result import Result
@@ -33,7 +33,7 @@ class Trial:
 
 def trial_faults(scenario: Scenario, faults, where: str) -> list:
     """Validated faults of a trial (same checks and errors as a scenario's [[faults]])."""
-    from ..validation import _check_fault_union, _check_faults
+    from ..validation import check_fault_union, check_faults
 
     try:
         parsed = _FAULTS.validate_python([f.model_dump() if hasattr(f, "model_dump") else f
@@ -41,15 +41,14 @@ def trial_faults(scenario: Scenario, faults, where: str) -> list:
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
         key = where + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]
-                              if p not in ("constant", "ramp", "intermittent", "stuck",
-                                           "loss_of_effectiveness", "runaway", "dead"))
+                              if p not in FAULT_KINDS)
         raise ScenarioError(scenario.source, key, err.get("input"), err["msg"]) from None
     from ..topology import Topology
 
     copy = scenario.model_copy(update={"faults": parsed})
     topo = Topology(tuple(scenario.team.ids), scenario.edges)
-    _check_faults(copy, topo, scenario.team.dim)
-    _check_fault_union(copy, topo)
+    check_faults(copy, topo, scenario.team.dim)
+    check_fault_union(copy, topo)
     return parsed
 
 

@@ -107,7 +107,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
     table = _merge(parts, units)
     pq.write_table(table, out / "trials.parquet")
     summary = summarize(spec, points, scenarios, table.to_pylist())
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json) + "\n")
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2,
+                                                 allow_nan=False) + "\n")
     from .figures import sweep_figures
 
     sweep_figures(summary, table.to_pylist(), out)
@@ -151,7 +152,12 @@ def _merge(parts: Path, units) -> pa.Table:
     return pa.concat_tables(tables, promote_options="default")
 
 
-def _json(x):
-    if isinstance(x, float) and math.isnan(x):
+def _finite(x):
+    """The summary with NaN and infinities as null (valid JSON)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
         return None
-    raise TypeError(type(x))
+    return x

@@ -50,7 +50,7 @@ def summarize(spec, points, scenarios, rows: list[dict]) -> dict:
             "delay_max": {"median": _q([r["delay_max"] for r in faulty], 0.5),
                           "p95": _q([r["delay_max"] for r in faulty], 0.95),
                           "max": _q([r["delay_max"] for r in faulty], 1.0)},
-            "isolation_accuracy": (sum(r["all_detected"] and r["wrong_isolations"] == 0
+            "isolation_accuracy": (sum(r["all_detected"] and r["false_alarms"] == 0
                                        for r in faulty) / len(faulty) if faulty else None),
             "missed_detections": sum(r["missed_detections"] for r in ok),
             "false_alarms": {"count": fa, "robot_hours": hours,
