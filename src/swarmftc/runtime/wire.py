@@ -1,0 +1,123 @@
+"""Wire format of the estimate messages robots exchange (version 1).
+
+A message is ``MAGIC`` (4 bytes ``b"SWF1"``), a little-endian ``uint32`` header length, a
+UTF-8 JSON header, then the estimates as little-endian ``float64``, row-major
+(``len(roster) x n``):
+
+    header = {"v": 1, "team": "paper", "sender": 3, "seq": 1207, "step": 1206,
+              "time": 12.06, "roster": [1, 2, 3, 4, 5],
+              "excluded": [{"robot": 2, "step": 6616, "reason": "isolated"}], "n": 2}
+
+``roster`` are the IDs the sender still tracks, in formation order; row ``r`` of the
+estimates is its ``yh`` for ``roster[r]`` (m). A receiver always knows whose component is
+whose. :class:`Inbox` drops, counts and logs every message that is malformed, has NaN or
+infinite values, the wrong length, a foreign team, an unknown sender, or a sequence number
+not newer than the last one taken from that sender; the robot carries on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import struct
+from collections import Counter
+from collections.abc import Iterable
+
+import numpy as np
+
+from ..robot import EstimateMessage
+
+log = logging.getLogger(__name__)
+
+WIRE_VERSION = 1
+MAGIC = b"SWF1"
+_LEN = struct.Struct("<I")
+MAX_HEADER = 1 << 20
+
+
+class WireError(ValueError):
+    """A message that cannot be taken; ``reason`` is one of :data:`REASONS`."""
+
+    def __init__(self, reason: str, detail: str):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "not_finite",
+           "old_sequence")
+
+
+def encode_estimate(msg: EstimateMessage, team: str, dt: float,
+                    excluded: Iterable[dict] = ()) -> bytes:
+    """Bytes of an estimate message (see module docstring)."""
+    est = np.ascontiguousarray(msg.estimates, dtype="<f8")
+    header = {"v": WIRE_VERSION, "team": team, "sender": int(msg.sender), "seq": int(msg.seq),
+              "step": int(msg.step), "time": round(msg.step * dt, 12),
+              "roster": [int(r) for r in msg.roster], "excluded": list(excluded),
+              "n": int(est.shape[1]) if est.ndim == 2 else 0}
+    raw = json.dumps(header, separators=(",", ":")).encode()
+    return MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
+
+
+def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int]) -> EstimateMessage:
+    """Parse and check one message; raises :class:`WireError` with the reason."""
+    known = set(ids)
+    if len(data) < 8 or data[:4] != MAGIC:
+        raise WireError("malformed", "no SWF1 header")
+    (size,) = _LEN.unpack_from(data, 4)
+    if size > MAX_HEADER or 8 + size > len(data):
+        raise WireError("malformed", f"header length {size} does not fit {len(data)} bytes")
+    try:
+        header = json.loads(data[8:8 + size].decode("utf-8"))
+        version, sender, seq, step = (header["v"], header["sender"], header["seq"],
+                                      header["step"])
+        roster, n = header["roster"], header["n"]
+        msg_team = header["team"]
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise WireError("malformed", f"bad header ({exc})") from None
+    if version != WIRE_VERSION:
+        raise WireError("version", f"version {version!r}, this robot reads {WIRE_VERSION}")
+    if msg_team != team:
+        raise WireError("team", f"team {msg_team!r}, this robot is in {team!r}")
+    ints = (sender, seq, step, n, *roster) if isinstance(roster, list) else (None,)
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in ints):
+        raise WireError("malformed", "sender, seq, step, n and roster must be integers")
+    if sender not in known or not set(roster) <= known or len(set(roster)) != len(roster):
+        raise WireError("unknown_sender", f"sender {sender} or roster {roster} not in the team")
+    body = data[8 + size:]
+    if n != dim or len(body) != 8 * dim * len(roster):
+        raise WireError("wrong_length", f"{len(body)} bytes for {len(roster)} x {dim} values "
+                        f"(n = {n})")
+    est = np.frombuffer(body, dtype="<f8").reshape(len(roster), dim).astype(float)
+    if not np.all(np.isfinite(est)) or not math.isfinite(float(header.get("time", 0.0))):
+        raise WireError("not_finite", "NaN or infinite values")
+    return EstimateMessage(sender, seq, step, tuple(roster), est)
+
+
+class Inbox:
+    """The latest valid message of each in-neighbour, with counts of what was dropped."""
+
+    def __init__(self, team: str, dim: int, ids: Iterable[int], senders: Iterable[int]):
+        self.team, self.dim = team, dim
+        self.ids = tuple(ids)
+        self.senders = set(senders)
+        self.latest: dict[int, EstimateMessage] = {}
+        self.dropped: Counter[str] = Counter()
+
+    def offer(self, data: bytes) -> EstimateMessage | None:
+        """Take a message if it is valid and new; otherwise count, log and drop it."""
+        try:
+            msg = decode_estimate(data, self.team, self.dim, self.ids)
+            if msg.sender not in self.senders:
+                raise WireError("unknown_sender", f"{msg.sender} is not an in-neighbour")
+            last = self.latest.get(msg.sender)
+            if last is not None and msg.seq <= last.seq:
+                raise WireError("old_sequence", f"seq {msg.seq} after {last.seq} from "
+                                f"{msg.sender}")
+        except WireError as exc:
+            self.dropped[exc.reason] += 1
+            log.warning("dropped message: %s", exc)
+            return None
+        self.latest[msg.sender] = msg
+        return msg

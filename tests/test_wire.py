@@ -1,0 +1,81 @@
+"""Wire format v1: round trip, and every bad message dropped, counted and the robot fine."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from swarmftc.robot import EstimateMessage
+from swarmftc.runtime import Inbox, WireError, decode_estimate, encode_estimate
+
+IDS = (1, 2, 3, 4, 5)
+
+
+def _msg(sender=3, seq=10, roster=(1, 3, 4, 5), values=None):
+    est = np.arange(len(roster) * 2, dtype=float).reshape(-1, 2) / 7 if values is None else values
+    return EstimateMessage(sender, seq, seq - 1, tuple(roster), est)
+
+
+def test_round_trip_keys_components_by_id():
+    msg = _msg()
+    data = encode_estimate(msg, "paper", 0.01, [{"robot": 2, "step": 600, "reason": "isolated"}])
+    back = decode_estimate(data, "paper", 2, IDS)
+    assert (back.sender, back.seq, back.step, back.roster) == (3, 10, 9, (1, 3, 4, 5))
+    np.testing.assert_array_equal(back.estimates, msg.estimates)
+    header = json.loads(data[8:8 + struct.unpack_from("<I", data, 4)[0]])
+    assert header["v"] == 1 and header["excluded"][0]["robot"] == 2 and header["time"] == 0.09
+
+
+def _corrupt(data: bytes, **changes) -> bytes:
+    size = struct.unpack_from("<I", data, 4)[0]
+    header = json.loads(data[8:8 + size])
+    header.update(changes)
+    raw = json.dumps(header).encode()
+    return data[:4] + struct.pack("<I", len(raw)) + raw + data[8 + size:]
+
+
+@pytest.mark.parametrize("mutate,reason", [
+    (lambda d: b"XXXX" + d[4:], "malformed"),
+    (lambda d: d[:6], "malformed"),
+    (lambda d: d[:8] + b"{not json" + d[17:], "malformed"),
+    (lambda d: _corrupt(d, v=2), "version"),
+    (lambda d: _corrupt(d, team="rogue"), "team"),
+    (lambda d: _corrupt(d, sender=9), "unknown_sender"),
+    (lambda d: _corrupt(d, roster=[1, 3, 4, 7]), "unknown_sender"),
+    (lambda d: _corrupt(d, seq="10"), "malformed"),
+    (lambda d: d[:-8], "wrong_length"),
+    (lambda d: _corrupt(d, n=3), "wrong_length"),
+])
+def test_bad_messages_raise_with_their_reason(mutate, reason):
+    data = mutate(encode_estimate(_msg(), "paper", 0.01))
+    with pytest.raises(WireError) as info:
+        decode_estimate(data, "paper", 2, IDS)
+    assert info.value.reason == reason
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_values_are_refused(bad):
+    values = np.ones((4, 2))
+    values[2, 1] = bad
+    with pytest.raises(WireError) as info:
+        decode_estimate(encode_estimate(_msg(values=values), "paper", 0.01), "paper", 2, IDS)
+    assert info.value.reason == "not_finite"
+
+
+def test_inbox_keeps_the_latest_and_counts_drops(caplog):
+    inbox = Inbox("paper", 2, IDS, senders=[3, 4])
+    assert inbox.offer(encode_estimate(_msg(seq=5), "paper", 0.01)).seq == 5
+    assert inbox.offer(encode_estimate(_msg(seq=5), "paper", 0.01)) is None      # replayed
+    assert inbox.offer(encode_estimate(_msg(seq=4), "paper", 0.01)) is None      # old
+    assert inbox.offer(encode_estimate(_msg(sender=1, seq=9), "paper", 0.01)) is None
+    assert inbox.offer(b"garbage") is None
+    nan = np.full((4, 2), np.nan)
+    assert inbox.offer(encode_estimate(_msg(seq=6, values=nan), "paper", 0.01)) is None
+    assert inbox.offer(encode_estimate(_msg(seq=7), "paper", 0.01)).seq == 7
+    assert inbox.latest[3].seq == 7
+    assert inbox.dropped == {"old_sequence": 2, "unknown_sender": 1, "malformed": 1,
+                             "not_finite": 1}
+    assert sum("dropped message" in r.message for r in caplog.records) == 5
