@@ -133,6 +133,70 @@ def sweep(
 
 
 @app.command()
+def launch(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/launch"),
+    clock: Annotated[str, typer.Option(help="lockstep (paced by the plant)")] = "lockstep",
+    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    quiet: Annotated[bool, typer.Option(help="No table.")] = False,
+) -> None:
+    """One process per robot and a plant process over Zenoh on loopback; same outputs as run."""
+    from .runtime.launch import launch as run_processes
+
+    try:
+        result = run_processes(scenario, out, clock=clock)
+        summary = result.summary()
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        result.to_netcdf(out / "timeseries.nc")
+        if figures:
+            from .analysis import save_figures
+
+            save_figures(result, out)
+    except SwarmFTCError as exc:
+        _fail(exc)
+    if not quiet:
+        _print_summary(summary, out)
+
+
+EndpointOpt = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")]
+
+
+@app.command()
+def robot(
+    scenario: Annotated[Path, typer.Option(help="Scenario TOML file.")],
+    id: Annotated[int, typer.Option("--id", help="This robot's ID.")],
+    listen: EndpointOpt,
+    connect: EndpointOpt,
+    out: Annotated[Path, typer.Option(help="Where to write this robot's log.")] = Path("."),
+    peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
+) -> None:
+    """Run one robot (RobotNode + Zenoh transport), lock-step with the plant."""
+    from .runtime.robot_proc import run_robot
+
+    try:
+        run_robot(str(scenario), id, listen, connect, str(out), peers)
+    except SwarmFTCError as exc:
+        _fail(exc)
+
+
+@app.command()
+def plant(
+    scenario: Annotated[Path, typer.Option(help="Scenario TOML file.")],
+    listen: EndpointOpt,
+    connect: EndpointOpt,
+    out: Annotated[Path, typer.Option(help="Where to write the plant's log.")] = Path("."),
+    peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
+) -> None:
+    """Run the plant: physics, measurement noise and faults of every robot."""
+    from .runtime.plant_proc import run_plant
+
+    try:
+        run_plant(str(scenario), listen, connect, str(out), peers)
+    except SwarmFTCError as exc:
+        _fail(exc)
+
+
+@app.command()
 def check(
     scenario: ScenarioArg,
     as_json: Annotated[bool, typer.Option("--json", help="Print the analysis as JSON.")] = False,
