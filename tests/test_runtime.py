@@ -37,3 +37,74 @@ def test_lockstep_processes_reproduce_the_simulation(tmp_path):
         log = np.load(work / f"robot-{rid}.npz")
         assert int(log["late"]) == 0 and json.loads(str(log["dropped"])) == {}
     assert int(np.load(work / "plant.npz")["missing"]) == 0
+
+
+ROGUE = r"""
+import sys, time
+import numpy as np
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from swarmftc.robot import EstimateMessage
+from swarmftc.runtime.transport import key, open_session
+from swarmftc.runtime.wire import encode_estimate
+
+team, eps = sys.argv[1], sys.argv[2].split(",")
+
+class Forger:  # a key of its own, not the team's
+    key = Ed25519PrivateKey.generate()
+    def sign(self, data):
+        return data + self.key.sign(data)
+
+session = open_session([], eps)
+captured = []
+sub = session.declare_subscriber(key(team, "est", 3), lambda s: captured.append(
+    s.payload.to_bytes()))
+est, meas, cmd = (session.declare_publisher(key(team, *k)) for k in
+                  [("est", 3), ("meas", 1), ("cmd", 1)])
+seq = 10**9
+while True:
+    fake = EstimateMessage(3, seq, 0, (1, 2, 3, 4, 5), np.full((5, 2), 100.0))
+    seq += 1
+    est.put(encode_estimate(fake, team, 0.01, signer=Forger()))   # forged as robot 3
+    est.put(encode_estimate(fake, team, 0.01))                    # unsigned
+    if captured:
+        est.put(captured[-1])                                     # replayed
+    meas.put(b'{"step": 5, "pos": [9.0, 9.0]}')
+    cmd.put(b'{"step": 5, "sender": 1, "u": [9.0, 9.0]}')
+    time.sleep(0.003)
+"""
+
+
+def test_rogue_process_cannot_inject_or_replay(tmp_path):
+    import subprocess
+    import sys
+
+    data = base_dict(sim={"duration": 20.0, "dt": 0.01, "seed": 4})
+    data["graph"] = {"kind": "ring_chords"}
+    data["faults"][0]["start"] = 12.0
+    path = tmp_path / "short.toml"
+    path.write_text(_toml(data))
+    from swarmftc.runtime.launch import start_team
+
+    team = start_team(path, tmp_path / "out")
+    rogue = subprocess.Popen([sys.executable, "-c", ROGUE, "test", ",".join(team.endpoints)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        remote = team.wait(timeout=300)
+    finally:
+        rogue.kill()
+        rogue.wait()
+    local = swarmftc.simulate(swarmftc.load_scenario(path))
+    for name in ["x", "u", "r_norm", "mu"]:
+        np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
+                                   rtol=0, equal_nan=True, err_msg=name)
+    work = tmp_path / "out" / "runtime"
+    dropped = {rid: json.loads(str(np.load(work / f"robot-{rid}.npz")["dropped"]))
+               for rid in [1, 2, 3, 4, 5]}
+    for rid in (4, 5):  # the out-neighbours of robot 3 refuse the forged and replayed
+        assert dropped[rid].get("bad_signature", 0) > 10, dropped[rid]
+        assert dropped[rid].get("old_sequence", 0) > 10, dropped[rid]
+    assert dropped[1].get("measurement_bad_signature", 0) > 10, dropped[1]
+    plant = json.loads(str(np.load(work / "plant.npz")["dropped"]))
+    assert plant.get("bad_signature", 0) > 10, plant
+    logs = "".join(team.outputs)
+    assert "dropped message: bad_signature" in logs and "dropped command" in logs

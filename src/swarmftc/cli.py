@@ -169,12 +169,15 @@ def robot(
     connect: EndpointOpt,
     out: Annotated[Path, typer.Option(help="Where to write this robot's log.")] = Path("."),
     peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
+    keys: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Team key directory (robot-<id>.key, team-public.json): sign and verify.")] = None,
 ) -> None:
     """Run one robot (RobotNode + Zenoh transport), lock-step with the plant."""
     from .runtime.robot_proc import run_robot
 
     try:
-        run_robot(str(scenario), id, listen, connect, str(out), peers)
+        run_robot(str(scenario), id, listen, connect, str(out), peers,
+                  keys=None if keys is None else str(keys))
     except SwarmFTCError as exc:
         _fail(exc)
 
@@ -186,12 +189,15 @@ def plant(
     connect: EndpointOpt,
     out: Annotated[Path, typer.Option(help="Where to write the plant's log.")] = Path("."),
     peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
+    keys: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Team key directory (plant.key, team-public.json): sign and verify.")] = None,
 ) -> None:
     """Run the plant: physics, measurement noise and faults of every robot."""
     from .runtime.plant_proc import run_plant
 
     try:
-        run_plant(str(scenario), listen, connect, str(out), peers)
+        run_plant(str(scenario), listen, connect, str(out), peers,
+                  keys=None if keys is None else str(keys))
     except SwarmFTCError as exc:
         _fail(exc)
 

@@ -32,42 +32,74 @@ def _free_ports(count: int) -> list[int]:
     return ports
 
 
-def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
-           timeout: float = 600.0) -> Result:
-    if clock != "lockstep":
-        raise RuntimeFailure(f"--clock {clock!r}: only 'lockstep' exists so far")
+class Team:
+    """The running processes of a launched team (see :func:`start_team`)."""
+
+    def __init__(self, design, work: Path, endpoints: list[str], procs, cmds, logs):
+        self.design, self.work, self.endpoints = design, work, endpoints
+        self.procs, self.cmds, self.logs = procs, cmds, logs
+
+    @property
+    def outputs(self) -> list[str]:
+        """What each process logged (plant first), from its log file."""
+        return [p.read_text(errors="replace") for p in self.logs]
+
+    def wait(self, timeout: float = 600.0) -> Result:
+        """Wait for every process, then assemble the result; a failure names the process."""
+        try:
+            for p, c, log in zip(self.procs, self.cmds, self.logs):
+                p.wait(timeout=timeout)
+                if p.returncode != 0:
+                    tail = log.read_text(errors="replace")[-2000:]
+                    raise RuntimeFailure(f"{c[3]} process exited with {p.returncode}: {tail}")
+        finally:
+            for p in self.procs:
+                if p.poll() is None:
+                    p.kill()
+        return assemble(self.design, self.work)
+
+
+def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True) -> Team:
+    """Start the plant and one process per robot, peers on loopback (each listens on its own
+    port and connects to all the others); with ``secure`` every member signs its messages
+    with its own key (:mod:`swarmftc.runtime.auth`), generated into ``out/runtime/keys``."""
     scenario_path = str(Path(scenario_path).resolve())
-    sc = load_scenario(scenario_path)
-    design = TeamDesign(sc)
+    design = TeamDesign(load_scenario(scenario_path))
     work = Path(out) / "runtime"
     work.mkdir(parents=True, exist_ok=True)
     ids = list(design.ids)
-    ports = _free_ports(len(ids) + 1)
-    eps = [f"tcp/127.0.0.1:{p}" for p in ports]
+    keys = []
+    if secure:
+        from .auth import generate_team_keys
+
+        keys = ["--keys", str(generate_team_keys(ids, work / "keys").parent)]
+    eps = [f"tcp/127.0.0.1:{p}" for p in _free_ports(len(ids) + 1)]
     base = [sys.executable, "-m", "swarmftc.cli"]
     peers = str(len(ids))
+
     def connect(own: str) -> list[str]:
         return [arg for e in eps if e != own for arg in ("--connect", e)]
 
     cmds = [[*base, "plant", "--scenario", scenario_path, "--listen", eps[0], *connect(eps[0]),
-             "--out", str(work), "--peers", peers]]
+             "--out", str(work), "--peers", peers, *keys]]
     for k, rid in enumerate(ids, start=1):
         cmds.append([*base, "robot", "--scenario", scenario_path, "--id", str(rid),
                      "--listen", eps[k], *connect(eps[k]), "--out", str(work),
-                     "--peers", peers])
-    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-             for c in cmds]
-    try:
-        for p, c in zip(procs, cmds):
-            output, _ = p.communicate(timeout=timeout)
-            if p.returncode != 0:
-                tail = output.decode(errors="replace")[-2000:]
-                raise RuntimeFailure(f"{c[3]} process exited with {p.returncode}: {tail}")
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    return assemble(design, work)
+                     "--peers", peers, *keys])
+    logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
+    procs = []
+    for c, log in zip(cmds, logs):
+        with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
+            procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT))
+    return Team(design, work, eps, procs, cmds, logs)
+
+
+def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
+           timeout: float = 600.0, secure: bool = True) -> Result:
+    """Run a scenario as processes (see module docstring) and return its Result."""
+    if clock != "lockstep":
+        raise RuntimeFailure(f"--clock {clock!r}: only 'lockstep' exists so far")
+    return start_team(scenario_path, out, secure).wait(timeout)
 
 
 def assemble(design: TeamDesign, work: Path) -> Result:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -13,24 +15,43 @@ from ..core.observer import apply_input
 from ..design import TeamDesign
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs
-from .transport import encode_json, key, open_session, wait_for_peers
+from .auth import Signer, Verifier
+from .transport import key, open_json, open_session, sign_json, wait_for_peers
+from .wire import WireError
+
+log = logging.getLogger(__name__)
 
 
 def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir: str,
-              peers: int, timeout: float = 10.0) -> None:
+              peers: int, timeout: float = 10.0, keys: str | None = None) -> None:
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     team, m, n = sc.name, d.m, d.dim
     inputs = PlantInputs(d)
     x = inputs.x0.copy()
+    signer = verifier = None
+    if keys is not None:
+        signer = Signer(Path(keys) / "plant.key")
+        verifier = Verifier(Path(keys) / "team-public.json")
     cond = threading.Condition()
     cmds: dict[int, dict[int, np.ndarray]] = {}
     ready: set[int] = set()
+    dropped: Counter[str] = Counter()
 
     def on_cmd(sample):
-        msg = json.loads(sample.payload.to_bytes())
+        try:
+            claimed = int(str(sample.key_expr).rsplit("/", 1)[-1])
+            msg = open_json(sample.payload.to_bytes(), verifier, f"robot-{claimed}")
+            u = np.asarray(msg["u"], float)
+            if msg["sender"] != claimed or u.shape != (n,) or not np.all(np.isfinite(u)):
+                raise WireError("malformed", f"command {msg!r}")
+            step = int(msg["step"])
+        except (WireError, ValueError, KeyError, TypeError) as exc:
+            dropped[exc.reason if isinstance(exc, WireError) else "malformed"] += 1
+            log.warning("dropped command: %s", exc)
+            return
         with cond:
-            cmds.setdefault(msg["step"], {})[msg["sender"]] = np.asarray(msg["u"], float)
+            cmds.setdefault(step, {}).setdefault(claimed, u)
             cond.notify_all()
 
     def on_ready(sample):
@@ -59,7 +80,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 s = first + j
                 meas = x + noise[j]
                 for p, rid in enumerate(d.ids):
-                    pubs[rid].put(encode_json({"step": s, "pos": meas[p].tolist()}))
+                    pubs[rid].put(sign_json({"step": s, "pos": meas[p].tolist()}, signer))
                 with cond:
                     cond.wait_for(lambda s=s: len(cmds.get(s, {})) == m, timeout=timeout)
                     got = cmds.pop(s, {})
@@ -71,7 +92,8 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                         missing += 1   # a silent robot applies nothing
                 xs[s], us[s] = x, u
                 apply_input(x, u, gain[j], bias[j], d.dt)
-        np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, missing=missing)
+        np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, missing=missing,
+                 dropped=json.dumps(dict(dropped)))
         for sub in subs:
             sub.undeclare()
     finally:

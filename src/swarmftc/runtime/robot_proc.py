@@ -18,19 +18,24 @@ import numpy as np
 from ..design import TeamDesign
 from ..robot import RobotNode
 from ..scenario import load_scenario
-from .transport import encode_json, key, open_session, wait_for_peers
-from .wire import Inbox, encode_estimate
+from .auth import Signer, Verifier
+from .transport import key, open_json, open_session, sign_json, wait_for_peers
+from .wire import Inbox, WireError, encode_estimate
 
 log = logging.getLogger(__name__)
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
-              out_dir: str, peers: int, timeout: float = 10.0) -> None:
+              out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None) -> None:
     sc = load_scenario(scenario_path)
     design = TeamDesign(sc)
     node = RobotNode(design, robot_id)
     team, dim, m = sc.name, design.dim, design.m
-    inbox = Inbox(team, dim, design.ids, node.in_neighbours)
+    signer = verifier = None
+    if keys is not None:
+        signer = Signer(Path(keys) / f"robot-{robot_id}.key")
+        verifier = Verifier(Path(keys) / "team-public.json")
+    inbox = Inbox(team, dim, design.ids, node.in_neighbours, verifier)
     cond = threading.Condition()
     meas: dict[int, np.ndarray] = {}
     history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
@@ -45,9 +50,19 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                 cond.notify_all()
 
     def on_meas(sample):
-        d = json.loads(sample.payload.to_bytes())
+        try:
+            d = open_json(sample.payload.to_bytes(), verifier, "plant")
+            step, pos = int(d["step"]), np.asarray(d["pos"], float)
+            if pos.shape != (dim,) or not np.all(np.isfinite(pos)):
+                raise WireError("malformed", f"measurement {d['pos']!r}")
+        except (WireError, ValueError, KeyError, TypeError) as exc:
+            reason = exc.reason if isinstance(exc, WireError) else "malformed"
+            inbox.dropped[f"measurement_{reason}"] += 1
+            log.warning("dropped measurement: %s", exc)
+            return
         with cond:
-            meas[d["step"]] = np.asarray(d["pos"], float)
+            if step not in meas:
+                meas[step] = pos
             cond.notify_all()
 
     session = open_session(listen, connect)
@@ -63,7 +78,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         wait_for_peers(session, peers, 60.0)
         while not started.wait(0.1):
             ready.put(b"1")
-        pub_est.put(encode_estimate(node.message(-1), team, design.dt))
+        pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer))
         total = design.n_steps + 1
         logs = {"r_norm": np.full((total, m), np.nan), "mu": np.full((total, m), np.nan),
                 "estimate": np.full((total, m, dim), np.nan), "command": np.zeros((total, dim))}
@@ -92,9 +107,9 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                         del history[j][old]
                 z = meas.pop(s)
             out = node.step(s, z, box)
-            pub_est.put(encode_estimate(out.message, team, design.dt))
-            pub_cmd.put(encode_json({"step": s, "sender": robot_id,
-                                     "u": out.command.tolist()}))
+            pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer))
+            pub_cmd.put(sign_json({"step": s, "sender": robot_id, "u": out.command.tolist()},
+                                  signer))
             logs["r_norm"][s], logs["mu"][s] = out.residual_norm, out.threshold
             logs["estimate"][s], logs["command"][s] = out.estimate, out.command
             me = design.topology.position(robot_id)

@@ -42,3 +42,21 @@ def wait_for_peers(session, count: int, timeout: float) -> None:
 
 def encode_json(obj) -> bytes:
     return json.dumps(obj, separators=(",", ":")).encode()
+
+
+def sign_json(obj, signer) -> bytes:
+    """A small JSON control message (measurement, command), signed if ``signer`` is given."""
+    data = encode_json(obj)
+    return signer.sign(data) if signer is not None else data
+
+
+def open_json(data: bytes, verifier, name: str):
+    """The object of a control message, checked against ``name``'s key if ``verifier``."""
+    from .wire import WireError
+
+    if verifier is not None:
+        data = verifier.check(name, data)
+    try:
+        return json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WireError("malformed", str(exc)) from None

@@ -45,24 +45,31 @@ class WireError(ValueError):
 
 
 REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "not_finite",
-           "old_sequence")
+           "old_sequence", "bad_signature")
 
 
 def encode_estimate(msg: EstimateMessage, team: str, dt: float,
-                    excluded: Iterable[dict] = ()) -> bytes:
-    """Bytes of an estimate message (see module docstring)."""
+                    excluded: Iterable[dict] = (), signer=None) -> bytes:
+    """Bytes of an estimate message (see module docstring), signed if ``signer`` is given
+    (:mod:`swarmftc.runtime.auth`: 64 bytes of Ed25519 signature appended)."""
     est = np.ascontiguousarray(msg.estimates, dtype="<f8")
     header = {"v": WIRE_VERSION, "team": team, "sender": int(msg.sender), "seq": int(msg.seq),
               "step": int(msg.step), "time": round(msg.step * dt, 12),
               "roster": [int(r) for r in msg.roster], "excluded": list(excluded),
               "n": int(est.shape[1]) if est.ndim == 2 else 0}
     raw = json.dumps(header, separators=(",", ":")).encode()
-    return MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
+    data = MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
+    return signer.sign(data) if signer is not None else data
 
 
-def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int]) -> EstimateMessage:
-    """Parse and check one message; raises :class:`WireError` with the reason."""
+def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
+                    verifier=None) -> EstimateMessage:
+    """Parse and check one message; raises :class:`WireError` with the reason. With a
+    ``verifier`` the message must carry the claimed sender's signature."""
     known = set(ids)
+    if verifier is not None:
+        sender = _claimed_sender(data)
+        data = verifier.check(f"robot-{sender}", data)
     if len(data) < 8 or data[:4] != MAGIC:
         raise WireError("malformed", "no SWF1 header")
     (size,) = _LEN.unpack_from(data, 4)
@@ -95,11 +102,20 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int]) -> Est
     return EstimateMessage(sender, seq, step, tuple(roster), est)
 
 
+def _claimed_sender(data: bytes):
+    try:
+        (size,) = _LEN.unpack_from(data, 4)
+        return json.loads(data[8:8 + size].decode("utf-8"))["sender"]
+    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
+        raise WireError("malformed", "no readable header") from None
+
+
 class Inbox:
     """The latest valid message of each in-neighbour, with counts of what was dropped."""
 
-    def __init__(self, team: str, dim: int, ids: Iterable[int], senders: Iterable[int]):
-        self.team, self.dim = team, dim
+    def __init__(self, team: str, dim: int, ids: Iterable[int], senders: Iterable[int],
+                 verifier=None):
+        self.team, self.dim, self.verifier = team, dim, verifier
         self.ids = tuple(ids)
         self.senders = set(senders)
         self.latest: dict[int, EstimateMessage] = {}
@@ -108,7 +124,7 @@ class Inbox:
     def offer(self, data: bytes) -> EstimateMessage | None:
         """Take a message if it is valid and new; otherwise count, log and drop it."""
         try:
-            msg = decode_estimate(data, self.team, self.dim, self.ids)
+            msg = decode_estimate(data, self.team, self.dim, self.ids, self.verifier)
             if msg.sender not in self.senders:
                 raise WireError("unknown_sender", f"{msg.sender} is not an in-neighbour")
             last = self.latest.get(msg.sender)
