@@ -108,3 +108,25 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
     assert plant.get("bad_signature", 0) > 10, plant
     logs = "".join(team.outputs)
     assert "dropped message: bad_signature" in logs and "dropped command" in logs
+
+
+def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path):
+    """Robot 3's process dies at 12 s: its out-neighbours hear nothing for the silence
+    timeout, exclude it, the exclusion travels with the rosters, the four re-form."""
+    data = base_dict(faults=[], sim={"duration": 30.0, "dt": 0.01, "seed": 4},
+                     runtime={"silence_timeout": 0.5})
+    data["graph"] = {"kind": "ring_chords"}
+    path = tmp_path / "crash.toml"
+    path.write_text(_toml(data))
+    from swarmftc.runtime.launch import start_team
+
+    team = start_team(path, tmp_path / "out", crash={3: 1200})
+    res = team.wait(timeout=300, may_fail=frozenset({3}))
+    s = res.summary()
+    dropped_3 = {(r["observer"], r["robot"]) for r in s["resizes"] if r["robot"] == 3}
+    assert dropped_3 == {(1, 3), (2, 3), (4, 3), (5, 3)}
+    assert all(r["time"] >= 12.0 for r in s["resizes"])
+    assert [r for r in s["resizes"] if r["robot"] != 3] == []
+    assert s["false_alarms"] == [] and s["final"]["team"] == [1, 2, 4, 5]
+    assert s["final"]["formation_error"] < 0.05
+    assert "silent" in "".join(team.outputs)

@@ -21,9 +21,11 @@ def _msg(sender=3, seq=10, roster=(1, 3, 4, 5), values=None):
 
 def test_round_trip_keys_components_by_id():
     msg = _msg()
-    data = encode_estimate(msg, "paper", 0.01, [{"robot": 2, "step": 600, "reason": "isolated"}])
+    data = encode_estimate(EstimateMessage(3, 10, 9, (1, 3, 4, 5), msg.estimates,
+                                           ((2, 600, "isolated"),)), "paper", 0.01)
     back = decode_estimate(data, "paper", 2, IDS)
     assert (back.sender, back.seq, back.step, back.roster) == (3, 10, 9, (1, 3, 4, 5))
+    assert back.excluded == ((2, 600, "isolated"),)
     np.testing.assert_array_equal(back.estimates, msg.estimates)
     header = json.loads(data[8:8 + struct.unpack_from("<I", data, 4)[0]])
     assert header["v"] == 1 and header["excluded"][0]["robot"] == 2 and header["time"] == 0.09

@@ -171,13 +171,15 @@ def robot(
     peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
     keys: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Team key directory (robot-<id>.key, team-public.json): sign and verify.")] = None,
+    crash_at: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Die at this step (for tests of crashes).", hidden=True)] = None,
 ) -> None:
     """Run one robot (RobotNode + Zenoh transport), lock-step with the plant."""
     from .runtime.robot_proc import run_robot
 
     try:
         run_robot(str(scenario), id, listen, connect, str(out), peers,
-                  keys=None if keys is None else str(keys))
+                  keys=None if keys is None else str(keys), crash_at=crash_at)
     except SwarmFTCError as exc:
         _fail(exc)
 

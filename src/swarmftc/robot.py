@@ -23,6 +23,8 @@ class EstimateMessage:
 
     ``roster``: the IDs it still tracks, in formation order; ``estimates`` (len(roster), n):
     its ``yh`` for each of them, m. A receiver maps components by ID, never by position.
+    ``excluded``: the sender's exclusions with their step and reason (``"isolated"``,
+    ``"silent"``).
     """
 
     sender: int
@@ -30,6 +32,7 @@ class EstimateMessage:
     step: int
     roster: tuple[int, ...]
     estimates: np.ndarray
+    excluded: tuple[tuple[int, int, str], ...] = ()   # (robot ID, step, reason)
 
 
 @dataclass
@@ -66,6 +69,7 @@ class RobotNode:
         self.plan = design.plan(self.excluded)
         self.in_neighbours = design.topology.in_neighbour_ids(robot_id)
         self.seq = 0
+        self.exclusions: list[tuple[int, int, str]] = []
         self.out = False  # excluded by the team: applies no input any more
         self._out_l = np.zeros(m, dtype=np.int64)
         self._hold = np.zeros(m)
@@ -81,7 +85,23 @@ class RobotNode:
     def message(self, step: int) -> EstimateMessage:
         """The estimate message for the current state (sent after period ``step``)."""
         pos = np.flatnonzero(self.track)
-        return EstimateMessage(self.id, self.seq, step, self.roster, self.yh[pos].copy())
+        return EstimateMessage(self.id, self.seq, step, self.roster, self.yh[pos].copy(),
+                               tuple(self.exclusions))
+
+    def exclude(self, robot_id: int, step: int, reason: str) -> bool:
+        """Drop a robot now (e.g. ``"silent"``: nothing heard from it); False if already
+        dropped or if it is this robot."""
+        l = self.design.topology.position(robot_id)
+        if not self.track[l] or l == self.col:
+            return False
+        self.track[l] = False
+        self.resize_at[l] = -1
+        self.excluded = self.excluded | {l}
+        self._hold = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
+        self.plan = self.design.plan(self.excluded)
+        self._hold_until = step + self.plan.hold_steps
+        self.exclusions.append((robot_id, step, reason))
+        return True
 
     def _stack(self, inbox: Mapping[int, EstimateMessage]):
         """Own row plus one full-size row per heard in-neighbour, with component masks."""
@@ -114,6 +134,11 @@ class RobotNode:
             self.resize_at[l] = -1
             self.excluded = self.excluded | {int(l)}
             resized.append(d.ids[l])
+            self.exclusions.append((d.ids[l], step, "isolated"))
+        for msg in inbox.values():  # a silent robot's exclusion travels with the rosters
+            for rid, _, reason in msg.excluded:
+                if reason == "silent" and self.exclude(rid, step, "silent"):
+                    resized.append(rid)
         if resized:
             self._hold = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
             self.plan = d.plan(self.excluded)

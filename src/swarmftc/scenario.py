@@ -224,6 +224,12 @@ class Recovery(_Model):
     grace: NonNegative = 5.0
 
 
+class Runtime(_Model):
+    """Distributed runtime settings (``swarmftc launch``)."""
+
+    silence_timeout: Positive = 1.0   # s of hearing nothing from an in-neighbour -> excluded
+
+
 class Sim(_Model):
     duration: Positive
     dt: Positive
@@ -245,6 +251,7 @@ class Scenario(_Model):
     faults: list[Fault] = []
     fdi: FDI = FDI()
     recovery: Recovery = Recovery()
+    runtime: Runtime = Runtime()
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)
     _edges: tuple[tuple[int, int], ...] = PrivateAttr(default=())

@@ -44,12 +44,14 @@ class Team:
         """What each process logged (plant first), from its log file."""
         return [p.read_text(errors="replace") for p in self.logs]
 
-    def wait(self, timeout: float = 600.0) -> Result:
-        """Wait for every process, then assemble the result; a failure names the process."""
+    def wait(self, timeout: float = 600.0, may_fail: frozenset[int] = frozenset()) -> Result:
+        """Wait for every process, then assemble the result; a failure names the process.
+        ``may_fail``: robot IDs whose process is expected to die (tests of crashes)."""
+        names = [None, *self.design.ids]
         try:
-            for p, c, log in zip(self.procs, self.cmds, self.logs):
+            for p, c, log, rid in zip(self.procs, self.cmds, self.logs, names):
                 p.wait(timeout=timeout)
-                if p.returncode != 0:
+                if p.returncode != 0 and rid not in may_fail:
                     tail = log.read_text(errors="replace")[-2000:]
                     raise RuntimeFailure(f"{c[3]} process exited with {p.returncode}: {tail}")
         finally:
@@ -59,7 +61,8 @@ class Team:
         return assemble(self.design, self.work)
 
 
-def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True) -> Team:
+def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
+               crash: dict[int, int] | None = None) -> Team:
     """Start the plant and one process per robot, peers on loopback (each listens on its own
     port and connects to all the others); with ``secure`` every member signs its messages
     with its own key (:mod:`swarmftc.runtime.auth`), generated into ``out/runtime/keys``."""
@@ -85,7 +88,8 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True) 
     for k, rid in enumerate(ids, start=1):
         cmds.append([*base, "robot", "--scenario", scenario_path, "--id", str(rid),
                      "--listen", eps[k], *connect(eps[k]), "--out", str(work),
-                     "--peers", peers, *keys])
+                     "--peers", peers, *keys,
+                     *(["--crash-at", str(crash[rid])] if crash and rid in crash else [])])
     logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
     procs = []
     for c, log in zip(cmds, logs):
@@ -108,9 +112,14 @@ def assemble(design: TeamDesign, work: Path) -> Result:
     m, n = design.m, design.dim
     rec = Recorder(design.n_steps, 1, m, n, estimates=True)
     rec.x[:], rec.u[:] = plant["x"], plant["u"]
+    for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err):
+        arr[:] = np.nan  # rows of a robot whose process died stay NaN
     events, resizes = [], []
     for p, rid in enumerate(design.ids):
-        log = np.load(work / f"robot-{rid}.npz")
+        path = work / f"robot-{rid}.npz"
+        if not path.exists():
+            continue
+        log = np.load(path)
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
         err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
         rec.est_err[:, p] = np.nanmax(err, axis=1)

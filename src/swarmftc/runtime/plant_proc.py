@@ -23,7 +23,9 @@ log = logging.getLogger(__name__)
 
 
 def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir: str,
-              peers: int, timeout: float = 10.0, keys: str | None = None) -> None:
+              peers: int, timeout: float = 2.0, keys: str | None = None) -> None:
+    """Run the plant. A robot whose command has not come within ``timeout`` s applies
+    nothing, and the plant stops waiting for it until it speaks again."""
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     team, m, n = sc.name, d.m, d.dim
@@ -73,6 +75,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         total = d.n_steps + 1
         xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
         missing = 0
+        dead: set[int] = set()  # robots that sent nothing for a whole timeout
         for first in range(0, total, CHUNK):
             count = min(CHUNK, total - first)
             noise, gain, bias = inputs.chunk(first, count)
@@ -82,8 +85,13 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 for p, rid in enumerate(d.ids):
                     pubs[rid].put(sign_json({"step": s, "pos": meas[p].tolist()}, signer))
                 with cond:
-                    cond.wait_for(lambda s=s: len(cmds.get(s, {})) == m, timeout=timeout)
+                    alive = [r for r in d.ids if r not in dead]
+                    cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {})
+                                                                for r in alive),
+                                  timeout=timeout)
                     got = cmds.pop(s, {})
+                dead |= {r for r in alive if r not in got}
+                dead -= set(got)
                 u = np.zeros((m, n))
                 for p, rid in enumerate(d.ids):
                     if rid in got:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 import time
 from pathlib import Path
@@ -26,7 +27,11 @@ log = logging.getLogger(__name__)
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
-              out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None) -> None:
+              out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None,
+              crash_at: int | None = None) -> None:
+    """Run one robot to the end of the scenario. An in-neighbour that sends nothing for
+    ``runtime.silence_timeout`` s is excluded as ``"silent"`` (the exclusion then travels to
+    every robot with the rosters). ``crash_at``: die at that step (tests)."""
     sc = load_scenario(scenario_path)
     design = TeamDesign(sc)
     node = RobotNode(design, robot_id)
@@ -84,15 +89,31 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                 "estimate": np.full((total, m, dim), np.nan), "command": np.zeros((total, dim))}
         events: list[tuple[int, int, int, int]] = []
         resizes: list[tuple[int, int, int]] = []
+        silent_resizes = resizes
         pos = design.topology.position
+        silence = sc.runtime.silence_timeout
         for s in range(total):
+            if crash_at is not None and s == crash_at:
+                os._exit(3)  # a crash: no goodbye, no log
             deadline = time.monotonic() + timeout
             with cond:
+                quiet_since = time.monotonic()
                 while True:
                     heard = [j for j in node.in_neighbours if node.track[pos(j)]]
                     have = s in meas and all((s - 1) in history[j] for j in heard)
-                    if have or not cond.wait(max(0.0, deadline - time.monotonic())):
+                    if have:
                         break
+                    now = time.monotonic()
+                    if s in meas and now - quiet_since > silence:
+                        for j in heard:  # nothing from j for silence_timeout: it is out
+                            if (s - 1) not in history[j] and node.exclude(j, s, "silent"):
+                                log.warning("robot %d: robot %d silent for %.2f s at step %d:"
+                                            " excluded", robot_id, j, silence, s)
+                                silent_resizes.append((s, pos(robot_id), pos(j)))
+                        continue
+                    if now > deadline:
+                        break
+                    cond.wait(min(0.05, max(0.0, deadline - now)))
                 if s not in meas:
                     raise TimeoutError(f"robot {robot_id}: no measurement for step {s}")
                 if not have:

@@ -48,14 +48,15 @@ REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "no
            "old_sequence", "bad_signature")
 
 
-def encode_estimate(msg: EstimateMessage, team: str, dt: float,
-                    excluded: Iterable[dict] = (), signer=None) -> bytes:
+def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None) -> bytes:
     """Bytes of an estimate message (see module docstring), signed if ``signer`` is given
     (:mod:`swarmftc.runtime.auth`: 64 bytes of Ed25519 signature appended)."""
     est = np.ascontiguousarray(msg.estimates, dtype="<f8")
     header = {"v": WIRE_VERSION, "team": team, "sender": int(msg.sender), "seq": int(msg.seq),
               "step": int(msg.step), "time": round(msg.step * dt, 12),
-              "roster": [int(r) for r in msg.roster], "excluded": list(excluded),
+              "roster": [int(r) for r in msg.roster],
+              "excluded": [{"robot": int(r), "step": int(s), "reason": str(why)}
+                           for r, s, why in msg.excluded],
               "n": int(est.shape[1]) if est.ndim == 2 else 0}
     raw = json.dumps(header, separators=(",", ":")).encode()
     data = MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
@@ -99,7 +100,14 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
     est = np.frombuffer(body, dtype="<f8").reshape(len(roster), dim).astype(float)
     if not np.all(np.isfinite(est)) or not math.isfinite(float(header.get("time", 0.0))):
         raise WireError("not_finite", "NaN or infinite values")
-    return EstimateMessage(sender, seq, step, tuple(roster), est)
+    try:
+        excluded = tuple((int(e["robot"]), int(e["step"]), str(e["reason"]))
+                         for e in header.get("excluded", []))
+    except (KeyError, TypeError, ValueError):
+        raise WireError("malformed", f"excluded {header.get('excluded')!r}") from None
+    if not {r for r, _, _ in excluded} <= known:
+        raise WireError("unknown_sender", f"excluded robots {excluded} not in the team")
+    return EstimateMessage(sender, seq, step, tuple(roster), est, excluded)
 
 
 def _claimed_sender(data: bytes):
