@@ -17,7 +17,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no cover
     """Isolation events of one observer at one step.
 
@@ -49,7 +49,7 @@ def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no 
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: no cover
     """Thresholds (m,) of observer ``row`` at ``step`` into ``out``.
 
@@ -66,7 +66,7 @@ def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: n
             out[k] = hold[k]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def register_isolation(self_col, l, step, suspect, resize_at, delay_steps, decide_at,
                        grace_steps):  # pragma: no cover
     """Record an isolation of ``l`` at ``step``; returns the resize step it schedules or -1.
@@ -86,7 +86,7 @@ def register_isolation(self_col, l, step, suspect, resize_at, delay_steps, decid
     return step + delay_steps
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def grace_decisions(step, r_norm, mu, suspect, decide_at, resize_at, delay_steps,
                     out):  # pragma: no cover
     """End of a grace time (Section 4): a robot whose residual is back under its threshold

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas, U, ui, xd,
                xd_dot, ko, kc, dt, yh_out, r_norm, u, acc, cnt):  # pragma: no cover
     """Advance observer ``row`` of the stack ``yh`` by one period ``dt``.
@@ -85,7 +85,7 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
         r_norm[k] = math.sqrt(sq) if track[k] else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def apply_input(x, u, gain, bias, dt):  # pragma: no cover - compiled
     """Plant (eq. 1): ``x += dt * (gain u + bias)``; x, u, bias (m, n), gain (m,)."""
     m, n = x.shape
@@ -94,7 +94,7 @@ def apply_input(x, u, gain, bias, dt):  # pragma: no cover - compiled
             x[i, a] += dt * (gain[i] * u[i, a] + bias[i, a])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def excluded_by_neighbours(nbr_rows, nbr_cols, sends, track, self_col):  # pragma: no cover
     """True if a heard in-neighbour's message no longer carries this robot: the team has
     excluded it (it then leaves: no input, its fault alone moves it)."""
