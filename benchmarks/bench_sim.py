@@ -73,30 +73,38 @@ def steps_per_second(design: TeamDesign, warm: int, steps: int, repeat: int = 5)
     return steps / min(times)
 
 
-def main() -> None:
+def main(quick: bool = False) -> None:
+    """``quick``: tiny sizes, to check that the script runs (its numbers mean nothing)."""
     rows = []
-    print("swarmftc simulator benchmark (2 cores, best of repetitions)\n")
+    print("swarmftc simulator benchmark (2 cores, best of repetitions)"
+          + (" -- QUICK: sizes too small to mean anything" if quick else "") + "\n")
+    big = 300 if quick else 1000
 
     # 1. steps per second, vectorised
     print("steps per second (vectorised, one control period of the whole team):")
-    for m, thr, steps in [(5, "statistical", 20000), (20, "statistical", 5000),
-                          (100, "constant", 1000), (1000, "constant", 40)]:
+    sizes = [(5, "statistical", 20000), (20, "statistical", 5000), (100, "constant", 1000),
+             (1000, "constant", 40)]
+    if quick:
+        sizes = [(5, "statistical", 200), (20, "statistical", 50), (big, "constant", 5)]
+    for m, thr, steps in sizes:
         d = team(m, duration=(steps + 20) * 0.01, thresholds=thr, faults=False,
                  record_every=steps + 20, spread=0.0 if thr == "constant" else 0.5)
         steps_per_second(d, 5, 10, repeat=1)  # compile / warm up
-        sps = steps_per_second(d, 10, steps, repeat=3 if m == 1000 else 5)
+        sps = steps_per_second(d, 10, steps, repeat=1 if quick else (3 if m == 1000 else 5))
         print(f"  N = {m:5d}  {sps:12,.0f} steps/s   ({sps * 0.01:10,.1f} x real time at 100 Hz)")
         rows.append((f"steps/s N={m}", sps))
 
     # 2. vectorised vs RobotNodes
     print("\nvectorised simulator vs stepping N RobotNodes (same scenario, same noise):")
-    for m in (5, 20):
+    for m in (5,) if quick else (5, 20):
         d = team(m, duration=40.0 if m == 5 else 45.0)   # fault once thresholds settled
         res = simulate_team(d).summary()
         assert not res["false_alarms"] and res["final"]["team"] == [i for i in d.ids if i != 2]
         simulate_nodes(team(m, duration=1.0, faults=False))
-        t_vec = best(lambda d=d: simulate_team(d), 5)
-        t_nodes = best(lambda d=d: simulate_nodes(d), 1 if m == 20 else 2)
+        if quick:
+            d = team(m, duration=1.0, faults=False)
+        t_vec = best(lambda d=d: simulate_team(d), 1 if quick else 5)
+        t_nodes = best(lambda d=d: simulate_nodes(d), 1 if (m == 20 or quick) else 2)
         print(f"  N = {m:3d}  vectorised {t_vec * 1e3:8.1f} ms   nodes {t_nodes * 1e3:9.1f} ms"
               f"   speed-up {t_nodes / t_vec:7.1f}x  (target >= 30x)")
         rows.append((f"speed-up N={m}", t_nodes / t_vec))
@@ -104,10 +112,10 @@ def main() -> None:
     # 3. the paper scenario end to end
     paper = ROOT / "scenarios" / "paper.toml"
     swarmftc.simulate(swarmftc.load_scenario(paper))
-    t_all = best(lambda: swarmftc.simulate(swarmftc.load_scenario(paper)), 7)
+    t_all = best(lambda: swarmftc.simulate(swarmftc.load_scenario(paper)), 1 if quick else 7)
     d = TeamDesign(swarmftc.load_scenario(paper))
     simulate_team(d)
-    t_loop = best(lambda: simulate_team(d), 7)
+    t_loop = best(lambda: simulate_team(d), 1 if quick else 7)
     print("\npaper scenario (120 s at 100 Hz, 5 robots, fault, resize):")
     print(f"  load + design + simulate {t_all * 1e3:7.1f} ms  -> real-time factor "
           f"{120.0 / t_all:8,.0f}x  (target >= 2,000x, < 60 ms)")
@@ -115,7 +123,7 @@ def main() -> None:
     rows.append(("paper real-time factor", 120.0 / t_all))
 
     # 4. N = 1000: one step vs one copyto of the (N, N, n) estimates
-    m = 1000
+    m = big
     d = team(m, duration=2.0, thresholds="constant", faults=False, record_every=200,
              spread=0.0)
     runner = TeamRunner(d)
@@ -124,7 +132,7 @@ def main() -> None:
     dst = np.empty_like(src)
     step_times, copy_times = [], []
     k = 10
-    for r in range(12):
+    for r in range(2 if quick else 12):
         t0 = time.perf_counter()
         runner.run(until=5 + (r + 1) * k)
         step_times.append((time.perf_counter() - t0) / k)
@@ -134,11 +142,11 @@ def main() -> None:
         copy_times.append((time.perf_counter() - t0) / k)
     ratio_best = min(step_times) / min(copy_times)
     ratio_median = float(np.median(np.array(step_times) / np.array(copy_times)))
-    print(f"\nN = 1000: one step {min(step_times) * 1e3:.2f} ms, one copyto of the "
-          f"(1000, 1000, 2) estimates {min(copy_times) * 1e3:.2f} ms")
+    print(f"\nN = {m}: one step {min(step_times) * 1e3:.2f} ms, one copyto of the "
+          f"({m}, {m}, 2) estimates {min(copy_times) * 1e3:.2f} ms")
     print(f"  step / copyto: best {ratio_best:.2f}, median of paired rounds {ratio_median:.2f}"
           "  (target <= 6)")
-    rows.append(("N=1000 step/copyto", ratio_best))
+    rows.append((f"N={m} step/copyto", ratio_best))
 
     # 5. peak memory for N = 1000
     tracemalloc.start()
@@ -149,10 +157,12 @@ def main() -> None:
     runner.result()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    print(f"\nN = 1000 peak memory (tracemalloc, design + 50 steps + result): "
+    print(f"\nN = {m} peak memory (tracemalloc, design + 50 steps + result): "
           f"{peak / 2**20:.0f} MiB = {peak / src.nbytes:.1f} x the estimate array "
           f"({src.nbytes / 2**20:.0f} MiB)")
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(quick="--quick" in sys.argv)

@@ -378,9 +378,14 @@ class BatchRunner:
 def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | None = None,
                   inputs: PlantInputs | None = None) -> Result:
     """Run the scenario of ``design`` with the vectorised simulator."""
-    runner = BatchRunner(design, [inputs if inputs is not None else PlantInputs(design)])
+    runner = TeamRunner(design, inputs)
     runner.run(progress=progress)
     return runner.result()
 
 
-TeamRunner = BatchRunner  # a single run is a batch of one
+class TeamRunner(BatchRunner):
+    """One run of a scenario: a batch of one trial (its seed and faults are the scenario's)."""
+
+    def __init__(self, design: TeamDesign, inputs: PlantInputs | None = None, **record):
+        super().__init__(design, [inputs if inputs is not None else PlantInputs(design)],
+                         **record)
