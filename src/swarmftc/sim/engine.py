@@ -168,11 +168,17 @@ def thread_id():  # pragma: no cover - compiled
     return 0
 
 
-# One code object, two compilations: serial (cached) for small teams; threads over observer
-# rows for large ones, with numba's thread id and no on-disk cache (that would collide).
+# One code object, two compilations: serial (cached) for small teams, the kernels inlined;
+# threads over observer rows for large ones, with numba's thread id, the kernels called
+# (inlined there they ran about 40% slower at N = 1000) and no on-disk cache (it would
+# collide).
 run_team = njit(cache=True)(_run_team)
+_CALLED = {name: njit(cache=False)(fn.py_func) for name, fn in [
+    ("robot_step", robot_step), ("threshold_row", threshold_row),
+    ("isolation_events", isolation_events), ("excluded_by_neighbours", excluded_by_neighbours)]}
 run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
-    _run_team.__code__, {**globals(), "thread_id": get_thread_id}, "_run_team_parallel"))
+    _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
+    "_run_team_parallel"))
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead
 
 
