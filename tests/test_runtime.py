@@ -15,12 +15,19 @@ from test_scenario_errors import _toml
 pytest.importorskip("zenoh")
 
 
-def test_lockstep_processes_reproduce_the_simulation(tmp_path):
-    data = base_dict(sim={"duration": 20.0, "dt": 0.01, "seed": 4})
+def _short(tmp_path, **sections):
+    """A 20 s scenario file, robot 2 faulty from 12 s, on a ring with chords."""
+    data = base_dict(sim={"duration": 20.0, "dt": 0.01, "seed": 4}, **sections)
     data["graph"] = {"kind": "ring_chords"}
-    data["faults"][0]["start"] = 12.0
+    if data["faults"]:
+        data["faults"][0]["start"] = 12.0
     path = tmp_path / "short.toml"
     path.write_text(_toml(data))
+    return path
+
+
+def test_lockstep_processes_reproduce_the_simulation(tmp_path):
+    path = _short(tmp_path)
     from swarmftc.runtime.launch import launch
 
     remote = launch(path, tmp_path / "out")
@@ -78,11 +85,7 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
     import subprocess
     import sys
 
-    data = base_dict(sim={"duration": 20.0, "dt": 0.01, "seed": 4})
-    data["graph"] = {"kind": "ring_chords"}
-    data["faults"][0]["start"] = 12.0
-    path = tmp_path / "short.toml"
-    path.write_text(_toml(data))
+    path = _short(tmp_path)
     from swarmftc.runtime.launch import start_team
 
     team = start_team(path, tmp_path / "out")
@@ -113,11 +116,7 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
 def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path):
     """Robot 3's process dies at 12 s: its out-neighbours hear nothing for the silence
     timeout, exclude it, the exclusion travels with the rosters, the four re-form."""
-    data = base_dict(faults=[], sim={"duration": 30.0, "dt": 0.01, "seed": 4},
-                     runtime={"silence_timeout": 0.5})
-    data["graph"] = {"kind": "ring_chords"}
-    path = tmp_path / "crash.toml"
-    path.write_text(_toml(data))
+    path = _short(tmp_path, faults=[], runtime={"silence_timeout": 0.5})
     from swarmftc.runtime.launch import start_team
 
     team = start_team(path, tmp_path / "out", crash={3: 1200})

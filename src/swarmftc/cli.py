@@ -55,18 +55,24 @@ def run(
             task = bar.add_task(f"simulating {sc.name}", total=sc.n_steps + 1)
             result = simulate(sc, backend=backend,
                               progress=lambda done, total: bar.update(task, completed=done))
-        out.mkdir(parents=True, exist_ok=True)
-        summary = result.summary()
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        result.to_netcdf(out / "timeseries.nc")
-        if figures:
-            from .analysis import save_figures
-
-            save_figures(result, out)
+        summary = _write_outputs(result, out, figures)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
         _print_summary(summary, out)
+
+
+def _write_outputs(result, out: Path, figures: bool) -> dict:
+    """summary.json, timeseries.nc and (optionally) Figures 1-3 in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    result.to_netcdf(out / "timeseries.nc")
+    if figures:
+        from .analysis import save_figures
+
+        save_figures(result, out)
+    return summary
 
 
 def _print_summary(summary: dict, out: Path) -> None:
@@ -145,13 +151,7 @@ def launch(
 
     try:
         result = run_processes(scenario, out, clock=clock)
-        summary = result.summary()
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        result.to_netcdf(out / "timeseries.nc")
-        if figures:
-            from .analysis import save_figures
-
-            save_figures(result, out)
+        summary = _write_outputs(result, out, figures)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:

@@ -14,7 +14,7 @@ import numpy as np
 from ..core.observer import apply_input
 from ..design import TeamDesign
 from ..scenario import load_scenario
-from ..sim.plant import CHUNK, PlantInputs
+from ..sim.plant import PlantInputs
 from .auth import Signer, Verifier
 from .transport import key, open_json, open_session, sign_json, wait_for_peers
 from .wire import WireError
@@ -76,30 +76,26 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
         missing = 0
         dead: set[int] = set()  # robots that sent nothing for a whole timeout
-        for first in range(0, total, CHUNK):
-            count = min(CHUNK, total - first)
-            noise, gain, bias = inputs.chunk(first, count)
-            for j in range(count):
-                s = first + j
-                meas = x + noise[j]
-                for p, rid in enumerate(d.ids):
-                    pubs[rid].put(sign_json({"step": s, "pos": meas[p].tolist()}, signer))
-                with cond:
-                    alive = [r for r in d.ids if r not in dead]
-                    cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {})
-                                                                for r in alive),
-                                  timeout=timeout)
-                    got = cmds.pop(s, {})
-                dead |= {r for r in alive if r not in got}
-                dead -= set(got)
-                u = np.zeros((m, n))
-                for p, rid in enumerate(d.ids):
-                    if rid in got:
-                        u[p] = got[rid]
-                    else:
-                        missing += 1   # a silent robot applies nothing
-                xs[s], us[s] = x, u
-                apply_input(x, u, gain[j], bias[j], d.dt)
+        for s, noise, gain, bias in inputs.steps():
+            meas = x + noise
+            for p, rid in enumerate(d.ids):
+                pubs[rid].put(sign_json({"step": s, "pos": meas[p].tolist()}, signer))
+            with cond:
+                alive = [r for r in d.ids if r not in dead]
+                cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {})
+                                                            for r in alive),
+                              timeout=timeout)
+                got = cmds.pop(s, {})
+            dead |= {r for r in alive if r not in got}
+            dead -= set(got)
+            u = np.zeros((m, n))
+            for p, rid in enumerate(d.ids):
+                if rid in got:
+                    u[p] = got[rid]
+                else:
+                    missing += 1   # a silent robot applies nothing
+            xs[s], us[s] = x, u
+            apply_input(x, u, gain, bias, d.dt)
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, missing=missing,
                  dropped=json.dumps(dict(dropped)))
         for sub in subs:

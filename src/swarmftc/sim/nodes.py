@@ -33,35 +33,31 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     isolations, resizes = [], []
     u = np.zeros((m, n))
     total = design.n_steps + 1
-    for first in range(0, total, CHUNK):
-        count = min(CHUNK, total - first)
-        noise, gain, bias = inputs.chunk(first, count)
-        for j in range(count):
-            s = first + j
-            meas = x + noise[j]
-            outs = []
-            for p, node in enumerate(nodes):
-                inbox = {rid: outbox[rid] for rid in node.in_neighbours}
-                outs.append(node.step(s, meas[p], inbox))
+    for s, noise, gain, bias in inputs.steps():
+        meas = x + noise
+        outs = []
+        for p, node in enumerate(nodes):
+            inbox = {rid: outbox[rid] for rid in node.in_neighbours}
+            outs.append(node.step(s, meas[p], inbox))
+        for p, out in enumerate(outs):
+            u[p] = out.command
+            resizes += [(s, p, design.topology.position(l)) for l in out.resized]
+        for p, out in enumerate(outs):
+            isolations += [(s, p, design.topology.position(l), 0) for l in out.isolated]
+            isolations += [(s, p, design.topology.position(l), 1) for l in out.recovered]
+        r = row_of.get(s)
+        if r is not None:
+            rec.x[r] = x
+            rec.u[r] = u
             for p, out in enumerate(outs):
-                u[p] = out.command
-                resizes += [(s, p, design.topology.position(l)) for l in out.resized]
-            for p, out in enumerate(outs):
-                isolations += [(s, p, design.topology.position(l), 0) for l in out.isolated]
-                isolations += [(s, p, design.topology.position(l), 1) for l in out.recovered]
-            r = row_of.get(s)
-            if r is not None:
-                rec.x[r] = x
-                rec.u[r] = u
-                for p, out in enumerate(outs):
-                    rec.r_norm[r, p] = out.residual_norm
-                    rec.mu[r, p] = out.threshold
-                    err = np.linalg.norm(out.estimate - x, axis=1)
-                    rec.est_err[r, p] = np.nanmax(err)
-                    if len(rec.xh):
-                        rec.xh[r, p] = out.estimate
-            apply_input(x, u, gain[j], bias[j], design.dt)
-            outbox = {out.message.sender: out.message for out in outs}
-        if progress is not None:
-            progress(first + count, total)
+                rec.r_norm[r, p] = out.residual_norm
+                rec.mu[r, p] = out.threshold
+                err = np.linalg.norm(out.estimate - x, axis=1)
+                rec.est_err[r, p] = np.nanmax(err)
+                if len(rec.xh):
+                    rec.xh[r, p] = out.estimate
+        apply_input(x, u, gain, bias, design.dt)
+        outbox = {out.message.sender: out.message for out in outs}
+        if progress is not None and (s % CHUNK == 0 or s == total - 1):
+            progress(s + 1, total)
     return Result.from_run(design, rec, isolations, resizes, backend="nodes")

@@ -32,6 +32,14 @@ class PlantInputs:
         self.x0 = design.initial_positions(self.rng)
         self.std = design.scenario.noise.std
 
+    def steps(self):
+        """Every step in order: ``(step, noise (m, n), gain (m,), bias (m, n))``."""
+        total = self.design.n_steps + 1
+        for first in range(0, total, CHUNK):
+            noise, gain, bias = self.chunk(first, min(CHUNK, total - first))
+            for j in range(len(noise)):
+                yield first + j, noise[j], gain[j], bias[j]
+
     def chunk(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noise (K, m, n) in m, fault gain (K, m) and bias (K, m, n) in m/s for steps
         ``first .. first+count-1``. Must be called for consecutive chunks."""
