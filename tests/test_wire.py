@@ -10,6 +10,7 @@ import pytest
 
 from swarmftc.robot import EstimateMessage
 from swarmftc.runtime import Inbox, WireError, decode_estimate, encode_estimate
+from swarmftc.runtime.wire import REASONS
 
 IDS = (1, 2, 3, 4, 5)
 
@@ -55,7 +56,7 @@ def test_bad_messages_raise_with_their_reason(mutate, reason):
     data = mutate(encode_estimate(_msg(), "paper", 0.01))
     with pytest.raises(WireError) as info:
         decode_estimate(data, "paper", 2, IDS)
-    assert info.value.reason == reason
+    assert info.value.reason == reason and reason in REASONS
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

@@ -159,18 +159,26 @@ def launch(
 
 
 EndpointOpt = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")]
+ScenarioOpt = Annotated[Path, typer.Option(help="Scenario TOML file.")]
+LogDirOpt = Annotated[Path, typer.Option(help="Where to write this process's log.")]
+PeersOpt = Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")]
+KeysOpt = Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
+    help="Team key directory (<member>.key, team-public.json): sign and verify.")]
+
+
+def _keys(keys: Path | None) -> str | None:
+    return None if keys is None else str(keys)
 
 
 @app.command()
 def robot(
-    scenario: Annotated[Path, typer.Option(help="Scenario TOML file.")],
+    scenario: ScenarioOpt,
     id: Annotated[int, typer.Option("--id", help="This robot's ID.")],
     listen: EndpointOpt,
     connect: EndpointOpt,
-    out: Annotated[Path, typer.Option(help="Where to write this robot's log.")] = Path("."),
-    peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
-    keys: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
-        help="Team key directory (robot-<id>.key, team-public.json): sign and verify.")] = None,
+    out: LogDirOpt = Path("."),
+    peers: PeersOpt = 1,
+    keys: KeysOpt = None,
     crash_at: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Die at this step (for tests of crashes).", hidden=True)] = None,
 ) -> None:
@@ -179,27 +187,25 @@ def robot(
 
     try:
         run_robot(str(scenario), id, listen, connect, str(out), peers,
-                  keys=None if keys is None else str(keys), crash_at=crash_at)
+                  keys=_keys(keys), crash_at=crash_at)
     except SwarmFTCError as exc:
         _fail(exc)
 
 
 @app.command()
 def plant(
-    scenario: Annotated[Path, typer.Option(help="Scenario TOML file.")],
+    scenario: ScenarioOpt,
     listen: EndpointOpt,
     connect: EndpointOpt,
-    out: Annotated[Path, typer.Option(help="Where to write the plant's log.")] = Path("."),
-    peers: Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")] = 1,
-    keys: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
-        help="Team key directory (plant.key, team-public.json): sign and verify.")] = None,
+    out: LogDirOpt = Path("."),
+    peers: PeersOpt = 1,
+    keys: KeysOpt = None,
 ) -> None:
     """Run the plant: physics, measurement noise and faults of every robot."""
     from .runtime.plant_proc import run_plant
 
     try:
-        run_plant(str(scenario), listen, connect, str(out), peers,
-                  keys=None if keys is None else str(keys))
+        run_plant(str(scenario), listen, connect, str(out), peers, keys=_keys(keys))
     except SwarmFTCError as exc:
         _fail(exc)
 
