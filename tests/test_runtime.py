@@ -129,3 +129,42 @@ def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path):
     assert s["false_alarms"] == [] and s["final"]["team"] == [1, 2, 4, 5]
     assert s["final"]["formation_error"] < 0.05
     assert "silent" in "".join(team.outputs)
+
+
+def test_lockstep_processes_lose_the_same_messages_as_the_simulation(tmp_path):
+    """Lossy links are emulated at each receiver from the same seeded draws: a lock-step
+    run with 10 % loss on every link (60 % on 1 -> 2) equals the simulation of it."""
+    path = _short(tmp_path, links={"loss": 0.1, "lossy": [{"link": [1, 2], "loss": 0.6}]})
+    from swarmftc.runtime.launch import launch
+
+    remote = launch(path, tmp_path / "out")
+    local = swarmftc.simulate(swarmftc.load_scenario(path))
+    for name in ["x", "u", "r_norm", "mu", "xh"]:
+        np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
+                                   rtol=0, equal_nan=True, err_msg=name)
+    s = remote.summary()
+    assert s["false_alarms"] == [] and s["final"]["team"] == [1, 3, 4, 5]
+    clean = swarmftc.simulate(swarmftc.load_scenario(path).replace(links={"loss": 0.0,
+                                                                           "lossy": []}))
+    assert not np.allclose(clean.r_norm, local.r_norm, equal_nan=True)
+
+
+def test_realtime_processes_detect_isolate_and_reform(tmp_path):
+    """Every process on its own 1/dt loop with the latest messages (no lock-step): robot 2's
+    fault at 12 s is isolated by every teammate, the team re-forms without it, no false
+    alarm. Timing is logged, not asserted (the machine is shared)."""
+    path = _short(tmp_path)
+    from swarmftc.runtime.launch import launch
+
+    res = launch(path, tmp_path / "out", clock="realtime")
+    s = res.summary()
+    assert s["backend"] == "zenoh-realtime"
+    mates = {d["observer"]: d["time"] for d in s["detections"] if d["observer"] != 2}
+    assert sorted(mates) == [1, 3, 4, 5] and all(12.0 < t < 13.0 for t in mates.values())
+    assert s["false_alarms"] == [] and s["final"]["team"] == [1, 3, 4, 5]
+    assert s["final"]["formation_error"] < 0.05
+    work = tmp_path / "out" / "runtime"
+    for rid in [1, 2, 3, 4, 5]:
+        log = np.load(work / f"robot-{rid}.npz")
+        assert len(log["latency"]) > 0 and np.all(np.isfinite(log["latency"]))
+        assert json.loads(str(log["dropped"])) == {}

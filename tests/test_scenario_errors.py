@@ -65,6 +65,14 @@ CASES = {
                                                 "points": [[0, 0], [1, 0], [2, 0]]}),
         "mission.centroid.times", "increasing"),
     "nan value": (lambda d: d["noise"].update(std=float("nan")), "noise.std", "finite"),
+    "loss of one": (lambda d: d.update(links={"loss": 1.0}), "links.loss", "less than 1"),
+    "lossy link not an edge": (
+        lambda d: d.update(links={"lossy": [{"link": [1, 4], "loss": 0.5}]}),
+        "links.lossy[0].link", "an edge [j, i] of the graph"),
+    "lossy link twice": (
+        lambda d: d.update(links={"lossy": [{"link": [1, 2], "loss": 0.5},
+                                            {"link": [1, 2], "loss": 0.1}]}),
+        "links.lossy[1].link", "already given as links.lossy[0]"),
 }
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -138,11 +139,21 @@ def sweep(
     out_console.print(f"Wrote {out}/trials.parquet, summary.json and figures.")
 
 
+class Clock(str, Enum):
+    lockstep = "lockstep"
+    realtime = "realtime"
+
+
+ClockOpt = Annotated[Clock, typer.Option(
+    help="lockstep: rounds paced by the plant (reproducible); realtime: every process runs "
+         "its own loop at 1/dt with the latest messages.")]
+
+
 @app.command()
 def launch(
     scenario: ScenarioArg,
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/launch"),
-    clock: Annotated[str, typer.Option(help="lockstep (paced by the plant)")] = "lockstep",
+    clock: ClockOpt = Clock.lockstep,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
@@ -150,7 +161,7 @@ def launch(
     from .runtime.launch import launch as run_processes
 
     try:
-        result = run_processes(scenario, out, clock=clock)
+        result = run_processes(scenario, out, clock=clock.value)
         summary = _write_outputs(result, out, figures)
     except SwarmFTCError as exc:
         _fail(exc)
@@ -179,15 +190,17 @@ def robot(
     out: LogDirOpt = Path("."),
     peers: PeersOpt = 1,
     keys: KeysOpt = None,
+    clock: ClockOpt = Clock.lockstep,
     crash_at: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Die at this step (for tests of crashes).", hidden=True)] = None,
 ) -> None:
-    """Run one robot (RobotNode + Zenoh transport), lock-step with the plant."""
+    """Run one robot (RobotNode + Zenoh transport); every process of a team needs the same
+    --clock."""
     from .runtime.robot_proc import run_robot
 
     try:
         run_robot(str(scenario), id, listen, connect, str(out), peers,
-                  keys=_keys(keys), crash_at=crash_at)
+                  keys=_keys(keys), crash_at=crash_at, clock=clock.value)
     except SwarmFTCError as exc:
         _fail(exc)
 
@@ -200,12 +213,14 @@ def plant(
     out: LogDirOpt = Path("."),
     peers: PeersOpt = 1,
     keys: KeysOpt = None,
+    clock: ClockOpt = Clock.lockstep,
 ) -> None:
     """Run the plant: physics, measurement noise and faults of every robot."""
     from .runtime.plant_proc import run_plant
 
     try:
-        run_plant(str(scenario), listen, connect, str(out), peers, keys=_keys(keys))
+        run_plant(str(scenario), listen, connect, str(out), peers, keys=_keys(keys),
+                  clock=clock.value)
     except SwarmFTCError as exc:
         _fail(exc)
 

@@ -63,6 +63,7 @@ class TeamDesign:
         self.dt = scenario.sim.dt
         self.n_steps = scenario.n_steps
         self.nbr_ptr, self.nbr_idx = self.topology.in_neighbours_csr()
+        self.edge_loss = self._edge_loss()
         self.fault_positions = [self.topology.position(f.robot) for f in scenario.faults]
         times = np.arange(self.n_steps + 1) * self.dt
         self.centroid, self.centroid_rate = centroid_table(scenario.mission.centroid, times,
@@ -75,6 +76,30 @@ class TeamDesign:
         self.warnings: list[str] = []
         self._notes_cache: list[str] | None = None
         self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
+
+    def _edge_loss(self) -> np.ndarray:
+        """Loss probability of each in-link (nnz,), aligned with ``nbr_idx``."""
+        links = self.scenario.links
+        loss = np.full(len(self.nbr_idx), links.loss)
+        pos = self.topology.position
+        for entry in links.lossy:
+            j, i = pos(entry.link[0]), pos(entry.link[1])
+            row = self.nbr_idx[self.nbr_ptr[i]:self.nbr_ptr[i + 1]]
+            loss[self.nbr_ptr[i] + int(np.flatnonzero(row == j)[0])] = entry.loss
+        return loss
+
+    def loss_matrix(self) -> np.ndarray:
+        """Loss probability of every link as (m, m) ``[receiver, sender]`` (0: no link)."""
+        out = np.zeros((self.m, self.m))
+        rows = np.repeat(np.arange(self.m), np.diff(self.nbr_ptr))
+        out[rows, self.nbr_idx] = self.edge_loss
+        return out
+
+    def link_loss(self, sender: int, receiver: int) -> float:
+        """Loss probability of the link from position ``sender`` to position ``receiver``."""
+        row = self.nbr_idx[self.nbr_ptr[receiver]:self.nbr_ptr[receiver + 1]]
+        hit = np.flatnonzero(row == sender)
+        return float(self.edge_loss[self.nbr_ptr[receiver] + hit[0]]) if len(hit) else 0.0
 
     # ------------------------------------------------------------------ rosters
     def _live(self, excluded: frozenset[int]) -> np.ndarray:
@@ -97,6 +122,11 @@ class TeamDesign:
                                     self.scenario.fdi.thresholds,
                                     "'constant' for this team, or a better connected graph",
                                     str(exc)) from None
+            if np.any(self.edge_loss > 0) and self.scenario.fdi.thresholds == "statistical":
+                live = self._live(excluded)
+                loss = self.loss_matrix()[np.ix_(live, live)]
+                out["envelope"] = ed.lossy_initial_envelope(lap, loss, self.ko, self.dt,
+                                                            out["initial"])
             self._analysis[excluded] = out
         return self._analysis[excluded]
 
@@ -111,7 +141,7 @@ class TeamDesign:
             return th.paper(a["lap"], self.ko, self.dt, fdi.noise_bound, self.initial_error_bound)
         return th.statistical(a["lap"], self.ko, self.dt, self.scenario.noise.std,
                               fdi.false_alarm_rate, self.dim, self.initial_error_bound,
-                              variance=a["variance"], initial=a["initial"])
+                              variance=a["variance"], initial=a.get("envelope", a["initial"]))
 
     PLAN_CACHE = 32  # rosters kept; a run with many false exclusions must not hoard memory
 

@@ -33,6 +33,7 @@ class EstimateMessage:
     roster: tuple[int, ...]
     estimates: np.ndarray
     excluded: tuple[tuple[int, int, str], ...] = ()   # (robot ID, step, reason)
+    sent: float = float("nan")   # sender's wall clock at sending (s since the epoch), if known
 
 
 @dataclass

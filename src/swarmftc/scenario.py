@@ -224,6 +224,23 @@ class Recovery(_Model):
     grace: NonNegative = 5.0
 
 
+Probability = Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)]
+
+
+class LossyLink(_Model):
+    """One link with its own loss rate: ``link = [j, i]`` (an edge: i hears j)."""
+
+    link: Annotated[list[int], Field(min_length=2, max_length=2)]
+    loss: Probability
+
+
+class Links(_Model):
+    """Message loss on the communication links (every backend, and ``launch``)."""
+
+    loss: Probability = 0.0            # fraction of estimate messages lost on every link
+    lossy: list[LossyLink] = []        # links with their own rate (override ``loss``)
+
+
 class Runtime(_Model):
     """Distributed runtime settings (``swarmftc launch``)."""
 
@@ -251,6 +268,7 @@ class Scenario(_Model):
     faults: list[Fault] = []
     fdi: FDI = FDI()
     recovery: Recovery = Recovery()
+    links: Links = Links()
     runtime: Runtime = Runtime()
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)

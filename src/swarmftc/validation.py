@@ -37,6 +37,7 @@ def validate_scenario(sc) -> None:
                             f"<{len(edges)} edges>",
                             "a strongly connected directed graph (every robot reaches every "
                             "other along edges [j, i])", pairs)
+    _check_links(sc, set(edges))
     _check_mission(sc, dim)
     check_faults(sc, topo, dim)
     check_fault_union(sc, topo)
@@ -45,6 +46,21 @@ def validate_scenario(sc) -> None:
     if sc.sim.record_every > sc.n_steps:
         raise ScenarioError(src, "sim.record_every", sc.sim.record_every,
                             f"an integer from 1 to {sc.n_steps} (the number of steps)")
+
+
+def _check_links(sc, edges: set[tuple[int, int]]) -> None:
+    seen: dict[tuple[int, int], int] = {}
+    for e, entry in enumerate(sc.links.lossy):
+        link = tuple(entry.link)
+        if link not in edges:
+            raise ScenarioError(sc.source, f"links.lossy[{e}].link", list(link),
+                                "an edge [j, i] of the graph (i hears j)",
+                                "no such edge")
+        if link in seen:
+            raise ScenarioError(sc.source, f"links.lossy[{e}].link", list(link),
+                                "each link at most once",
+                                f"already given as links.lossy[{seen[link]}]")
+        seen[link] = e
 
 
 def _check_edges(sc, known: set[int], edges) -> None:

@@ -30,6 +30,9 @@ def team_errors(result) -> dict[str, np.ndarray]:
     bounds = [0, *change.tolist(), n_rec]
     for a, b in itertools.pairwise(bounds):
         mask = live[a]
+        if not mask.any():  # every robot excluded: no team left to measure
+            cen[a:b] = form[a:b] = est[a:b] = np.nan
+            continue
         excluded = frozenset(np.flatnonzero(~mask).tolist())
         offsets = design.plan(excluded).offsets[mask]
         cen[a:b], form[a:b] = task_errors(result.x[a:b][:, mask],

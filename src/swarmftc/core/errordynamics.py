@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import DesignError
+from .links import delivered
 
 
 def a_matrix(lap: np.ndarray, k: int) -> np.ndarray:
@@ -141,6 +142,69 @@ def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
             f"{budget_bytes / 2**20:.0f} MiB): use a better connected graph or "
             "fdi.thresholds = 'constant'")
     return table
+
+
+@njit(cache=True)
+def _lossy_initial(deg, ptr, idx, loss, dt_ko, n_steps, pattern):  # pragma: no cover
+    """One realisation of ``W[s]`` when in-link ``jj`` loses each message with probability
+    ``loss[jj]`` (the observer then sums over the messages that arrived, as
+    :func:`~swarmftc.core.observer.robot_step` does); link draws from ``pattern``."""
+    m = deg.shape[0]
+    v = np.ones((m, m))
+    w = np.empty((m, m))
+    out = np.empty((n_steps, m, m))
+    for s in range(n_steps):
+        for i in range(m):
+            heard = 0.0
+            for k in range(m):
+                w[i, k] = 0.0
+            for jj in range(ptr[i], ptr[i + 1]):
+                j = idx[jj]
+                if delivered(pattern, j, i, s, loss[jj]):
+                    heard += 1.0
+                    for k in range(m):
+                        w[i, k] -= v[j, k]
+            for k in range(m):
+                w[i, k] += heard * v[i, k]
+        for k in range(m):
+            w[k, k] += v[k, k]
+        out[s] = w
+        v -= dt_ko * w
+    return out
+
+
+LOSSY_PATTERNS = 64     # loss realisations behind a lossy initial-error envelope
+LOSSY_SIGMAS = 4.0      # envelope = |mean| + LOSSY_SIGMAS * std over the realisations
+
+
+def lossy_initial_envelope(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float,
+                           nominal: np.ndarray, patterns: int = LOSSY_PATTERNS,
+                           sigmas: float = LOSSY_SIGMAS) -> np.ndarray:
+    """Envelope (S', m, m) of ``|W[s]|`` when links lose messages; ``loss`` (m, m) is the
+    loss probability of link j -> i as ``[i, j]``, ``nominal`` the loss-free table.
+
+    Not a bound: lost messages make ``W`` random, and the envelope is the elementwise
+    ``|mean| + sigmas * std`` over ``patterns`` seeded realisations, never below the
+    loss-free ``|W|``. Losses slow the decay, so the table is ``1 / (1 - p_max)^2`` longer.
+    """
+    deg, ptr, idx = _csr(lap)
+    rows = np.repeat(np.arange(lap.shape[0]), np.diff(ptr))
+    link_loss = np.ascontiguousarray(loss[rows, idx], dtype=np.float64)
+    p_max = float(link_loss.max(initial=0.0))
+    if p_max <= 0.0:
+        return np.abs(nominal)
+    steps = int(np.ceil(len(nominal) / (1.0 - p_max) ** 2))
+    total = np.zeros((steps, *nominal.shape[1:]))
+    square = np.zeros_like(total)
+    for r in range(patterns):
+        w = _lossy_initial(deg, ptr, idx, link_loss, dt * ko, steps, (1 << 62) + r)
+        total += w
+        square += w * w
+    mean = total / patterns
+    std = np.sqrt(np.maximum(square / patterns - mean * mean, 0.0))
+    env = np.abs(mean) + sigmas * std
+    env[: len(nominal)] = np.maximum(env[: len(nominal)], np.abs(nominal))
+    return env
 
 
 def fault_response(initial: np.ndarray, dt: float) -> np.ndarray:

@@ -16,6 +16,7 @@ from ..errors import SwarmFTCError
 from ..scenario import load_scenario
 from ..sim.recorder import Recorder
 from ..sim.result import Result
+from .robot_proc import CLOCKS
 
 
 class RuntimeFailure(SwarmFTCError):
@@ -35,8 +36,9 @@ def _free_ports(count: int) -> list[int]:
 class Team:
     """The running processes of a launched team (see :func:`start_team`)."""
 
-    def __init__(self, design, work: Path, endpoints: list[str], procs, cmds, logs):
-        self.design, self.work, self.endpoints = design, work, endpoints
+    def __init__(self, design, work: Path, endpoints: list[str], procs, cmds, logs,
+                 clock: str = "lockstep"):
+        self.design, self.work, self.endpoints, self.clock = design, work, endpoints, clock
         self.procs, self.cmds, self.logs = procs, cmds, logs
 
     @property
@@ -58,14 +60,17 @@ class Team:
             for p in self.procs:
                 if p.poll() is None:
                     p.kill()
-        return assemble(self.design, self.work)
+        return assemble(self.design, self.work, self.clock)
 
 
 def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
-               crash: dict[int, int] | None = None) -> Team:
+               crash: dict[int, int] | None = None, clock: str = "lockstep") -> Team:
     """Start the plant and one process per robot, peers on loopback (each listens on its own
     port and connects to all the others); with ``secure`` every member signs its messages
-    with its own key (:mod:`swarmftc.runtime.auth`), generated into ``out/runtime/keys``."""
+    with its own key (:mod:`swarmftc.runtime.auth`), generated into ``out/runtime/keys``.
+    ``clock``: ``"lockstep"`` or ``"realtime"`` (:mod:`swarmftc.runtime.robot_proc`)."""
+    if clock not in CLOCKS:
+        raise RuntimeFailure(f"--clock {clock!r}: one of {', '.join(CLOCKS)}")
     scenario_path = str(Path(scenario_path).resolve())
     design = TeamDesign(load_scenario(scenario_path))
     work = Path(out) / "runtime"
@@ -84,29 +89,27 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
         return [arg for e in eps if e != own for arg in ("--connect", e)]
 
     cmds = [[*base, "plant", "--scenario", scenario_path, "--listen", eps[0], *connect(eps[0]),
-             "--out", str(work), "--peers", peers, *keys]]
+             "--out", str(work), "--peers", peers, "--clock", clock, *keys]]
     for k, rid in enumerate(ids, start=1):
         cmds.append([*base, "robot", "--scenario", scenario_path, "--id", str(rid),
                      "--listen", eps[k], *connect(eps[k]), "--out", str(work),
-                     "--peers", peers, *keys,
+                     "--peers", peers, "--clock", clock, *keys,
                      *(["--crash-at", str(crash[rid])] if crash and rid in crash else [])])
     logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
     procs = []
     for c, log in zip(cmds, logs):
         with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
             procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT))
-    return Team(design, work, eps, procs, cmds, logs)
+    return Team(design, work, eps, procs, cmds, logs, clock)
 
 
 def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
            timeout: float = 600.0, secure: bool = True) -> Result:
     """Run a scenario as processes (see module docstring) and return its Result."""
-    if clock != "lockstep":
-        raise RuntimeFailure(f"--clock {clock!r}: only 'lockstep' exists so far")
-    return start_team(scenario_path, out, secure).wait(timeout)
+    return start_team(scenario_path, out, secure, clock=clock).wait(timeout)
 
 
-def assemble(design: TeamDesign, work: Path) -> Result:
+def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
     """A Result from the plant's and every robot's logs."""
     plant = np.load(work / "plant.npz")
     m, n = design.m, design.dim
@@ -127,4 +130,4 @@ def assemble(design: TeamDesign, work: Path) -> Result:
         resizes += [tuple(r) for r in log["resizes"].tolist()]
     events.sort(key=lambda e: (e[0], e[3], e[1], e[2]))
     resizes.sort()
-    return Result.from_run(design, rec, events, resizes, backend="zenoh-lockstep")
+    return Result.from_run(design, rec, events, resizes, backend=f"zenoh-{clock}")

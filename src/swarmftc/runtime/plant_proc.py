@@ -1,9 +1,15 @@
-"""The robots' physics as a process: measurements out, commands in, one step at a time."""
+"""The robots' physics as a process: measurements out, commands in.
+
+Lock-step: step s is published, then the plant waits for every live robot's command of
+step s. Realtime: the plant ticks at ``1/dt``, integrates each robot with its own commands
+as they arrive and publishes each robot's latest position (see :func:`_realtime`).
+"""
 
 from __future__ import annotations
 
 import json
 import logging
+import resource
 import threading
 import time
 from collections import Counter
@@ -14,23 +20,24 @@ import numpy as np
 from ..core.observer import apply_input
 from ..design import TeamDesign
 from ..scenario import load_scenario
-from ..sim.plant import PlantInputs
+from ..sim.plant import CHUNK, PlantInputs
 from .auth import Signer, Verifier
-from .transport import key, open_json, open_session, sign_json, wait_for_peers
+from .transport import encode_json, key, open_json, open_session, sign_json, wait_for_peers
 from .wire import WireError
 
 log = logging.getLogger(__name__)
 
 
 def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir: str,
-              peers: int, timeout: float = 2.0, keys: str | None = None) -> None:
-    """Run the plant. A robot whose command has not come within ``timeout`` s applies
-    nothing, and the plant stops waiting for it until it speaks again."""
+              peers: int, timeout: float = 2.0, keys: str | None = None,
+              clock: str = "lockstep") -> None:
+    """Run the plant. Lock-step: a robot whose command has not come within ``timeout`` s
+    applies nothing, and the plant stops waiting for it until it speaks again. Realtime: the
+    plant waits ``timeout`` s after the last period for late commands."""
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     team, m, n = sc.name, d.m, d.dim
     inputs = PlantInputs(d)
-    x = inputs.x0.copy()
     signer = verifier = None
     if keys is not None:
         signer = Signer(Path(keys) / "plant.key")
@@ -70,35 +77,120 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         wait_for_peers(session, peers, 60.0)
         with cond:
             cond.wait_for(lambda: len(ready) == m, timeout=60.0)
-        start.put(b"1")
-        time.sleep(0.2)  # let every robot's initial estimate reach its neighbours
-        total = d.n_steps + 1
-        xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
-        missing = 0
-        dead: set[int] = set()  # robots that sent nothing for a whole timeout
-        for s, noise, gain, bias in inputs.steps():
-            meas = x + noise
-            for p, rid in enumerate(d.ids):
-                pubs[rid].put(sign_json({"step": s, "pos": meas[p].tolist()}, signer))
-            with cond:
-                alive = [r for r in d.ids if r not in dead]
-                cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {})
-                                                            for r in alive),
-                              timeout=timeout)
-                got = cmds.pop(s, {})
-            dead |= {r for r in alive if r not in got}
-            dead -= set(got)
-            u = np.zeros((m, n))
-            for p, rid in enumerate(d.ids):
-                if rid in got:
-                    u[p] = got[rid]
-                else:
-                    missing += 1   # a silent robot applies nothing
-            xs[s], us[s] = x, u
-            apply_input(x, u, gain, bias, d.dt)
-        np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, missing=missing,
-                 dropped=json.dumps(dict(dropped)))
+        t0 = time.time() + START_DELAY
+        start.put(encode_json({"t0": t0}))
+        time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
+
+        def publish(s: int, pos: np.ndarray, rid: int) -> None:
+            pubs[rid].put(sign_json({"step": s, "pos": pos.tolist(), "wall": time.time()},
+                                    signer))
+
+        run = _lockstep if clock == "lockstep" else _realtime
+        cpu0 = time.process_time()
+        xs, us, stats = run(d, inputs, publish, cond, cmds, timeout, t0)
+        np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
+                 cpu=time.process_time() - cpu0,
+                 max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, **stats)
         for sub in subs:
             sub.undeclare()
     finally:
         session.close()
+
+
+START_DELAY = 0.5  # s from the start signal to step 0
+
+
+def _lockstep(d, inputs, publish, cond, cmds, timeout, t0):
+    m, n = d.m, d.dim
+    total = d.n_steps + 1
+    x = inputs.x0.copy()
+    xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
+    missing = 0
+    dead: set[int] = set()  # robots that sent nothing for a whole timeout
+    for s, noise, gain, bias in inputs.steps():
+        for p, rid in enumerate(d.ids):
+            publish(s, x[p] + noise[p], rid)
+        with cond:
+            alive = [r for r in d.ids if r not in dead]
+            cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {}) for r in alive),
+                          timeout=timeout)
+            got = cmds.pop(s, {})
+        dead |= {r for r in alive if r not in got}
+        dead -= set(got)
+        u = np.zeros((m, n))
+        for p, rid in enumerate(d.ids):
+            if rid in got:
+                u[p] = got[rid]
+            else:
+                missing += 1   # a silent robot applies nothing
+        xs[s], us[s] = x, u
+        apply_input(x, u, gain, bias, d.dt)
+    return xs, us, {"missing": missing, "missed": 0}
+
+
+def _realtime(d, inputs, publish, cond, cmds, timeout, t0):
+    """Ticks at wall time t0 + s dt. Each robot's motion is integrated step by step with
+    *its own* commands, in order, as they arrive (its actuators are on board: no command is
+    skipped or applied twice), then each robot's latest position is published, tagged with
+    its own step. A robot that sends no more commands does not move any more."""
+    m, n, dt = d.m, d.dim, d.dt
+    total = d.n_steps + 1
+    x = inputs.x0.copy()
+    xs, us = np.full((total, m, n), np.nan), np.zeros((total, m, n))
+    k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
+    tables = _Tables(inputs, total)
+    missed = 0
+    s = 0
+    while True:
+        delay = t0 + s * dt - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -dt:
+            missed += 1
+        with cond:
+            for p, rid in enumerate(d.ids):
+                while k[p] < total and rid in cmds.get(int(k[p]), {}):
+                    q = int(k[p])
+                    u = cmds[q].pop(rid)
+                    _, gain, bias = tables.at(q)
+                    xs[q, p], us[q, p] = x[p], u
+                    x[p] += dt * (gain[p] * u + bias[p])
+                    k[p] += 1
+            for q in [q for q, got in cmds.items() if not got or q < k.min()]:
+                del cmds[q]
+        if s >= total and (k.min() >= total or s > total + round(timeout / dt)):
+            break
+        for p, rid in enumerate(d.ids):
+            q = min(int(k[p]), total - 1)
+            noise, _, _ = tables.at(q)
+            publish(q, x[p] + noise[p], rid)
+        tables.forget(int(k.min()))
+        s += 1
+    unfinished = [rid for p, rid in enumerate(d.ids) if k[p] < total]
+    for p in range(m):  # a robot that stopped holds its last position
+        xs[k[p]:, p] = x[p]
+    return xs, us, {"missing": int(np.sum(total - k)), "missed": missed,
+                    "unfinished": json.dumps(unfinished)}
+
+
+class _Tables:
+    """Noise and fault effects of any step, chunk by chunk (:class:`PlantInputs` order)."""
+
+    def __init__(self, inputs, total: int):
+        self.inputs, self.total = inputs, total
+        self.chunks: dict[int, tuple] = {}
+        self.next = 0
+
+    def at(self, step: int):
+        c = step // CHUNK
+        while self.next <= c:
+            first = self.next * CHUNK
+            self.chunks[self.next] = self.inputs.chunk(first, min(CHUNK, self.total - first))
+            self.next += 1
+        noise, gain, bias = self.chunks[c]
+        j = step - c * CHUNK
+        return noise[j], gain[j], bias[j]
+
+    def forget(self, before: int) -> None:
+        for c in [c for c in self.chunks if (c + 1) * CHUNK <= before]:
+            del self.chunks[c]

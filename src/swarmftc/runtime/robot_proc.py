@@ -1,8 +1,21 @@
 """One robot as a process: a :class:`~swarmftc.robot.RobotNode` plus the Zenoh transport.
 
-Lock-step clock: period ``s`` runs when the plant's measurement of step ``s`` and each heard
-in-neighbour's estimate of step ``s-1`` have arrived (or after ``timeout``, with the latest
-it has); it then publishes its estimate and its command. At the end it writes its log.
+Two clocks (``--clock``):
+
+- ``lockstep``: period ``s`` runs when the plant's measurement of step ``s`` and each heard
+  in-neighbour's estimate of step ``s-1`` have arrived (or after ``timeout``, with the
+  latest it has). Reproducible: the same numbers as ``swarmftc run``.
+- ``realtime``: the robot runs its own loop, period ``s`` at wall time
+  ``t0 + (s + 1/2) dt`` (``t0`` comes with the plant's start signal), with what has
+  arrived: the latest measurement (if it is of an older step, advanced by the robot's own
+  commands since then: dead reckoning) and the latest message of each in-neighbour sent for
+  a period before ``s``. A period that ends after ``t0 + (s + 3/2) dt`` is *missed*
+  (counted; the loop catches up, no period is skipped).
+
+Lossy links (``[links]``) are emulated at the receiver: a message the link loses
+(:func:`~swarmftc.core.links.delivered`) is received, then discarded, so a lock-step run
+loses exactly the messages the simulators lose. At the end the robot writes its log
+(``robot-<id>.npz``: residuals, thresholds, estimates, commands, events, timing).
 """
 
 from __future__ import annotations
@@ -10,12 +23,14 @@ from __future__ import annotations
 import json
 import logging
 import os
+import resource
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..core.links import delivered
 from ..design import TeamDesign
 from ..robot import RobotNode
 from ..scenario import load_scenario
@@ -25,123 +40,253 @@ from .wire import Inbox, WireError, encode_estimate
 
 log = logging.getLogger(__name__)
 
+CLOCKS = ("lockstep", "realtime")
+REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 
-def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
-              out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None,
-              crash_at: int | None = None) -> None:
-    """Run one robot to the end of the scenario. An in-neighbour that sends nothing for
-    ``runtime.silence_timeout`` s is excluded as ``"silent"`` (the exclusion then travels to
-    every robot with the rosters). ``crash_at``: die at that step (tests)."""
-    sc = load_scenario(scenario_path)
-    design = TeamDesign(sc)
-    node = RobotNode(design, robot_id)
-    team, dim, m = sc.name, design.dim, design.m
-    signer = verifier = None
-    if keys is not None:
-        signer = Signer(Path(keys) / f"robot-{robot_id}.key")
-        verifier = Verifier(Path(keys) / "team-public.json")
-    inbox = Inbox(team, dim, design.ids, node.in_neighbours, verifier)
-    cond = threading.Condition()
-    meas: dict[int, np.ndarray] = {}
-    history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
-    started = threading.Event()
-    late = 0
 
-    def on_est(sample):
-        msg = inbox.offer(sample.payload.to_bytes())
-        if msg is not None:
-            with cond:
-                history[msg.sender][msg.step] = msg
-                cond.notify_all()
+class _Mailbox:
+    """What has arrived, filled by the transport's callbacks (thread-safe via ``cond``)."""
 
-    def on_meas(sample):
+    def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier):
+        self.design, self.node, self.inbox, self.verifier = design, node, inbox, verifier
+        self.cond = threading.Condition()
+        self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
+        self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
+        self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
+        self.latency: list[float] = []   # s from sending to arrival, estimates
+        self.start: dict | None = None
+        self.seed = design.scenario.sim.seed
+        self.me = design.topology.position(node.id)
+
+    def lost(self, sender: int, step: int) -> bool:
+        """True if the link from ``sender`` (ID) loses its message used in period ``step``."""
+        p = self.design.topology.position(sender)
+        return not delivered(self.seed, p, self.me, step,
+                             self.design.link_loss(p, self.me))
+
+    def on_est(self, sample) -> None:
+        now = time.time()
+        msg = self.inbox.offer(sample.payload.to_bytes())
+        if msg is None:
+            return
+        with self.cond:
+            self.history[msg.sender][msg.step] = msg
+            if not self.lost(msg.sender, msg.step + 1):
+                self.heard_at[msg.sender] = now
+            if np.isfinite(msg.sent):
+                self.latency.append(now - msg.sent)
+            self.cond.notify_all()
+
+    def on_meas(self, sample) -> None:
+        dim = self.design.dim
         try:
-            d = open_json(sample.payload.to_bytes(), verifier, "plant")
+            d = open_json(sample.payload.to_bytes(), self.verifier, "plant")
             step, pos = int(d["step"]), np.asarray(d["pos"], float)
+            sent = float(d.get("wall", np.nan))
             if pos.shape != (dim,) or not np.all(np.isfinite(pos)):
                 raise WireError("malformed", f"measurement {d['pos']!r}")
         except (WireError, ValueError, KeyError, TypeError) as exc:
             reason = exc.reason if isinstance(exc, WireError) else "malformed"
-            inbox.dropped[f"measurement_{reason}"] += 1
+            self.inbox.dropped[f"measurement_{reason}"] += 1
             log.warning("dropped measurement: %s", exc)
             return
-        with cond:
-            if step not in meas:
-                meas[step] = pos
-            cond.notify_all()
+        with self.cond:
+            self.meas.setdefault(step, (pos, sent))
+            self.cond.notify_all()
 
+    def on_start(self, sample) -> None:
+        try:
+            info = json.loads(sample.payload.to_bytes())
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            info = {}
+        with self.cond:
+            self.start = info if isinstance(info, dict) else {}
+            self.cond.notify_all()
+
+    def prune(self, s: int) -> None:
+        """Forget what is older than step ``s - 2``, except the latest of each kind."""
+        for hist in [*self.history.values(), self.meas]:
+            if hist:
+                newest = max(hist)
+                for old in [t for t in hist if t < s - 2 and t != newest]:
+                    del hist[old]
+
+
+class _Logs:
+    """Per-step logs of one robot (what ``assemble`` reads back)."""
+
+    def __init__(self, design: TeamDesign):
+        total, m, dim = design.n_steps + 1, design.m, design.dim
+        self.r_norm, self.mu = np.full((total, m), np.nan), np.full((total, m), np.nan)
+        self.estimate = np.full((total, m, dim), np.nan)
+        self.command = np.zeros((total, dim))
+        self.events: list[tuple[int, int, int, int]] = []
+        self.resizes: list[tuple[int, int, int]] = []
+        self.age: list[float] = []        # s from sending to use, estimates
+        self.meas_age: list[float] = []   # s from sending to use, measurements
+        self.late = 0      # lock-step periods run without every message
+        self.missed = 0    # realtime periods that ended after their deadline
+
+
+def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
+              out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None,
+              crash_at: int | None = None, clock: str = "lockstep") -> None:
+    """Run one robot to the end of the scenario. An in-neighbour that sends nothing for
+    ``runtime.silence_timeout`` s is excluded as ``"silent"`` (the exclusion then travels to
+    every robot with the rosters). ``crash_at``: die at that step (tests)."""
+    if clock not in CLOCKS:
+        raise ValueError(f"clock {clock!r}: one of {CLOCKS}")
+    sc = load_scenario(scenario_path)
+    design = TeamDesign(sc)
+    node = RobotNode(design, robot_id)
+    team = sc.name
+    signer = verifier = None
+    if keys is not None:
+        signer = Signer(Path(keys) / f"robot-{robot_id}.key")
+        verifier = Verifier(Path(keys) / "team-public.json")
+    box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
+                                       verifier), verifier)
+    logs = _Logs(design)
     session = open_session(listen, connect)
     try:
-        subs = [session.declare_subscriber(key(team, "est", j), on_est)
+        subs = [session.declare_subscriber(key(team, "est", j), box.on_est)
                 for j in node.in_neighbours]
-        subs.append(session.declare_subscriber(key(team, "meas", robot_id), on_meas))
-        subs.append(session.declare_subscriber(key(team, "ctl", "start"),
-                                               lambda s: started.set()))
+        subs.append(session.declare_subscriber(key(team, "meas", robot_id), box.on_meas))
+        subs.append(session.declare_subscriber(key(team, "ctl", "start"), box.on_start))
         pub_est = session.declare_publisher(key(team, "est", robot_id))
         pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
         wait_for_peers(session, peers, 60.0)
-        while not started.wait(0.1):
-            ready.put(b"1")
-        pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer))
-        total = design.n_steps + 1
-        logs = {"r_norm": np.full((total, m), np.nan), "mu": np.full((total, m), np.nan),
-                "estimate": np.full((total, m, dim), np.nan), "command": np.zeros((total, dim))}
-        events: list[tuple[int, int, int, int]] = []
-        resizes: list[tuple[int, int, int]] = []
-        silent_resizes = resizes
-        pos = design.topology.position
-        silence = sc.runtime.silence_timeout
-        for s in range(total):
+        with box.cond:
+            while box.start is None:
+                ready.put(b"1")
+                box.cond.wait(0.1)
+        pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer,
+                                    wall=time.time()))
+
+        def period(s: int, z: np.ndarray, inbox: dict) -> None:
             if crash_at is not None and s == crash_at:
                 os._exit(3)  # a crash: no goodbye, no log
-            deadline = time.monotonic() + timeout
-            with cond:
-                quiet_since = time.monotonic()
-                while True:
-                    heard = [j for j in node.in_neighbours if node.track[pos(j)]]
-                    have = s in meas and all((s - 1) in history[j] for j in heard)
-                    if have:
-                        break
-                    now = time.monotonic()
-                    if s in meas and now - quiet_since > silence:
-                        for j in heard:  # nothing from j for silence_timeout: it is out
-                            if (s - 1) not in history[j] and node.exclude(j, s, "silent"):
-                                log.warning("robot %d: robot %d silent for %.2f s at step %d:"
-                                            " excluded", robot_id, j, silence, s)
-                                silent_resizes.append((s, pos(robot_id), pos(j)))
-                        continue
-                    if now > deadline:
-                        break
-                    cond.wait(min(0.05, max(0.0, deadline - now)))
-                if s not in meas:
-                    raise TimeoutError(f"robot {robot_id}: no measurement for step {s}")
-                if not have:
-                    late += 1
-                box = {}
-                for j in heard:
-                    got = history[j].get(s - 1) or (history[j][max(history[j])]
-                                                     if history[j] else None)
-                    if got is not None:
-                        box[j] = got
-                    for old in [t for t in history[j] if t < s - 2]:
-                        del history[j][old]
-                z = meas.pop(s)
-            out = node.step(s, z, box)
-            pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer))
-            pub_cmd.put(sign_json({"step": s, "sender": robot_id, "u": out.command.tolist()},
-                                  signer))
-            logs["r_norm"][s], logs["mu"][s] = out.residual_norm, out.threshold
-            logs["estimate"][s], logs["command"][s] = out.estimate, out.command
-            me = design.topology.position(robot_id)
-            events += [(s, me, pos(l), 0) for l in out.isolated]
-            events += [(s, me, pos(l), 1) for l in out.recovered]
-            resizes += [(s, me, pos(l)) for l in out.resized]
-        np.savez(Path(out_dir) / f"robot-{robot_id}.npz", **logs,
-                 events=np.array(events, dtype=np.int64).reshape(-1, 4),
-                 resizes=np.array(resizes, dtype=np.int64).reshape(-1, 3),
-                 late=late, dropped=json.dumps(dict(inbox.dropped)))
+            out = node.step(s, z, inbox)
+            pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
+                                        wall=time.time()))
+            pub_cmd.put(sign_json({"step": s, "sender": robot_id,
+                                   "u": out.command.tolist()}, signer))
+            logs.r_norm[s], logs.mu[s] = out.residual_norm, out.threshold
+            logs.estimate[s], logs.command[s] = out.estimate, out.command
+            pos, me = design.topology.position, node.col
+            logs.events += [(s, me, pos(l), 0) for l in out.isolated]
+            logs.events += [(s, me, pos(l), 1) for l in out.recovered]
+            logs.resizes += [(s, me, pos(l)) for l in out.resized]
+
+        cpu0, wall0 = time.process_time(), time.time()
+        if clock == "lockstep":
+            _lockstep(design, node, box, logs, period, timeout)
+        else:
+            _realtime(design, node, box, logs, period, float(box.start.get("t0", time.time())),
+                      timeout)
+        cpu, wall = time.process_time() - cpu0, time.time() - wall0
+        np.savez(Path(out_dir) / f"robot-{robot_id}.npz", r_norm=logs.r_norm, mu=logs.mu,
+                 estimate=logs.estimate, command=logs.command,
+                 events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
+                 resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
+                 late=logs.late, missed=logs.missed, dropped=json.dumps(dict(box.inbox.dropped)),
+                 latency=np.array(box.latency), age=np.array(logs.age),
+                 meas_age=np.array(logs.meas_age), cpu=cpu, wall=wall,
+                 max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
         for sub in subs:
             sub.undeclare()
     finally:
         session.close()
+
+
+def _exclude_silent(design, node, logs: _Logs, s: int, quiet: list[int]) -> None:
+    silence = design.scenario.runtime.silence_timeout
+    for j in quiet:  # nothing from j for silence_timeout: it is out
+        if node.exclude(j, s, "silent"):
+            log.warning("robot %d: robot %d silent for %.2f s at step %d: excluded",
+                        node.id, j, silence, s)
+            logs.resizes.append((s, node.col, design.topology.position(j)))
+
+
+def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) -> None:
+    pos = design.topology.position
+    silence = design.scenario.runtime.silence_timeout
+    for s in range(design.n_steps + 1):
+        deadline = time.monotonic() + timeout
+        with box.cond:
+            quiet_since = time.monotonic()
+            while True:
+                heard = [j for j in node.in_neighbours if node.track[pos(j)]]
+                have = s in box.meas and all((s - 1) in box.history[j] for j in heard)
+                if have:
+                    break
+                now = time.monotonic()
+                if s in box.meas and now - quiet_since > silence:
+                    quiet = [j for j in heard if (s - 1) not in box.history[j]]
+                    _exclude_silent(design, node, logs, s, quiet)
+                    continue
+                if now > deadline:
+                    break
+                box.cond.wait(min(0.05, max(0.0, deadline - now)))
+            if s not in box.meas:
+                raise TimeoutError(f"robot {node.id}: no measurement for step {s}")
+            if not have:
+                logs.late += 1
+            inbox = {}
+            for j in heard:
+                hist = box.history[j]
+                got = hist.get(s - 1) or (hist[max(hist)] if hist else None)
+                if got is not None and not box.lost(j, s):
+                    inbox[j] = got
+            box.prune(s)
+            z = box.meas.pop(s)[0]
+        period(s, z, inbox)
+
+
+def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
+              timeout: float) -> None:
+    pos, dt = design.topology.position, design.dt
+    silence = design.scenario.runtime.silence_timeout
+    last_meas = None
+    u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
+    with box.cond:
+        box.heard_at = dict.fromkeys(node.in_neighbours, t0)
+    for s in range(design.n_steps + 1):
+        slot = t0 + (s + REALTIME_PHASE) * dt
+        delay = slot - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        now = time.time()
+        with box.cond:
+            if last_meas is None:  # the first measurement may still be on its way
+                box.cond.wait_for(lambda: bool(box.meas), timeout=timeout)
+            if box.meas:
+                newest = max(box.meas)
+                last_meas = (*box.meas[newest], newest)
+            heard = [j for j in node.in_neighbours if node.track[pos(j)]]
+            quiet = [j for j in heard if now - box.heard_at[j] > silence]
+            inbox = {}
+            for j in heard:
+                hist = box.history[j]
+                taken = [t for t in hist if t < s and not box.lost(j, t + 1)]
+                if taken:
+                    inbox[j] = hist[max(taken)]
+            box.prune(s)
+        if quiet:
+            _exclude_silent(design, node, logs, s, quiet)
+            inbox = {j: msg for j, msg in inbox.items() if j not in quiet}
+        if last_meas is None:
+            raise TimeoutError(f"robot {node.id}: no measurement in {timeout} s")
+        logs.age += [now - msg.sent for msg in inbox.values() if np.isfinite(msg.sent)]
+        if np.isfinite(last_meas[1]):
+            logs.meas_age.append(now - last_meas[1])
+        z, k = last_meas[0], last_meas[2]
+        if k < s:  # a stale measurement: advance it by this robot's own commands since
+            z = z + node.U - u_before[k]
+        period(s, z, inbox)
+        u_before[s + 1] = node.U.copy()
+        for old in [q for q in u_before if q < k - 2]:
+            del u_before[old]
+        if time.time() > slot + dt:
+            logs.missed += 1

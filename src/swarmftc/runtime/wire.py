@@ -6,7 +6,11 @@ UTF-8 JSON header, then the estimates as little-endian ``float64``, row-major
 
     header = {"v": 1, "team": "paper", "sender": 3, "seq": 1207, "step": 1206,
               "time": 12.06, "roster": [1, 2, 3, 4, 5],
-              "excluded": [{"robot": 2, "step": 6616, "reason": "isolated"}], "n": 2}
+              "excluded": [{"robot": 2, "step": 6616, "reason": "isolated"}], "n": 2,
+              "wall": 1765670400.123456}
+
+``time`` is the scenario time of the step (s); ``wall`` (optional) the sender's wall clock
+at sending (s since the Unix epoch), from which receivers measure message age.
 
 ``roster`` are the IDs the sender still tracks, in formation order; row ``r`` of the
 estimates is its ``yh`` for ``roster[r]`` (m). A receiver always knows whose component is
@@ -48,9 +52,11 @@ REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "no
            "old_sequence", "bad_signature")
 
 
-def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None) -> bytes:
+def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None,
+                    wall: float | None = None) -> bytes:
     """Bytes of an estimate message (see module docstring), signed if ``signer`` is given
-    (:mod:`swarmftc.runtime.auth`: 64 bytes of Ed25519 signature appended)."""
+    (:mod:`swarmftc.runtime.auth`: 64 bytes of Ed25519 signature appended); ``wall``: the
+    send time to stamp (s since the epoch)."""
     est = np.ascontiguousarray(msg.estimates, dtype="<f8")
     header = {"v": WIRE_VERSION, "team": team, "sender": int(msg.sender), "seq": int(msg.seq),
               "step": int(msg.step), "time": round(msg.step * dt, 12),
@@ -58,6 +64,8 @@ def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None) -> 
               "excluded": [{"robot": int(r), "step": int(s), "reason": str(why)}
                            for r, s, why in msg.excluded],
               "n": int(est.shape[1]) if est.ndim == 2 else 0}
+    if wall is not None:
+        header["wall"] = float(wall)
     raw = json.dumps(header, separators=(",", ":")).encode()
     data = MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
     return signer.sign(data) if signer is not None else data
@@ -98,7 +106,11 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
         raise WireError("wrong_length", f"{len(body)} bytes for {len(roster)} x {dim} values "
                         f"(n = {n})")
     est = np.frombuffer(body, dtype="<f8").reshape(len(roster), dim).astype(float)
-    if not np.all(np.isfinite(est)) or not math.isfinite(float(header.get("time", 0.0))):
+    try:
+        stamps = (float(header.get("time", 0.0)), float(header.get("wall", 0.0)))
+    except (TypeError, ValueError):
+        raise WireError("malformed", "time and wall must be numbers") from None
+    if not np.all(np.isfinite(est)) or not all(map(math.isfinite, stamps)):
         raise WireError("not_finite", "NaN or infinite values")
     try:
         excluded = tuple((int(e["robot"]), int(e["step"]), str(e["reason"]))
@@ -107,7 +119,8 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
         raise WireError("malformed", f"excluded {header.get('excluded')!r}") from None
     if not {r for r, _, _ in excluded} <= known:
         raise WireError("unknown_sender", f"excluded robots {excluded} not in the team")
-    return EstimateMessage(sender, seq, step, tuple(roster), est, excluded)
+    return EstimateMessage(sender, seq, step, tuple(roster), est, excluded,
+                           float(header.get("wall", math.nan)))
 
 
 def _claimed_sender(data: bytes):

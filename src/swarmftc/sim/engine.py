@@ -17,6 +17,7 @@ import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
 
 from ..core.fdi import grace_decisions, isolation_events, register_isolation, threshold_row
+from ..core.links import delivered
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
 from .plant import CHUNK, PlantInputs
@@ -28,17 +29,20 @@ NO_DECISION = np.iinfo(np.int64).max
 
 
 def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending, out,
-              pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, noise, gain,
-              bias, cen, cen_rate, ko, kc, dt, suspect, cond_prev, resize_at, next_resize,
-              delay_steps, decide_at, next_decide, grace_steps, ev, n_ev, every, last, rec_x,
-              rec_u, rec_rn, rec_mu, rec_est, rec_xh,
-              rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc, cnt):  # pragma: no cover
+              pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss, lossy,
+              link_seed, heard, noise, gain, bias, cen, cen_rate, ko, kc, dt, suspect,
+              cond_prev, resize_at, next_resize, delay_steps, decide_at, next_decide,
+              grace_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
+              rec_xh, rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc, cnt):  # pragma: no cover
     """Advance the team from step ``s`` until ``s_end``, a due resize or a full event buffer.
 
     State arrays (x, yh, ui, U, track, suspect, cond_prev, resize_at, out) are updated in
     place; ``yh_next`` is scratch. ``pid`` (m,): each observer's plan (roster) in the shared
     tables off_tab (P, m, n) and decay_tab (P, S, m, m); ``steady`` (m, m): each observer's
-    own row of steady thresholds. ``sent`` (m, m) bool is each robot's roster as carried by
+    own row of steady thresholds. In-neighbours are CSR (ptr, idx); with ``lossy`` a message
+    on in-link e is lost with probability ``edge_loss[e]`` (:func:`delivered` with
+    ``link_seed``) and the neighbours heard are gathered in ``heard`` (threads, max degree).
+    ``sent`` (m, m) bool is each robot's roster as carried by
     the messages of the previous step; rows of ``sent_pending`` ((P, 2) observer, robot; -1
     for unused) are copied from ``track`` after the first step run, when the reduced
     messages go out. Chunk inputs (noise, gain, bias) start at step ``first``. Scratch:
@@ -73,6 +77,13 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
         for i in prange(m):
             t = thread_id()
             nb = idx[ptr[i]:ptr[i + 1]]
+            if lossy:  # this period's messages that arrived
+                c = 0
+                for e in range(ptr[i], ptr[i + 1]):
+                    if delivered(link_seed, idx[e], i, s, edge_loss[e]):
+                        heard[t, c] = idx[e]
+                        c += 1
+                nb = heard[t, :c]
             if not out[i] and excluded_by_neighbours(nb, nb, sent, track[i], i):
                 out[i] = True
             robot_step(cur, i, nb, nb, sent, track[i], i, not out[i], meas[i], U[i], ui[i],
@@ -175,7 +186,8 @@ def thread_id():  # pragma: no cover - compiled
 run_team = njit(cache=True)(_run_team)
 _CALLED = {name: njit(cache=False)(fn.py_func) for name, fn in [
     ("robot_step", robot_step), ("threshold_row", threshold_row),
-    ("isolation_events", isolation_events), ("excluded_by_neighbours", excluded_by_neighbours)]}
+    ("isolation_events", isolation_events), ("excluded_by_neighbours", excluded_by_neighbours),
+    ("delivered", delivered)]}
 run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
     _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
     "_run_team_parallel"))
@@ -237,18 +249,20 @@ class PlanTable:
 
 
 def _run_batch(steps, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending,
-               out, pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, noise, gain,
-               bias, cen, cen_rate, ko, kc, dt, suspect, cond_prev, resize_at, next_resize,
-               delay_steps, decide_at, next_decide, grace_steps, ev, n_ev, every, last,
-               rec_x, rec_u, rec_rn, rec_mu, rec_est, rec_xh, rn, mu_buf, n_iso, out_l,
-               xd_tab, xd_dot, acc, cnt):  # pragma: no cover - compiled
+               out, pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss,
+               lossy, link_seed, heard, noise, gain, bias, cen, cen_rate, ko, kc, dt, suspect,
+               cond_prev, resize_at, next_resize, delay_steps, decide_at, next_decide,
+               grace_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
+               rec_xh, rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc,
+               cnt):  # pragma: no cover - compiled
     """:func:`_run_team` for each trial b (arrays batch first), trials spread over threads."""
     for b in prange(steps.shape[0]):
         if steps[b] < s_end:
             steps[b] = run_team(
                 steps[b], s_end, first, x[b], yh[b], yh_next[b], ui[b], U[b], u[b], meas[b],
                 track[b], sent[b], sent_pending[b], out[b], pid[b], hold[b], hold_until[b],
-                off_tab, steady[b], decay_tab, ptr, idx, noise[b], gain[b], bias[b], cen,
+                off_tab, steady[b], decay_tab, ptr, idx, edge_loss, lossy, link_seed[b],
+                heard[b], noise[b], gain[b], bias[b], cen,
                 cen_rate, ko, kc, dt, suspect[b], cond_prev[b], resize_at[b], next_resize[b],
                 delay_steps, decide_at[b], next_decide[b], grace_steps, ev[b], n_ev[b], every,
                 last, rec_x[b], rec_u[b], rec_rn[b], rec_mu[b], rec_est[b], rec_xh[b], rn[b],
@@ -295,6 +309,10 @@ class BatchRunner:
         self._ev = np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64)
         self._n_ev = np.zeros((trials, 1), dtype=np.int64)
         self._rn = np.zeros((trials, m, m))
+        self._lossy = bool(np.any(design.edge_loss > 0))
+        self._link_seed = np.array([p.seed for p in inputs], dtype=np.int64)
+        degree = int(np.diff(design.nbr_ptr).max(initial=1))
+        self._heard = np.zeros((trials, threads, degree), dtype=np.int64)
         self.events: list[list[tuple[int, ...]]] = [[] for _ in range(trials)]
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
@@ -335,7 +353,8 @@ class BatchRunner:
             xd_tab = np.empty((len(self.steps), len(plans.keys), d.m, d.dim))
             args = (st.x, st.yh, st.yh_next, st.ui, st.U, st.u, st.meas, st.track, st.sent,
                     st.sent_pending, st.out, st.pid, st.hold, st.hold_until, plans.off,
-                    st.steady, plans.decay, d.nbr_ptr, d.nbr_idx, noise, gain, bias,
+                    st.steady, plans.decay, d.nbr_ptr, d.nbr_idx, d.edge_loss, self._lossy,
+                    self._link_seed, self._heard, noise, gain, bias,
                     d.centroid, d.centroid_rate, d.ko, d.kc, d.dt, st.suspect, st.cond_prev,
                     st.resize_at, next_resize, d.delay_steps, st.decide_at, next_decide,
                     d.grace_steps, self._ev, self._n_ev, self.rec[0].every, d.n_steps, rx, ru,
@@ -343,7 +362,7 @@ class BatchRunner:
                     cnt)
             if self.loop is run_team_parallel:  # one large team: threads over observers
                 shared = {id(a) for a in (plans.off, plans.decay, d.nbr_ptr, d.nbr_idx,
-                                          d.centroid, d.centroid_rate)}
+                                          d.edge_loss, d.centroid, d.centroid_rate)}
                 one = [a[0] if isinstance(a, np.ndarray) and id(a) not in shared else a
                        for a in args]
                 self.steps[0] = self.loop(int(self.steps[0]), end, first, *one)

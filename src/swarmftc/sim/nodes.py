@@ -1,9 +1,9 @@
 """Backend that steps one :class:`~swarmftc.robot.RobotNode` per robot.
 
 Each period every node gets its measurement and the latest message of each in-neighbour
-(the ones sent after the previous period), exactly what the distributed runtime delivers
-with a lock-step clock. Slow (Python per robot), and the reference the vectorised
-simulator is held to.
+(the ones sent after the previous period, less those its links lose), exactly what the
+distributed runtime delivers with a lock-step clock. Slow (Python per robot), and the
+reference the vectorised simulator is held to.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..core.links import delivered
 from ..core.observer import apply_input
 from ..design import TeamDesign
 from ..robot import RobotNode
@@ -32,12 +33,14 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     row_of = {int(s): r for r, s in enumerate(rec.steps)}
     isolations, resizes = [], []
     u = np.zeros((m, n))
+    pos = design.topology.position
     total = design.n_steps + 1
     for s, noise, gain, bias in inputs.steps():
         meas = x + noise
         outs = []
         for p, node in enumerate(nodes):
-            inbox = {rid: outbox[rid] for rid in node.in_neighbours}
+            inbox = {rid: outbox[rid] for rid in node.in_neighbours
+                     if delivered(inputs.seed, pos(rid), p, s, design.link_loss(pos(rid), p))}
             outs.append(node.step(s, meas[p], inbox))
         for p, out in enumerate(outs):
             u[p] = out.command

@@ -2,8 +2,9 @@
 
 Randomness comes from one ``numpy.random.Generator`` seeded by ``sim.seed``: first the
 start offsets, then measurement noise in chunks of :data:`CHUNK` steps (the stream is the
-same however it is cut). Every backend draws through :class:`PlantInputs`, so the same
-scenario and seed give the same noise everywhere.
+same however it is cut). Lost messages are a hash of the same seed (no stream). Every
+backend draws through :class:`PlantInputs`, so the same scenario and seed give the same
+noise and the same lost messages everywhere.
 """
 
 from __future__ import annotations
@@ -19,14 +20,13 @@ CHUNK = 2048
 class PlantInputs:
     """Per-step exogenous inputs of the plant, produced chunk by chunk."""
 
-    def __init__(self, design: TeamDesign, rng: np.random.Generator | None = None, *,
-                 seed: int | None = None, faults=None):
-        """``seed`` (default ``sim.seed``) or an explicit ``rng``; ``faults`` (default the
+    def __init__(self, design: TeamDesign, *, seed: int | None = None, faults=None):
+        """``seed`` (default ``sim.seed``) seeds the noise, the start offsets and which
+        messages the links lose (:mod:`swarmftc.core.links`); ``faults`` (default the
         scenario's) are this trial's faults."""
         self.design = design
-        if rng is None:
-            rng = np.random.default_rng(design.scenario.sim.seed if seed is None else seed)
-        self.rng = rng
+        self.seed = design.scenario.sim.seed if seed is None else int(seed)
+        self.rng = np.random.default_rng(self.seed)
         self.faults = list(design.scenario.faults if faults is None else faults)
         self.fault_positions = [design.topology.position(f.robot) for f in self.faults]
         self.x0 = design.initial_positions(self.rng)

@@ -1,0 +1,131 @@
+"""The distributed runtime under load: N robot processes and a plant at 1/dt, realtime clock.
+
+Prints, for a team of N robots (default 20) at 100 Hz for 30 s on this machine, one process
+per robot plus the plant, peers over Zenoh on loopback, every message signed:
+
+- control periods missed per robot (a period that ended after its deadline),
+- message latency (send to arrival) and message age at use (send to the period that uses
+  it; about one period by design, since a message is used in the period after it is sent),
+  p50 and p99 over all robots (target: p99 latency under one period, 10 ms),
+- CPU per robot process (s and % of one core) and peak memory (RSS) per process,
+- and what the team did (detections, false alarms, final team).
+
+    python benchmarks/bench_runtime.py [--robots 20] [--duration 30] [--rate 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarmftc.runtime.launch import start_team
+
+
+def scenario_text(robots: int, duration: float, rate: float, fault_at: float) -> str:
+    ids = list(range(1, robots + 1))
+    return f"""
+name = "bench-runtime"
+[team]
+ids = {ids}
+dim = 2
+[graph]
+kind = "ring_chords"
+[gains]
+observer = 5.0
+control = 3.0
+[noise]
+std = 0.03
+[mission]
+centroid = {{ kind = "line", start = [0.0, 0.0], velocity = [0.02, 0.0] }}
+formation = {{ kind = "polygon", radius = {0.06 * robots:.2f} }}
+[initial]
+spread = 0.5
+[[faults]]
+robot = 2
+start = {fault_at}
+kind = "constant"
+value = [0.5, 0.5]
+[fdi]
+thresholds = "statistical"
+max_detection_delay = 6.0
+[sim]
+duration = {duration}
+dt = {1.0 / rate}
+seed = 1
+"""
+
+
+def pct(values, q) -> str:
+    return f"{np.percentile(values, q) * 1e3:6.2f}" if len(values) else "   n/a"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--robots", type=int, default=20)
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
+    args = ap.parse_args()
+    fault_at = round(args.duration / 2, 2)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = args.out or Path(tmp)
+        tmp.mkdir(parents=True, exist_ok=True)
+        path = Path(tmp) / "team.toml"
+        path.write_text(scenario_text(args.robots, args.duration, args.rate, fault_at))
+        t0 = time.perf_counter()
+        team = start_team(path, Path(tmp) / "out", clock="realtime")
+        result = team.wait(timeout=args.duration * 4 + 120)
+        wall = time.perf_counter() - t0
+        work = team.work
+        logs = [np.load(work / f"robot-{rid}.npz") for rid in team.design.ids]
+        plant = np.load(work / "plant.npz")
+        rss = [int(z["max_rss"]) for z in logs]
+        plant_rss = int(plant["max_rss"])
+    periods = round(args.duration * args.rate) + 1
+    cores = os.cpu_count()
+    print(f"swarmftc runtime benchmark: {args.robots} robot processes + plant, "
+          f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, signed messages, "
+          f"Zenoh peers on loopback), {cores} cores; {wall:.1f} s wall in all\n")
+    missed = np.array([int(z["missed"]) for z in logs])
+    print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "
+          f"max {missed.max()}, total {missed.sum()} ({missed.sum() / missed.size / periods:.2%})"
+          f"; plant ticks missed {int(plant['missed'])}")
+    lat = np.concatenate([z["latency"] for z in logs])
+    age = np.concatenate([z["age"] for z in logs])
+    mage = np.concatenate([z["meas_age"] for z in logs])
+    period_ms = 1e3 / args.rate
+    print(f"estimate latency, send -> arrival (ms): p50 {pct(lat, 50)}  p99 {pct(lat, 99)}"
+          f"   (target p99 < {period_ms:g} ms; {len(lat)} messages)")
+    print(f"estimate age at use (ms):               p50 {pct(age, 50)}  p99 {pct(age, 99)}"
+          f"   (one period = {period_ms:g} ms by design)")
+    print(f"measurement age at use (ms):            p50 {pct(mage, 50)}  p99 {pct(mage, 99)}"
+          f"   (half a period = {period_ms / 2:g} ms by design)")
+    cpu = np.array([float(z["cpu"]) for z in logs])
+    busy = np.array([float(z["wall"]) for z in logs])
+    print(f"CPU per robot process: median {np.median(cpu):.2f} s "
+          f"({np.median(cpu / busy):.1%} of one core), max {cpu.max():.2f} s; "
+          f"all robots {cpu.sum() / busy.mean():.2f} cores")
+    print(f"memory per process (peak RSS): robots median {np.median(rss) / 2**20:.0f} MiB, "
+          f"max {max(rss) / 2**20:.0f} MiB; plant {plant_rss / 2**20:.0f} MiB "
+          f"(plant CPU {float(plant['cpu']):.2f} s)")
+    s = result.summary()
+    dropped = {}
+    for z in logs:
+        for k, v in json.loads(str(z["dropped"])).items():
+            dropped[k] = dropped.get(k, 0) + v
+    det = [d for d in s["detections"] if d["robot"] == 2 and d["observer"] != 2]
+    print(f"\nteam: robot 2 faulty at {fault_at:g} s isolated by {len(det)} of "
+          f"{args.robots - 1} teammates (first {min((d['time'] for d in det), default=None)} s,"
+          f" last {max((d['time'] for d in det), default=None)} s); false alarms "
+          f"{len(s['false_alarms'])}; final team of {len(s['final']['team'])}, formation "
+          f"error {s['final']['formation_error']:.4f} m; dropped messages {dropped or 0}")
+
+
+if __name__ == "__main__":
+    main()
