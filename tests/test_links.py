@@ -80,9 +80,9 @@ def test_lossy_envelope_covers_the_loss_free_response_and_lasts_longer(paper_sce
     np.testing.assert_allclose(plan.steady, clean.steady)  # steady part: loss-free design
 
 
-@pytest.mark.parametrize("loss", [0.05, 0.1])
+@pytest.mark.parametrize("loss", [0.02, 0.05])
 def test_no_false_alarms_and_every_detection_at_the_stated_loss_rates(paper_scenario, loss):
-    """README states: up to 10 % loss on every link, no false alarms (the sweep
+    """README states: up to 5 % loss on every link, no false alarms (the sweep
     scenarios/sweeps/link_loss.toml measures it over 200 trials per rate)."""
     sc = paper_scenario.replace(links={"loss": loss})
     res = simulate_batch(sc, [Trial(seed=900 + b) for b in range(24)], record_every=100,

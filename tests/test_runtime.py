@@ -58,7 +58,7 @@ team, eps = sys.argv[1], sys.argv[2].split(",")
 
 class Forger:  # a key of its own, not the team's
     key = Ed25519PrivateKey.generate()
-    def sign(self, data):
+    def sign(self, data, to=()):
         return data + self.key.sign(data)
 
 session = open_session([], eps)

@@ -82,3 +82,35 @@ def test_inbox_keeps_the_latest_and_counts_drops(caplog):
     assert inbox.dropped == {"old_sequence": 2, "unknown_sender": 1, "malformed": 1,
                              "not_finite": 1}
     assert sum("dropped message" in r.message for r in caplog.records) == 5
+
+
+@pytest.mark.parametrize("scheme", ["hmac", "ed25519"])
+def test_only_the_claimed_sender_can_authenticate_a_message(tmp_path, scheme):
+    """Robot 3's message verifies at robot 4 (a recipient); altered, claimed by another
+    robot, forged by a third member (robot 5, with keys of its own) or unsigned, it does
+    not."""
+    from swarmftc.runtime.auth import generate_team_keys, load_credentials
+
+    generate_team_keys(IDS, tmp_path, scheme)
+    sign3, _ = load_credentials(tmp_path, "robot-3")
+    sign5, _ = load_credentials(tmp_path, "robot-5")
+    _, check4 = load_credentials(tmp_path, "robot-4")
+    plain = encode_estimate(_msg(), "paper", 0.01)
+    good = encode_estimate(_msg(), "paper", 0.01, signer=sign3, to=["robot-4", "robot-1"])
+    assert decode_estimate(good, "paper", 2, IDS, check4).seq == 10
+    assert check4.check("robot-3", good) == plain
+    bad = [good[:20] + bytes([good[20] ^ 1]) + good[21:],             # altered
+           encode_estimate(_msg(), "paper", 0.01, signer=sign5, to=["robot-4"]),  # forged
+           plain]                                                      # unsigned
+    for data in bad:
+        with pytest.raises(WireError) as exc:
+            decode_estimate(data, "paper", 2, IDS, check4)
+        assert exc.value.reason in ("bad_signature", "malformed")
+    with pytest.raises(WireError, match="bad_signature"):
+        check4.check("robot-5", good)   # robot 3's message passed off as robot 5's
+    if scheme == "hmac":  # tags are per recipient: robot 2 was not addressed
+        _, check2 = load_credentials(tmp_path, "robot-2")
+        with pytest.raises(WireError, match="bad_signature"):
+            check2.check("robot-3", good)
+        secret = (tmp_path / "robot-3.links.json").stat().st_mode & 0o777
+        assert secret == 0o600

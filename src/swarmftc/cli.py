@@ -144,6 +144,11 @@ class Clock(str, Enum):
     realtime = "realtime"
 
 
+class Auth(str, Enum):
+    hmac = "hmac"
+    ed25519 = "ed25519"
+
+
 ClockOpt = Annotated[Clock, typer.Option(
     help="lockstep: rounds paced by the plant (reproducible); realtime: every process runs "
          "its own loop at 1/dt with the latest messages.")]
@@ -154,6 +159,9 @@ def launch(
     scenario: ScenarioArg,
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/launch"),
     clock: ClockOpt = Clock.lockstep,
+    auth: Annotated[Auth, typer.Option(
+        help="hmac: pairwise keys, a tag per recipient (fast); ed25519: signatures.")
+    ] = Auth.hmac,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
@@ -161,7 +169,7 @@ def launch(
     from .runtime.launch import launch as run_processes
 
     try:
-        result = run_processes(scenario, out, clock=clock.value)
+        result = run_processes(scenario, out, clock=clock.value, auth=auth.value)
         summary = _write_outputs(result, out, figures)
     except SwarmFTCError as exc:
         _fail(exc)

@@ -16,6 +16,7 @@ from ..errors import SwarmFTCError
 from ..scenario import load_scenario
 from ..sim.recorder import Recorder
 from ..sim.result import Result
+from .auth import SCHEMES
 from .robot_proc import CLOCKS
 
 
@@ -64,10 +65,12 @@ class Team:
 
 
 def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
-               crash: dict[int, int] | None = None, clock: str = "lockstep") -> Team:
+               crash: dict[int, int] | None = None, clock: str = "lockstep",
+               auth: str = "hmac") -> Team:
     """Start the plant and one process per robot, peers on loopback (each listens on its own
-    port and connects to all the others); with ``secure`` every member signs its messages
-    with its own key (:mod:`swarmftc.runtime.auth`), generated into ``out/runtime/keys``.
+    port and connects to all the others); with ``secure`` every member authenticates its
+    messages with its own keys (:mod:`swarmftc.runtime.auth`, scheme ``auth``: ``"hmac"``
+    or ``"ed25519"``), generated into ``out/runtime/keys``.
     ``clock``: ``"lockstep"`` or ``"realtime"`` (:mod:`swarmftc.runtime.robot_proc`)."""
     if clock not in CLOCKS:
         raise RuntimeFailure(f"--clock {clock!r}: one of {', '.join(CLOCKS)}")
@@ -80,7 +83,7 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
     if secure:
         from .auth import generate_team_keys
 
-        keys = ["--keys", str(generate_team_keys(ids, work / "keys").parent)]
+        keys = ["--keys", str(generate_team_keys(ids, work / "keys", auth).parent)]
     eps = [f"tcp/127.0.0.1:{p}" for p in _free_ports(len(ids) + 1)]
     base = [sys.executable, "-m", "swarmftc.cli"]
     peers = str(len(ids))
@@ -104,9 +107,11 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
 
 
 def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
-           timeout: float = 600.0, secure: bool = True) -> Result:
+           timeout: float = 600.0, secure: bool = True, auth: str = "hmac") -> Result:
     """Run a scenario as processes (see module docstring) and return its Result."""
-    return start_team(scenario_path, out, secure, clock=clock).wait(timeout)
+    if auth not in SCHEMES:
+        raise RuntimeFailure(f"--auth {auth!r}: one of {', '.join(SCHEMES)}")
+    return start_team(scenario_path, out, secure, clock=clock, auth=auth).wait(timeout)
 
 
 def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:

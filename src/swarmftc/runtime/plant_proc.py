@@ -21,7 +21,7 @@ from ..core.observer import apply_input
 from ..design import TeamDesign
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs
-from .auth import Signer, Verifier
+from .auth import load_credentials, member
 from .transport import encode_json, key, open_json, open_session, sign_json, wait_for_peers
 from .wire import WireError
 
@@ -40,8 +40,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     inputs = PlantInputs(d)
     signer = verifier = None
     if keys is not None:
-        signer = Signer(Path(keys) / "plant.key")
-        verifier = Verifier(Path(keys) / "team-public.json")
+        signer, verifier = load_credentials(keys, member(None))
     cond = threading.Condition()
     cmds: dict[int, dict[int, np.ndarray]] = {}
     ready: set[int] = set()
@@ -83,7 +82,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         def publish(s: int, pos: np.ndarray, rid: int) -> None:
             pubs[rid].put(sign_json({"step": s, "pos": pos.tolist(), "wall": time.time()},
-                                    signer))
+                                    signer, (member(rid),)))
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()

@@ -34,13 +34,14 @@ from ..core.links import delivered
 from ..design import TeamDesign
 from ..robot import RobotNode
 from ..scenario import load_scenario
-from .auth import Signer, Verifier
+from .auth import load_credentials, member
 from .transport import key, open_json, open_session, sign_json, wait_for_peers
 from .wire import Inbox, WireError, encode_estimate
 
 log = logging.getLogger(__name__)
 
 CLOCKS = ("lockstep", "realtime")
+PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 
 
@@ -142,8 +143,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     team = sc.name
     signer = verifier = None
     if keys is not None:
-        signer = Signer(Path(keys) / f"robot-{robot_id}.key")
-        verifier = Verifier(Path(keys) / "team-public.json")
+        signer, verifier = load_credentials(keys, member(robot_id))
+    readers = sorted({member(i) for j, i in design.topology.edges if j == robot_id})
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier)
     logs = _Logs(design)
@@ -162,16 +163,16 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                 ready.put(b"1")
                 box.cond.wait(0.1)
         pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer,
-                                    wall=time.time()))
+                                    wall=time.time(), to=readers))
 
         def period(s: int, z: np.ndarray, inbox: dict) -> None:
             if crash_at is not None and s == crash_at:
                 os._exit(3)  # a crash: no goodbye, no log
             out = node.step(s, z, inbox)
             pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
-                                        wall=time.time()))
+                                        wall=time.time(), to=readers))
             pub_cmd.put(sign_json({"step": s, "sender": robot_id,
-                                   "u": out.command.tolist()}, signer))
+                                   "u": out.command.tolist()}, signer, PLANT))
             logs.r_norm[s], logs.mu[s] = out.residual_norm, out.threshold
             logs.estimate[s], logs.command[s] = out.estimate, out.command
             pos, me = design.topology.position, node.col

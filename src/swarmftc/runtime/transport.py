@@ -44,10 +44,11 @@ def encode_json(obj) -> bytes:
     return json.dumps(obj, separators=(",", ":")).encode()
 
 
-def sign_json(obj, signer) -> bytes:
-    """A small JSON control message (measurement, command), signed if ``signer`` is given."""
+def sign_json(obj, signer, to=()) -> bytes:
+    """A small JSON control message (measurement, command), authenticated for the members
+    ``to`` if ``signer`` is given."""
     data = encode_json(obj)
-    return signer.sign(data) if signer is not None else data
+    return signer.sign(data, to) if signer is not None else data
 
 
 def open_json(data: bytes, verifier, name: str):

@@ -53,10 +53,10 @@ REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "no
 
 
 def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None,
-                    wall: float | None = None) -> bytes:
-    """Bytes of an estimate message (see module docstring), signed if ``signer`` is given
-    (:mod:`swarmftc.runtime.auth`: 64 bytes of Ed25519 signature appended); ``wall``: the
-    send time to stamp (s since the epoch)."""
+                    wall: float | None = None, to=()) -> bytes:
+    """Bytes of an estimate message (see module docstring), authenticated if ``signer`` is
+    given (:mod:`swarmftc.runtime.auth`: a trailer of tags for the members ``to``, or an
+    Ed25519 signature); ``wall``: the send time to stamp (s since the epoch)."""
     est = np.ascontiguousarray(msg.estimates, dtype="<f8")
     header = {"v": WIRE_VERSION, "team": team, "sender": int(msg.sender), "seq": int(msg.seq),
               "step": int(msg.step), "time": round(msg.step * dt, 12),
@@ -68,7 +68,7 @@ def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None,
         header["wall"] = float(wall)
     raw = json.dumps(header, separators=(",", ":")).encode()
     data = MAGIC + _LEN.pack(len(raw)) + raw + est.tobytes()
-    return signer.sign(data) if signer is not None else data
+    return signer.sign(data, to) if signer is not None else data
 
 
 def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
