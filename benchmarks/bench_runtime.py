@@ -1,7 +1,7 @@
 """The distributed runtime under load: N robot processes and a plant at 1/dt, realtime clock.
 
 Prints, for a team of N robots (default 20) at 100 Hz for 30 s on this machine, one process
-per robot plus the plant, peers over Zenoh on loopback, every message signed:
+per robot plus the plant, peers over Zenoh on loopback, every message authenticated:
 
 - control periods missed per robot (a period that ended after its deadline),
 - message latency (send to arrival) and message age at use (send to the period that uses
@@ -90,7 +90,7 @@ def main() -> None:
     periods = round(args.duration * args.rate) + 1
     cores = os.cpu_count()
     print(f"swarmftc runtime benchmark: {args.robots} robot processes + plant, "
-          f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, signed messages, "
+          f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, HMAC-authenticated messages, "
           f"Zenoh peers on loopback), {cores} cores; {wall:.1f} s wall in all\n")
     missed = np.array([int(z["missed"]) for z in logs])
     print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "

@@ -22,3 +22,16 @@ def test_bench_sweep_runs():
     assert proc.returncode == 0, proc.stderr[-2000:]
     for fragment in ["batched", "one by one", "local pool", "Dask"]:
         assert fragment in proc.stdout
+
+
+def test_bench_runtime_runs():
+    import pytest
+
+    pytest.importorskip("zenoh")
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_runtime.py"),
+                           "--robots", "4", "--duration", "4", "--rate", "50"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for fragment in ["missed periods per robot", "latency", "age at use", "CPU per robot",
+                     "peak RSS", "isolated by"]:
+        assert fragment in proc.stdout

@@ -109,7 +109,11 @@ class TeamDesign:
 
     def analysis(self, excluded: frozenset[int] = frozenset()) -> dict[str, np.ndarray]:
         """Error-dynamics arrays of a roster (live x live): ``lap``, ``variance``, ``initial``."""
-        if excluded not in self._analysis:
+        if excluded in self._analysis:
+            self._analysis[excluded] = self._analysis.pop(excluded)  # most recently used last
+        else:
+            if len(self._analysis) >= self.PLAN_CACHE:
+                self._analysis.pop(next(iter(self._analysis)))
             lap = self.topology.laplacian(self._live(excluded))
             out: dict[str, np.ndarray] = {"lap": lap}
             if self.scenario.noise.std > 0:

@@ -148,7 +148,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier)
     logs = _Logs(design)
-    session = open_session(listen, connect)
+    RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
+    session = open_session(listen, connect)                          # not in the first period
     try:
         subs = [session.declare_subscriber(key(team, "est", j), box.on_est)
                 for j in node.in_neighbours]
