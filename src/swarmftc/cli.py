@@ -182,7 +182,8 @@ ScenarioOpt = Annotated[Path, typer.Option(help="Scenario TOML file.")]
 LogDirOpt = Annotated[Path, typer.Option(help="Where to write this process's log.")]
 PeersOpt = Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")]
 KeysOpt = Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
-    help="Team key directory (<member>.key, team-public.json): sign and verify.")]
+    help="Team key directory (team.json and this member's keys, from launch or "
+         "swarmftc.runtime.auth.generate_team_keys): authenticate and verify.")]
 
 
 def _keys(keys: Path | None) -> str | None:

@@ -88,18 +88,13 @@ class TeamDesign:
             loss[self.nbr_ptr[i] + int(np.flatnonzero(row == j)[0])] = entry.loss
         return loss
 
-    def loss_matrix(self) -> np.ndarray:
+    @cached_property
+    def link_loss(self) -> np.ndarray:
         """Loss probability of every link as (m, m) ``[receiver, sender]`` (0: no link)."""
         out = np.zeros((self.m, self.m))
         rows = np.repeat(np.arange(self.m), np.diff(self.nbr_ptr))
         out[rows, self.nbr_idx] = self.edge_loss
         return out
-
-    def link_loss(self, sender: int, receiver: int) -> float:
-        """Loss probability of the link from position ``sender`` to position ``receiver``."""
-        row = self.nbr_idx[self.nbr_ptr[receiver]:self.nbr_ptr[receiver + 1]]
-        hit = np.flatnonzero(row == sender)
-        return float(self.edge_loss[self.nbr_ptr[receiver] + hit[0]]) if len(hit) else 0.0
 
     # ------------------------------------------------------------------ rosters
     def _live(self, excluded: frozenset[int]) -> np.ndarray:
@@ -128,7 +123,7 @@ class TeamDesign:
                                     str(exc)) from None
             if np.any(self.edge_loss > 0) and self.scenario.fdi.thresholds == "statistical":
                 live = self._live(excluded)
-                loss = self.loss_matrix()[np.ix_(live, live)]
+                loss = self.link_loss[np.ix_(live, live)]
                 out["envelope"] = ed.lossy_initial_envelope(lap, loss, self.ko, self.dt,
                                                             out["initial"])
             self._analysis[excluded] = out

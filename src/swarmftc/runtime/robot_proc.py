@@ -58,12 +58,13 @@ class _Mailbox:
         self.start: dict | None = None
         self.seed = design.scenario.sim.seed
         self.me = design.topology.position(node.id)
+        self._pos = {j: design.topology.position(j) for j in node.in_neighbours}
+        self._loss = design.link_loss[self.me]   # (m,) by sender position
 
     def lost(self, sender: int, step: int) -> bool:
         """True if the link from ``sender`` (ID) loses its message used in period ``step``."""
-        p = self.design.topology.position(sender)
-        return not delivered(self.seed, p, self.me, step,
-                             self.design.link_loss(p, self.me))
+        p = self._pos[sender]
+        return not delivered(self.seed, p, self.me, step, self._loss[p])
 
     def on_est(self, sample) -> None:
         now = time.time()

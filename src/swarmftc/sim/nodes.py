@@ -34,13 +34,14 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     isolations, resizes = [], []
     u = np.zeros((m, n))
     pos = design.topology.position
+    loss = design.link_loss
     total = design.n_steps + 1
     for s, noise, gain, bias in inputs.steps():
         meas = x + noise
         outs = []
         for p, node in enumerate(nodes):
             inbox = {rid: outbox[rid] for rid in node.in_neighbours
-                     if delivered(inputs.seed, pos(rid), p, s, design.link_loss(pos(rid), p))}
+                     if delivered(inputs.seed, pos(rid), p, s, loss[p, pos(rid)])}
             outs.append(node.step(s, meas[p], inbox))
         for p, out in enumerate(outs):
             u[p] = out.command
