@@ -96,6 +96,10 @@ def main() -> None:
     print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "
           f"max {missed.max()}, total {missed.sum()} ({missed.sum() / missed.size / periods:.2%})"
           f"; plant ticks missed {int(plant['missed'])}")
+    undecided = np.array([int(z["undecided"]) for z in logs])
+    share = undecided.sum() / undecided.size / periods
+    print(f"periods without FDI decisions (late or stale inputs) per robot: median "
+          f"{np.median(undecided):.0f}, max {undecided.max()} ({share:.2%})")
     lat = np.concatenate([z["latency"] for z in logs])
     age = np.concatenate([z["age"] for z in logs])
     mage = np.concatenate([z["meas_age"] for z in logs])
@@ -111,6 +115,12 @@ def main() -> None:
     print(f"CPU per robot process: median {np.median(cpu):.2f} s "
           f"({np.median(cpu / busy):.1%} of one core), max {cpu.max():.2f} s; "
           f"all robots {cpu.sum() / busy.mean():.2f} cores")
+    parts = np.concatenate([z["cpu_period"] for z in logs if "cpu_period" in z] or
+                           [np.full((1, 3), np.nan)]) * 1e6
+    print("robot loop CPU per period (us, median / p90): "
+          + ", ".join(f"{name} {np.median(parts[:, q]):.0f} / {np.percentile(parts[:, q], 90):.0f}"
+                      for q, name in enumerate(("read and check messages", "RobotNode.step",
+                                                "encode, sign and publish"))))
     print(f"memory per process (peak RSS): robots median {np.median(rss) / 2**20:.0f} MiB, "
           f"max {max(rss) / 2**20:.0f} MiB; plant {plant_rss / 2**20:.0f} MiB "
           f"(plant CPU {float(plant['cpu']):.2f} s)")

@@ -84,3 +84,16 @@ def test_residual_covariance_matches_monte_carlo():
     others = var[~np.eye(5, dtype=bool)]
     spread = np.sqrt(own.min() / others.max()), np.sqrt(own.max() / others.min())
     assert 10 <= spread[0] and spread[1] <= 40  # MATH.md: own residual 10-30x the others
+
+
+def test_reduced_roster_tables_stop_at_the_end_of_the_run():
+    """A reduced roster starts mid-run: its tables hold the rows a run can read, exactly."""
+    d = TeamDesign(swarmftc.scenario_from_dict(base_dict(sim={"duration": 2.0}, faults=[])))
+    gone = frozenset([1])
+    cut = d.analysis(gone)["initial"]
+    whole = ed.initial_response(d.analysis(gone)["lap"], d.ko, d.dt)
+    assert len(cut) == d.n_steps + 1 < len(whole)
+    np.testing.assert_array_equal(cut, whole[: len(cut)])
+    assert len(d.analysis()["initial"]) > d.n_steps + 1   # the full roster's stays whole
+    assert len(d.plan(gone).decay) == len(d.plan().decay) == d.n_steps + 1
+    np.testing.assert_array_equal(d.plan().decay, d.threshold_set().decay[: d.n_steps + 1])

@@ -114,8 +114,11 @@ class TeamDesign:
             if self.scenario.noise.std > 0:
                 out["variance"] = ed.residual_variance(lap, self.ko, self.dt,
                                                        self.scenario.noise.std)
+            # the full roster's table is whole (the delay bounds sum it); a reduced roster
+            # starts mid-run, so rows past the run's last step would never be read
+            horizon = self.n_steps + 1 if excluded else None
             try:
-                out["initial"] = ed.initial_response(lap, self.ko, self.dt)
+                out["initial"] = ed.initial_response(lap, self.ko, self.dt, horizon=horizon)
             except DesignError as exc:
                 raise ScenarioError(self.scenario.source, "fdi.thresholds",
                                     self.scenario.fdi.thresholds,
@@ -161,8 +164,12 @@ class TeamDesign:
             pos = np.flatnonzero(live)
             steady = np.full((self.m, self.m), np.nan)
             steady[np.ix_(pos, pos)] = thr.steady
-            decay = np.zeros((len(thr.decay), self.m, self.m))
-            decay[:, pos[:, None], pos[None, :]] = thr.decay
+            used = thr.decay[: self.n_steps + 1]   # a run reads no row past its last step
+            decay = np.zeros((len(used), self.m, self.m))
+            if excluded:
+                decay[:, pos[:, None], pos[None, :]] = used
+            else:
+                decay[:] = used
             offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
             self._plans[excluded] = RosterPlan(live, offsets, steady, decay,
                                                self._hold_steps(excluded))

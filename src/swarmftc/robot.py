@@ -125,9 +125,11 @@ class RobotNode:
                 np.arange(1, len(rows), dtype=np.int64), np.array(cols, dtype=np.int64))
 
     def step(self, step: int, measurement: np.ndarray,
-             inbox: Mapping[int, EstimateMessage]) -> NodeStep:
+             inbox: Mapping[int, EstimateMessage], decide: bool = True) -> NodeStep:
         """Run period ``step`` (t = step dt) with this robot's measurement (n,) and the
-        latest message of each in-neighbour (by sender ID)."""
+        latest message of each in-neighbour (by sender ID). ``decide=False``: update the
+        estimates and the command but make no FDI decision this period (a realtime robot
+        whose inputs are stale: :mod:`swarmftc.runtime.robot_proc`)."""
         d = self.design
         resized = []
         for l in np.flatnonzero(self.resize_at == step):
@@ -161,7 +163,7 @@ class RobotNode:
         threshold_row(self.plan.steady, self.plan.decay, step, self.col, self._hold,
                       self._hold_until, mu)
         count = 0
-        if not self.out:  # a robot that has left the team makes no more decisions
+        if decide and not self.out:  # a robot that has left the team makes no decisions
             count = isolation_events(r_norm, mu, self.track, self.suspect, self.cond_prev,
                                      self._out_l)
         isolated = []
@@ -169,8 +171,12 @@ class RobotNode:
             register_isolation(self.col, int(l), step, self.suspect, self.resize_at,
                                d.delay_steps, self.decide_at, d.grace_steps)
             isolated.append(d.ids[l])
-        cleared, _ = grace_decisions(step, r_norm, mu, self.suspect, self.decide_at,
-                                     self.resize_at, d.delay_steps, self._out_l)
+        cleared = 0
+        if decide:
+            cleared, _ = grace_decisions(step, r_norm, mu, self.suspect, self.decide_at,
+                                         self.resize_at, d.delay_steps, self._out_l)
+        else:  # a grace decision due now waits for the next period that decides
+            self.decide_at[self.decide_at == step] = step + 1
         recovered = [d.ids[l] for l in self._out_l[:cleared]]
         self.yh = yh_out
         self.seq += 1

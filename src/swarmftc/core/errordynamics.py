@@ -123,17 +123,22 @@ TABLE_BUDGET_BYTES = 512 * 2**20  # largest initial-response table a design may 
 
 
 def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
-                     budget_bytes: int = TABLE_BUDGET_BYTES) -> np.ndarray:
+                     budget_bytes: int = TABLE_BUDGET_BYTES,
+                     horizon: int | None = None) -> np.ndarray:
     """``W[s] = A_k F_k^s 1`` for every k, stacked (S, m, m) as ``[s, i, k]``; dimensionless.
 
     With every observer starting from the same estimate, the initial error is
     ``z_k(0) = 1 e_k^T`` and its part of the residual at step ``s`` is ``W[s, i, k] e_k``.
-    The table stops once ``max |W| < tol`` (``W[0] = I``); a table that would exceed
-    ``budget_bytes`` raises :class:`~swarmftc.errors.DesignError`.
+    The table stops once ``max |W| < tol`` (``W[0] = I``), or after ``horizon`` steps if
+    given (the rows a run can use); a table that would exceed ``budget_bytes`` raises
+    :class:`~swarmftc.errors.DesignError`.
     """
     m = lap.shape[0]
     max_steps = max(budget_bytes // (8 * m * m), 1)
-    table, ok = _initial_table(*_csr(lap), dt * ko, tol, max_steps)
+    steps = max_steps if horizon is None else min(max_steps, max(int(horizon), 1))
+    table, ok = _initial_table(*_csr(lap), dt * ko, tol, steps)
+    if not ok and steps < max_steps:
+        return table  # cut at the horizon, within budget
     if not ok:
         lam = ko * spectral_abscissa(lap) if m <= 200 else float("nan")
         raise DesignError(

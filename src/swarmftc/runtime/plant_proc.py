@@ -45,11 +45,12 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     cmds: dict[int, dict[int, np.ndarray]] = {}
     ready: set[int] = set()
     dropped: Counter[str] = Counter()
+    queued: list[tuple[str, str, bytes]] = []   # (kind, key, payload), not yet read
 
-    def on_cmd(sample):
+    def take_command(claimed_key: str, data: bytes) -> None:
         try:
-            claimed = int(str(sample.key_expr).rsplit("/", 1)[-1])
-            msg = open_json(sample.payload.to_bytes(), verifier, f"robot-{claimed}")
+            claimed = int(claimed_key.rsplit("/", 1)[-1])
+            msg = open_json(data, verifier, f"robot-{claimed}")
             u = np.asarray(msg["u"], float)
             if msg["sender"] != claimed or u.shape != (n,) or not np.all(np.isfinite(u)):
                 raise WireError("malformed", f"command {msg!r}")
@@ -58,24 +59,39 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             dropped[exc.reason if isinstance(exc, WireError) else "malformed"] += 1
             log.warning("dropped command: %s", exc)
             return
-        with cond:
-            cmds.setdefault(step, {}).setdefault(claimed, u)
-            cond.notify_all()
+        cmds.setdefault(step, {}).setdefault(claimed, u)
 
-    def on_ready(sample):
-        with cond:
-            ready.add(int(str(sample.key_expr).rsplit("/", 1)[-1]))
-            cond.notify_all()
+    def read() -> bool:
+        """Decode what has arrived (with ``cond`` held); always False (for wait_for)."""
+        items, queued[:] = queued[:], []
+        for kind, claimed_key, data in items:
+            if kind == "cmd":
+                take_command(claimed_key, data)
+            else:
+                ready.add(int(claimed_key.rsplit("/", 1)[-1]))
+        return False
+
+    def arrival(kind: str):
+        """A callback on Zenoh's receiving thread: it only queues the bytes."""
+        import zenoh
+
+        def on_sample(sample) -> None:
+            item = (kind, str(sample.key_expr), sample.payload.to_bytes())
+            with cond:
+                queued.append(item)
+                cond.notify_all()
+
+        return zenoh.handlers.Callback(on_sample, indirect=False)
 
     session = open_session(listen, connect)
     try:
-        subs = [session.declare_subscriber(key(team, "cmd", "*"), on_cmd),
-                session.declare_subscriber(key(team, "ctl", "ready", "*"), on_ready)]
+        subs = [session.declare_subscriber(key(team, "cmd", "*"), arrival("cmd")),
+                session.declare_subscriber(key(team, "ctl", "ready", "*"), arrival("ready"))]
         pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
         wait_for_peers(session, peers, 60.0)
         with cond:
-            cond.wait_for(lambda: len(ready) == m, timeout=60.0)
+            cond.wait_for(lambda: read() or len(ready) == m, timeout=60.0)
         t0 = time.time() + START_DELAY
         start.put(encode_json({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
@@ -86,7 +102,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
-        xs, us, stats = run(d, inputs, publish, cond, cmds, timeout, t0)
+        xs, us, stats = run(d, inputs, publish, cond, read, cmds, timeout, t0)
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
                  cpu=time.process_time() - cpu0,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, **stats)
@@ -99,7 +115,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 START_DELAY = 0.5  # s from the start signal to step 0
 
 
-def _lockstep(d, inputs, publish, cond, cmds, timeout, t0):
+def _lockstep(d, inputs, publish, cond, read, cmds, timeout, t0):
     m, n = d.m, d.dim
     total = d.n_steps + 1
     x = inputs.x0.copy()
@@ -111,7 +127,8 @@ def _lockstep(d, inputs, publish, cond, cmds, timeout, t0):
             publish(s, x[p] + noise[p], rid)
         with cond:
             alive = [r for r in d.ids if r not in dead]
-            cond.wait_for(lambda s=s, alive=alive: all(r in cmds.get(s, {}) for r in alive),
+            cond.wait_for(lambda s=s, alive=alive: read() or all(r in cmds.get(s, {})
+                                                                 for r in alive),
                           timeout=timeout)
             got = cmds.pop(s, {})
         dead |= {r for r in alive if r not in got}
@@ -127,7 +144,7 @@ def _lockstep(d, inputs, publish, cond, cmds, timeout, t0):
     return xs, us, {"missing": missing, "missed": 0}
 
 
-def _realtime(d, inputs, publish, cond, cmds, timeout, t0):
+def _realtime(d, inputs, publish, cond, read, cmds, timeout, t0):
     """Ticks at wall time t0 + s dt. Each robot's motion is integrated step by step with
     *its own* commands, in order, as they arrive (its actuators are on board: no command is
     skipped or applied twice), then each robot's latest position is published, tagged with
@@ -147,6 +164,7 @@ def _realtime(d, inputs, publish, cond, cmds, timeout, t0):
         elif delay < -dt:
             missed += 1
         with cond:
+            read()
             for p, rid in enumerate(d.ids):
                 while k[p] < total and rid in cmds.get(int(k[p]), {}):
                     q = int(k[p])

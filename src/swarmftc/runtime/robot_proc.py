@@ -10,7 +10,11 @@ Two clocks (``--clock``):
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
   commands since then: dead reckoning) and the latest message of each in-neighbour sent for
   a period before ``s``. A period that ends after ``t0 + (s + 3/2) dt`` is *missed*
-  (counted; the loop catches up, no period is skipped).
+  (counted; the loop catches up, no period is skipped). A period that starts more than
+  half a period late, or uses a measurement older than one step or an in-neighbour whose
+  newest message is older than two periods, makes no FDI decision, nor do the next
+  ``REALTIME_SETTLE`` periods (counted as ``undecided``): its residuals would measure the
+  lateness, and an overloaded team would otherwise exclude its own healthy members.
 
 Lossy links (``[links]``) are emulated at the receiver: a message the link loses
 (:func:`~swarmftc.core.links.delivered`) is received, then discarded, so a lock-step run
@@ -43,14 +47,18 @@ log = logging.getLogger(__name__)
 CLOCKS = ("lockstep", "realtime")
 PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
+REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
 
 
 class _Mailbox:
-    """What has arrived, filled by the transport's callbacks (thread-safe via ``cond``)."""
+    """What has arrived. The transport's callbacks run on Zenoh's own threads and only queue
+    the bytes with their arrival time (:meth:`arrival`); the robot's loop decodes and checks
+    them (:meth:`read`, with ``cond`` held), so no Python thread wakes per message."""
 
     def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier):
         self.design, self.node, self.inbox, self.verifier = design, node, inbox, verifier
         self.cond = threading.Condition()
+        self._queued: list[tuple[str, float, bytes]] = []   # (kind, wall time, payload)
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
         self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
@@ -60,29 +68,48 @@ class _Mailbox:
         self.me = design.topology.position(node.id)
         self._pos = {j: design.topology.position(j) for j in node.in_neighbours}
         self._loss = design.link_loss[self.me]   # (m,) by sender position
+        self._readers = {"est": self._est, "meas": self._meas, "start": self._start}
+
+    def arrival(self, kind: str):
+        """A Zenoh callback for messages of ``kind`` (``"est"``, ``"meas"``, ``"start"``),
+        to run on Zenoh's receiving thread (``indirect=False``)."""
+        import zenoh
+
+        queued, cond = self._queued, self.cond
+
+        def on_sample(sample) -> None:
+            item = (kind, time.time(), sample.payload.to_bytes())
+            with cond:
+                queued.append(item)
+                cond.notify_all()
+
+        return zenoh.handlers.Callback(on_sample, indirect=False)
+
+    def read(self) -> None:
+        """Decode and take everything queued so far (call with ``cond`` held)."""
+        items, self._queued[:] = self._queued[:], []
+        for kind, now, data in items:
+            self._readers[kind](data, now)
 
     def lost(self, sender: int, step: int) -> bool:
         """True if the link from ``sender`` (ID) loses its message used in period ``step``."""
         p = self._pos[sender]
-        return not delivered(self.seed, p, self.me, step, self._loss[p])
+        return self._loss[p] > 0.0 and not delivered(self.seed, p, self.me, step, self._loss[p])
 
-    def on_est(self, sample) -> None:
-        now = time.time()
-        msg = self.inbox.offer(sample.payload.to_bytes())
+    def _est(self, data: bytes, now: float) -> None:
+        msg = self.inbox.offer(data)
         if msg is None:
             return
-        with self.cond:
-            self.history[msg.sender][msg.step] = msg
-            if not self.lost(msg.sender, msg.step + 1):
-                self.heard_at[msg.sender] = now
-            if np.isfinite(msg.sent):
-                self.latency.append(now - msg.sent)
-            self.cond.notify_all()
+        self.history[msg.sender][msg.step] = msg
+        if not self.lost(msg.sender, msg.step + 1):
+            self.heard_at[msg.sender] = max(self.heard_at[msg.sender], now)
+        if np.isfinite(msg.sent):
+            self.latency.append(now - msg.sent)
 
-    def on_meas(self, sample) -> None:
+    def _meas(self, data: bytes, now: float) -> None:
         dim = self.design.dim
         try:
-            d = open_json(sample.payload.to_bytes(), self.verifier, "plant")
+            d = open_json(data, self.verifier, "plant")
             step, pos = int(d["step"]), np.asarray(d["pos"], float)
             sent = float(d.get("wall", np.nan))
             if pos.shape != (dim,) or not np.all(np.isfinite(pos)):
@@ -92,18 +119,14 @@ class _Mailbox:
             self.inbox.dropped[f"measurement_{reason}"] += 1
             log.warning("dropped measurement: %s", exc)
             return
-        with self.cond:
-            self.meas.setdefault(step, (pos, sent))
-            self.cond.notify_all()
+        self.meas.setdefault(step, (pos, sent))
 
-    def on_start(self, sample) -> None:
+    def _start(self, data: bytes, now: float) -> None:
         try:
-            info = json.loads(sample.payload.to_bytes())
+            info = json.loads(data)
         except (UnicodeDecodeError, json.JSONDecodeError):
             info = {}
-        with self.cond:
-            self.start = info if isinstance(info, dict) else {}
-            self.cond.notify_all()
+        self.start = info if isinstance(info, dict) else {}
 
     def prune(self, s: int) -> None:
         """Forget what is older than step ``s - 2``, except the latest of each kind."""
@@ -126,8 +149,10 @@ class _Logs:
         self.resizes: list[tuple[int, int, int]] = []
         self.age: list[float] = []        # s from sending to use, estimates
         self.meas_age: list[float] = []   # s from sending to use, measurements
+        self.cpu = np.zeros((total, 3))   # main-thread CPU s per period: read, step, send
         self.late = 0      # lock-step periods run without every message
         self.missed = 0    # realtime periods that ended after their deadline
+        self.undecided = 0  # realtime periods without FDI decisions (late or stale inputs)
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
@@ -152,10 +177,10 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
     session = open_session(listen, connect)                          # not in the first period
     try:
-        subs = [session.declare_subscriber(key(team, "est", j), box.on_est)
+        subs = [session.declare_subscriber(key(team, "est", j), box.arrival("est"))
                 for j in node.in_neighbours]
-        subs.append(session.declare_subscriber(key(team, "meas", robot_id), box.on_meas))
-        subs.append(session.declare_subscriber(key(team, "ctl", "start"), box.on_start))
+        subs.append(session.declare_subscriber(key(team, "meas", robot_id), box.arrival("meas")))
+        subs.append(session.declare_subscriber(key(team, "ctl", "start"), box.arrival("start")))
         pub_est = session.declare_publisher(key(team, "est", robot_id))
         pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
@@ -164,17 +189,21 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             while box.start is None:
                 ready.put(b"1")
                 box.cond.wait(0.1)
+                box.read()
         pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer,
                                     wall=time.time(), to=readers))
 
-        def period(s: int, z: np.ndarray, inbox: dict) -> None:
+        def period(s: int, z: np.ndarray, inbox: dict, decide: bool = True) -> None:
             if crash_at is not None and s == crash_at:
                 os._exit(3)  # a crash: no goodbye, no log
-            out = node.step(s, z, inbox)
+            c0 = time.thread_time()
+            out = node.step(s, z, inbox, decide)
+            c1 = time.thread_time()
             pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
                                         wall=time.time(), to=readers))
             pub_cmd.put(sign_json({"step": s, "sender": robot_id,
                                    "u": out.command.tolist()}, signer, PLANT))
+            logs.cpu[s, 1:] = c1 - c0, time.thread_time() - c1
             logs.r_norm[s], logs.mu[s] = out.residual_norm, out.threshold
             logs.estimate[s], logs.command[s] = out.estimate, out.command
             pos, me = design.topology.position, node.col
@@ -193,9 +222,10 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                  estimate=logs.estimate, command=logs.command,
                  events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
                  resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
-                 late=logs.late, missed=logs.missed, dropped=json.dumps(dict(box.inbox.dropped)),
+                 late=logs.late, missed=logs.missed,
+                 undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
                  latency=np.array(box.latency), age=np.array(logs.age),
-                 meas_age=np.array(logs.meas_age), cpu=cpu, wall=wall,
+                 meas_age=np.array(logs.meas_age), cpu=cpu, wall=wall, cpu_period=logs.cpu,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
         for sub in subs:
             sub.undeclare()
@@ -220,6 +250,7 @@ def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) 
         with box.cond:
             quiet_since = time.monotonic()
             while True:
+                box.read()
                 heard = [j for j in node.in_neighbours if node.track[pos(j)]]
                 have = s in box.meas and all((s - 1) in box.history[j] for j in heard)
                 if have:
@@ -252,6 +283,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     pos, dt = design.topology.position, design.dt
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
+    fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     with box.cond:
         box.heard_at = dict.fromkeys(node.in_neighbours, t0)
@@ -261,33 +293,45 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         if delay > 0:
             time.sleep(delay)
         now = time.time()
+        c0 = time.thread_time()
         with box.cond:
+            box.read()
             if last_meas is None:  # the first measurement may still be on its way
-                box.cond.wait_for(lambda: bool(box.meas), timeout=timeout)
+                box.cond.wait_for(lambda: box.read() or bool(box.meas), timeout=timeout)
             if box.meas:
                 newest = max(box.meas)
                 last_meas = (*box.meas[newest], newest)
             heard = [j for j in node.in_neighbours if node.track[pos(j)]]
             quiet = [j for j in heard if now - box.heard_at[j] > silence]
             inbox = {}
-            for j in heard:
+            for j in heard:  # the newest message sent before period s that the link delivers
                 hist = box.history[j]
-                taken = [t for t in hist if t < s and not box.lost(j, t + 1)]
-                if taken:
-                    inbox[j] = hist[max(taken)]
+                t = next((t for t in sorted(hist, reverse=True)
+                          if t < s and not box.lost(j, t + 1)), None)
+                if t is not None:
+                    inbox[j] = hist[t]
             box.prune(s)
         if quiet:
             _exclude_silent(design, node, logs, s, quiet)
             inbox = {j: msg for j, msg in inbox.items() if j not in quiet}
         if last_meas is None:
             raise TimeoutError(f"robot {node.id}: no measurement in {timeout} s")
+        # residuals of a late period, or of one using late data, would mostly measure the
+        # lateness: such periods, and the next few, update the estimates but decide nothing
+        fresh = (now - slot < dt / 2 and last_meas[2] >= s - 1
+                 and all(max(box.history[j], default=-2) >= s - 2
+                         for j in heard if j not in quiet))
+        fresh_run = fresh_run + 1 if fresh else 0
+        decide = fresh_run > REALTIME_SETTLE
+        logs.undecided += not decide
         logs.age += [now - msg.sent for msg in inbox.values() if np.isfinite(msg.sent)]
         if np.isfinite(last_meas[1]):
             logs.meas_age.append(now - last_meas[1])
         z, k = last_meas[0], last_meas[2]
+        logs.cpu[s, 0] = time.thread_time() - c0
         if k < s:  # a stale measurement: advance it by this robot's own commands since
             z = z + node.U - u_before[k]
-        period(s, z, inbox)
+        period(s, z, inbox, decide)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:
             del u_before[old]

@@ -76,30 +76,26 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
     """Parse and check one message; raises :class:`WireError` with the reason. With a
     ``verifier`` the message must carry the claimed sender's signature."""
     known = set(ids)
-    if verifier is not None:
-        sender = _claimed_sender(data)
-        data = verifier.check(f"robot-{sender}", data)
-    if len(data) < 8 or data[:4] != MAGIC:
-        raise WireError("malformed", "no SWF1 header")
-    (size,) = _LEN.unpack_from(data, 4)
-    if size > MAX_HEADER or 8 + size > len(data):
-        raise WireError("malformed", f"header length {size} does not fit {len(data)} bytes")
+    header, size = _header(data)
+    if verifier is not None:  # tags and signatures trail the message: the header stands
+        data = verifier.check(f"robot-{header.get('sender')}", data)
+        if 8 + size > len(data):
+            raise WireError("malformed", f"header length {size} does not fit {len(data)} bytes")
     try:
-        header = json.loads(data[8:8 + size].decode("utf-8"))
         version, sender, seq, step = (header["v"], header["sender"], header["seq"],
                                       header["step"])
         roster, n = header["roster"], header["n"]
         msg_team = header["team"]
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (KeyError, TypeError) as exc:
         raise WireError("malformed", f"bad header ({exc})") from None
     if version != WIRE_VERSION:
         raise WireError("version", f"version {version!r}, this robot reads {WIRE_VERSION}")
     if msg_team != team:
         raise WireError("team", f"team {msg_team!r}, this robot is in {team!r}")
     ints = (sender, seq, step, n, *roster) if isinstance(roster, list) else (None,)
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in ints):
+    if not all(type(v) is int for v in ints):
         raise WireError("malformed", "sender, seq, step, n and roster must be integers")
-    if sender not in known or not set(roster) <= known or len(set(roster)) != len(roster):
+    if sender not in known or not known.issuperset(roster) or len(set(roster)) != len(roster):
         raise WireError("unknown_sender", f"sender {sender} or roster {roster} not in the team")
     body = data[8 + size:]
     if n != dim or len(body) != 8 * dim * len(roster):
@@ -123,12 +119,20 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
                            float(header.get("wall", math.nan)))
 
 
-def _claimed_sender(data: bytes):
+def _header(data: bytes) -> tuple[dict, int]:
+    """The JSON header of a message and its length in bytes (``malformed`` if unreadable)."""
+    if len(data) < 8 or data[:4] != MAGIC:
+        raise WireError("malformed", "no SWF1 header")
+    (size,) = _LEN.unpack_from(data, 4)
+    if size > MAX_HEADER or 8 + size > len(data):
+        raise WireError("malformed", f"header length {size} does not fit {len(data)} bytes")
     try:
-        (size,) = _LEN.unpack_from(data, 4)
-        return json.loads(data[8:8 + size].decode("utf-8"))["sender"]
-    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
-        raise WireError("malformed", "no readable header") from None
+        header = json.loads(data[8:8 + size].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WireError("malformed", f"bad header ({exc})") from None
+    if not isinstance(header, dict):
+        raise WireError("malformed", "the header is not a JSON object")
+    return header, size
 
 
 class Inbox:
