@@ -11,6 +11,7 @@ per robot plus the plant, peers over Zenoh on loopback, every message authentica
 - and what the team did (detections, false alarms, final team).
 
     python benchmarks/bench_runtime.py [--robots 20] [--duration 30] [--rate 100]
+                                       [--topology mesh|router]
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=20)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--topology", choices=["mesh", "router"], default="mesh",
+                    help="Zenoh peers in a full mesh, or clients of one router process")
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
     args = ap.parse_args()
     fault_at = round(args.duration / 2, 2)
@@ -79,7 +82,7 @@ def main() -> None:
         path = Path(tmp) / "team.toml"
         path.write_text(scenario_text(args.robots, args.duration, args.rate, fault_at))
         t0 = time.perf_counter()
-        team = start_team(path, Path(tmp) / "out", clock="realtime")
+        team = start_team(path, Path(tmp) / "out", clock="realtime", topology=args.topology)
         result = team.wait(timeout=args.duration * 4 + 120)
         wall = time.perf_counter() - t0
         work = team.work
@@ -89,9 +92,11 @@ def main() -> None:
         plant_rss = int(plant["max_rss"])
     periods = round(args.duration * args.rate) + 1
     cores = os.cpu_count()
+    where = ("peers in a full mesh" if args.topology == "mesh"
+             else "clients of one router process")
     print(f"swarmftc runtime benchmark: {args.robots} robot processes + plant, "
           f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, HMAC-authenticated messages, "
-          f"Zenoh peers on loopback), {cores} cores; {wall:.1f} s wall in all\n")
+          f"Zenoh on loopback, {where}), {cores} cores; {wall:.1f} s wall in all\n")
     missed = np.array([int(z["missed"]) for z in logs])
     print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "
           f"max {missed.max()}, total {missed.sum()} ({missed.sum() / missed.size / periods:.2%})"
@@ -124,6 +129,9 @@ def main() -> None:
     print(f"memory per process (peak RSS): robots median {np.median(rss) / 2**20:.0f} MiB, "
           f"max {max(rss) / 2**20:.0f} MiB; plant {plant_rss / 2**20:.0f} MiB "
           f"(plant CPU {float(plant['cpu']):.2f} s)")
+    if team.router is not None:
+        print(f"router process CPU: {team.router_cpu:.2f} s over the whole run "
+              f"({team.router_cpu / busy.mean():.1%} of one core)")
     s = result.summary()
     dropped = {}
     for z in logs:

@@ -26,11 +26,16 @@ def _short(tmp_path, **sections):
     return path
 
 
-def test_lockstep_processes_reproduce_the_simulation(tmp_path):
+@pytest.mark.parametrize("topology", ["mesh", "router"])
+def test_lockstep_processes_reproduce_the_simulation(tmp_path, topology):
     path = _short(tmp_path)
-    from swarmftc.runtime.launch import launch
+    from swarmftc.runtime.launch import start_team
 
-    remote = launch(path, tmp_path / "out")
+    team = start_team(path, tmp_path / "out", topology=topology)
+    remote = team.wait(timeout=300)
+    if topology == "router":
+        assert team.router.poll() is not None   # stopped with the team
+        assert len(team.endpoints) == 1 and "--mode" in team.cmds[1]
     local = swarmftc.simulate(swarmftc.load_scenario(path))
     for name in ["x", "u", "r_norm", "mu", "xh"]:
         np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,

@@ -144,6 +144,11 @@ class Clock(str, Enum):
     realtime = "realtime"
 
 
+class Topology(str, Enum):
+    mesh = "mesh"
+    router = "router"
+
+
 class Auth(str, Enum):
     hmac = "hmac"
     ed25519 = "ed25519"
@@ -162,6 +167,9 @@ def launch(
     auth: Annotated[Auth, typer.Option(
         help="hmac: pairwise keys, a tag per recipient (fast); ed25519: signatures.")
     ] = Auth.hmac,
+    topology: Annotated[Topology, typer.Option(
+        help="mesh: every process connects to every other (peers); router: all connect to "
+             "one router process.")] = Topology.mesh,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
@@ -169,7 +177,8 @@ def launch(
     from .runtime.launch import launch as run_processes
 
     try:
-        result = run_processes(scenario, out, clock=clock.value, auth=auth.value)
+        result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
+                               topology=topology.value)
         summary = _write_outputs(result, out, figures)
     except SwarmFTCError as exc:
         _fail(exc)
@@ -178,6 +187,18 @@ def launch(
 
 
 EndpointOpt = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")]
+ListenOpt = Annotated[Optional[list[str]], typer.Option(  # noqa: UP045 - typer needs Optional
+    help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (none for a client).")]
+
+
+class Mode(str, Enum):
+    peer = "peer"
+    client = "client"
+
+
+ModeOpt = Annotated[Mode, typer.Option(
+    help="peer: connect to the other processes directly; client: through the router(s) "
+         "given with --connect (then --peers counts routers).")]
 ScenarioOpt = Annotated[Path, typer.Option(help="Scenario TOML file.")]
 LogDirOpt = Annotated[Path, typer.Option(help="Where to write this process's log.")]
 PeersOpt = Annotated[int, typer.Option(help="Zenoh peers to wait for before starting.")]
@@ -194,12 +215,13 @@ def _keys(keys: Path | None) -> str | None:
 def robot(
     scenario: ScenarioOpt,
     id: Annotated[int, typer.Option("--id", help="This robot's ID.")],
-    listen: EndpointOpt,
     connect: EndpointOpt,
+    listen: ListenOpt = None,
     out: LogDirOpt = Path("."),
     peers: PeersOpt = 1,
     keys: KeysOpt = None,
     clock: ClockOpt = Clock.lockstep,
+    mode: ModeOpt = Mode.peer,
     crash_at: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Die at this step (for tests of crashes).", hidden=True)] = None,
 ) -> None:
@@ -208,8 +230,8 @@ def robot(
     from .runtime.robot_proc import run_robot
 
     try:
-        run_robot(str(scenario), id, listen, connect, str(out), peers,
-                  keys=_keys(keys), crash_at=crash_at, clock=clock.value)
+        run_robot(str(scenario), id, listen or [], connect, str(out), peers,
+                  keys=_keys(keys), crash_at=crash_at, clock=clock.value, mode=mode.value)
     except SwarmFTCError as exc:
         _fail(exc)
 
@@ -217,21 +239,35 @@ def robot(
 @app.command()
 def plant(
     scenario: ScenarioOpt,
-    listen: EndpointOpt,
     connect: EndpointOpt,
+    listen: ListenOpt = None,
     out: LogDirOpt = Path("."),
     peers: PeersOpt = 1,
     keys: KeysOpt = None,
     clock: ClockOpt = Clock.lockstep,
+    mode: ModeOpt = Mode.peer,
 ) -> None:
     """Run the plant: physics, measurement noise and faults of every robot."""
     from .runtime.plant_proc import run_plant
 
     try:
-        run_plant(str(scenario), listen, connect, str(out), peers, keys=_keys(keys),
-                  clock=clock.value)
+        run_plant(str(scenario), listen or [], connect, str(out), peers, keys=_keys(keys),
+                  clock=clock.value, mode=mode.value)
     except SwarmFTCError as exc:
         _fail(exc)
+
+
+@app.command()
+def router(
+    listen: EndpointOpt,
+    connect: Annotated[Optional[list[str]], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="Other routers to link to.")] = None,
+) -> None:
+    """Run a Zenoh router (for robots and the plant started with --mode client) until
+    stopped (SIGTERM or Ctrl-C); it routes in Zenoh's own threads."""
+    from .runtime.transport import run_router
+
+    run_router(listen, connect or [])
 
 
 @app.command()

@@ -1,9 +1,13 @@
 """``swarmftc launch``: a plant process and one robot process per robot on this machine,
-connected peer to peer over Zenoh on loopback (every process listens on its own port and
-connects to all the others), run to the end, then assembled into a :class:`Result`."""
+over Zenoh on loopback, run to the end, then assembled into a :class:`Result`.
+
+Two topologies: ``"mesh"`` (peers: every process listens on its own port and connects to
+all the others) and ``"router"`` (one ``swarmftc router`` process; the plant and the robots
+are its clients, each with one connection)."""
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -34,13 +38,27 @@ def _free_ports(count: int) -> list[int]:
     return ports
 
 
+TOPOLOGIES = ("mesh", "router")
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time (s) of a running process, from /proc (None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 class Team:
-    """The running processes of a launched team (see :func:`start_team`)."""
+    """The running processes of a launched team (see :func:`start_team`); ``router``: the
+    router process of the ``"router"`` topology, stopped by :meth:`wait`."""
 
     def __init__(self, design, work: Path, endpoints: list[str], procs, cmds, logs,
-                 clock: str = "lockstep"):
+                 clock: str = "lockstep", router=None):
         self.design, self.work, self.endpoints, self.clock = design, work, endpoints, clock
-        self.procs, self.cmds, self.logs = procs, cmds, logs
+        self.procs, self.cmds, self.logs, self.router = procs, cmds, logs, router
+        self.router_cpu: float | None = None   # s, read when the router is stopped (Linux)
 
     @property
     def outputs(self) -> list[str]:
@@ -61,19 +79,29 @@ class Team:
             for p in self.procs:
                 if p.poll() is None:
                     p.kill()
+            if self.router is not None:
+                self.router_cpu = _cpu_seconds(self.router.pid)
+                self.router.terminate()
+                try:
+                    self.router.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    self.router.kill()
         return assemble(self.design, self.work, self.clock)
 
 
 def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
                crash: dict[int, int] | None = None, clock: str = "lockstep",
-               auth: str = "hmac") -> Team:
-    """Start the plant and one process per robot, peers on loopback (each listens on its own
-    port and connects to all the others); with ``secure`` every member authenticates its
-    messages with its own keys (:mod:`swarmftc.runtime.auth`, scheme ``auth``: ``"hmac"``
-    or ``"ed25519"``), generated into ``out/runtime/keys``.
+               auth: str = "hmac", topology: str = "mesh") -> Team:
+    """Start the plant and one process per robot on loopback, as peers (``topology="mesh"``:
+    each listens on its own port and connects to all the others) or as clients of one router
+    process (``"router"``); with ``secure`` every member authenticates its messages with its
+    own keys (:mod:`swarmftc.runtime.auth`, scheme ``auth``: ``"hmac"`` or ``"ed25519"``),
+    generated into ``out/runtime/keys``.
     ``clock``: ``"lockstep"`` or ``"realtime"`` (:mod:`swarmftc.runtime.robot_proc`)."""
     if clock not in CLOCKS:
         raise RuntimeFailure(f"--clock {clock!r}: one of {', '.join(CLOCKS)}")
+    if topology not in TOPOLOGIES:
+        raise RuntimeFailure(f"--topology {topology!r}: one of {', '.join(TOPOLOGIES)}")
     scenario_path = str(Path(scenario_path).resolve())
     design = TeamDesign(load_scenario(scenario_path))
     work = Path(out) / "runtime"
@@ -84,34 +112,47 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
         from .auth import generate_team_keys
 
         keys = ["--keys", str(generate_team_keys(ids, work / "keys", auth).parent)]
-    eps = [f"tcp/127.0.0.1:{p}" for p in _free_ports(len(ids) + 1)]
     base = [sys.executable, "-m", "swarmftc.cli"]
-    peers = str(len(ids))
+    router = None
+    if topology == "mesh":
+        eps = [f"tcp/127.0.0.1:{p}" for p in _free_ports(len(ids) + 1)]
+        peers = str(len(ids))
 
-    def connect(own: str) -> list[str]:
-        return [arg for e in eps if e != own for arg in ("--connect", e)]
+        def links(k: int) -> list[str]:
+            return ["--listen", eps[k], *(arg for e in eps if e != eps[k]
+                                          for arg in ("--connect", e))]
+    else:
+        eps = [f"tcp/127.0.0.1:{_free_ports(1)[0]}"]
+        with open(work / "router.log", "wb") as fh:
+            router = subprocess.Popen([*base, "router", "--listen", eps[0]], stdout=fh,
+                                      stderr=subprocess.STDOUT)
+        peers = "1"
 
-    cmds = [[*base, "plant", "--scenario", scenario_path, "--listen", eps[0], *connect(eps[0]),
-             "--out", str(work), "--peers", peers, "--clock", clock, *keys]]
+        def links(k: int) -> list[str]:
+            return ["--mode", "client", "--connect", eps[0]]
+
+    cmds = [[*base, "plant", "--scenario", scenario_path, *links(0), "--out", str(work),
+             "--peers", peers, "--clock", clock, *keys]]
     for k, rid in enumerate(ids, start=1):
         cmds.append([*base, "robot", "--scenario", scenario_path, "--id", str(rid),
-                     "--listen", eps[k], *connect(eps[k]), "--out", str(work),
-                     "--peers", peers, "--clock", clock, *keys,
+                     *links(k), "--out", str(work), "--peers", peers, "--clock", clock, *keys,
                      *(["--crash-at", str(crash[rid])] if crash and rid in crash else [])])
     logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
     procs = []
     for c, log in zip(cmds, logs):
         with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
             procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT))
-    return Team(design, work, eps, procs, cmds, logs, clock)
+    return Team(design, work, eps, procs, cmds, logs, clock, router)
 
 
 def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
-           timeout: float = 600.0, secure: bool = True, auth: str = "hmac") -> Result:
+           timeout: float = 600.0, secure: bool = True, auth: str = "hmac",
+           topology: str = "mesh") -> Result:
     """Run a scenario as processes (see module docstring) and return its Result."""
     if auth not in SCHEMES:
         raise RuntimeFailure(f"--auth {auth!r}: one of {', '.join(SCHEMES)}")
-    return start_team(scenario_path, out, secure, clock=clock, auth=auth).wait(timeout)
+    return start_team(scenario_path, out, secure, clock=clock, auth=auth,
+                      topology=topology).wait(timeout)
 
 
 def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:

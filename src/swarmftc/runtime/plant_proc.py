@@ -30,10 +30,11 @@ log = logging.getLogger(__name__)
 
 def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir: str,
               peers: int, timeout: float = 2.0, keys: str | None = None,
-              clock: str = "lockstep") -> None:
-    """Run the plant. Lock-step: a robot whose command has not come within ``timeout`` s
-    applies nothing, and the plant stops waiting for it until it speaks again. Realtime: the
-    plant waits ``timeout`` s after the last period for late commands."""
+              clock: str = "lockstep", mode: str = "peer") -> None:
+    """Run the plant (``mode`` and ``peers`` as for :func:`~.robot_proc.run_robot`).
+    Lock-step: a robot whose command has not come within ``timeout`` s applies nothing, and
+    the plant stops waiting for it until it speaks again. Realtime: the plant waits
+    ``timeout`` s after the last period for late commands."""
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     team, m, n = sc.name, d.m, d.dim
@@ -83,13 +84,13 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         return zenoh.handlers.Callback(on_sample, indirect=False)
 
-    session = open_session(listen, connect)
+    session = open_session(listen, connect, mode)
     try:
         subs = [session.declare_subscriber(key(team, "cmd", "*"), arrival("cmd")),
                 session.declare_subscriber(key(team, "ctl", "ready", "*"), arrival("ready"))]
         pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
-        wait_for_peers(session, peers, 60.0)
+        wait_for_peers(session, peers, 60.0, mode)
         with cond:
             cond.wait_for(lambda: read() or len(ready) == m, timeout=60.0)
         t0 = time.time() + START_DELAY

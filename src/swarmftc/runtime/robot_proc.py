@@ -157,8 +157,11 @@ class _Logs:
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
               out_dir: str, peers: int, timeout: float = 10.0, keys: str | None = None,
-              crash_at: int | None = None, clock: str = "lockstep") -> None:
-    """Run one robot to the end of the scenario. An in-neighbour that sends nothing for
+              crash_at: int | None = None, clock: str = "lockstep",
+              mode: str = "peer") -> None:
+    """Run one robot to the end of the scenario (``mode``: its Zenoh mode, ``"peer"`` or
+    ``"client"`` of a router; ``peers``: how many peers, or routers, to wait for). An
+    in-neighbour that sends nothing for
     ``runtime.silence_timeout`` s is excluded as ``"silent"`` (the exclusion then travels to
     every robot with the rosters). ``crash_at``: die at that step (tests)."""
     if clock not in CLOCKS:
@@ -175,7 +178,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                                        verifier), verifier)
     logs = _Logs(design)
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
-    session = open_session(listen, connect)                          # not in the first period
+    session = open_session(listen, connect, mode)                          # not in the first period
     try:
         subs = [session.declare_subscriber(key(team, "est", j), box.arrival("est"))
                 for j in node.in_neighbours]
@@ -184,7 +187,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         pub_est = session.declare_publisher(key(team, "est", robot_id))
         pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
-        wait_for_peers(session, peers, 60.0)
+        wait_for_peers(session, peers, 60.0, mode)
         with box.cond:
             while box.start is None:
                 ready.put(b"1")

@@ -10,15 +10,20 @@ from __future__ import annotations
 import json
 import time
 
+MODES = ("peer", "client", "router")
 
-def open_session(listen: list[str], connect: list[str]):
-    """A peer session listening on ``listen`` and connecting to ``connect`` endpoints
+
+def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
+    """A Zenoh session listening on ``listen`` and connecting to ``connect`` endpoints
     (``tcp/127.0.0.1:7447``); multicast scouting is off, so nothing is discovered except
-    what is named."""
+    what is named. ``mode``: ``"peer"`` (the full mesh), ``"client"`` (everything through
+    the routers it connects to) or ``"router"`` (:func:`run_router`)."""
     import zenoh
 
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r}: one of {MODES}")
     cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps("peer"))
+    cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
@@ -29,15 +34,36 @@ def key(team: str, *parts) -> str:
     return "/".join(["swarmftc", team, *map(str, parts)])
 
 
-def wait_for_peers(session, count: int, timeout: float) -> None:
-    """Block until ``count`` peers are connected (then let declarations propagate)."""
+def wait_for_peers(session, count: int, timeout: float, mode: str = "peer") -> None:
+    """Block until ``count`` peers (a client: routers) are connected, then let
+    declarations propagate."""
     deadline = time.monotonic() + timeout
-    while len(list(session.info.peers_zid())) < count:
+    seen = session.info.routers_zid if mode == "client" else session.info.peers_zid
+    what = "routers" if mode == "client" else "peers"
+    while len(list(seen())) < count:
         if time.monotonic() > deadline:
-            raise TimeoutError(f"only {len(list(session.info.peers_zid()))} of {count} peers "
-                               "connected")
+            raise TimeoutError(f"only {len(list(seen()))} of {count} {what} connected")
         time.sleep(0.02)
     time.sleep(0.3)
+
+
+def run_router(listen: list[str], connect: list[str] = (), stop=None) -> None:
+    """A Zenoh router on ``listen`` (optionally linked to other routers) until SIGTERM or
+    SIGINT, or until ``stop`` (a ``threading.Event``) is set. It routes in Zenoh's own
+    threads: no message reaches Python."""
+    import signal
+    import threading
+
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    session = open_session(listen, list(connect), mode="router")
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
 
 
 def encode_json(obj) -> bytes:
