@@ -10,8 +10,10 @@ previous step, exactly what each robot would have received. It stops only for a 
 
 from __future__ import annotations
 
+import os
 import types
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
@@ -192,6 +194,8 @@ run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
     _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
     "_run_team_parallel"))
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead
+DRAW_THREADS = os.cpu_count() or 1   # threads drawing a batch's noise
+CHUNK_VALUES = 2**23  # largest batch noise chunk, values (64 MiB; bias the same, gain less)
 
 
 class BatchState:
@@ -317,7 +321,9 @@ class BatchRunner:
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
         self._chunk = None
-        self._chunk_len = CHUNK if trials == 1 else max(16, min(CHUNK, 2**21 // (trials * m * n)))
+        self._buffers = None
+        # steps per chunk: CHUNK, or fewer so that a batch's noise stays under CHUNK_VALUES
+        self._chunk_len = max(16, min(CHUNK, CHUNK_VALUES // (trials * m * n)))
 
     @property
     def step(self) -> int:
@@ -334,11 +340,28 @@ class BatchRunner:
                 progress(self.step, self.total)
 
     def _current_chunk(self):
+        """Noise and fault effects of the chunk holding the slowest trial's step, drawn
+        straight into the batch's arrays (allocated once)."""
         if self._chunk is None or self.step >= self._chunk[0] + self._chunk[1]:
             first = self.step
             count = min(self._chunk_len, self.total - first)
-            parts = [p.chunk(first, count) for p in self.inputs]
-            self._chunk = (first, count, *(np.stack(a) for a in zip(*parts)))
+            if self._buffers is None:
+                d, b, size = self.design, len(self.inputs), self._chunk_len
+                self._buffers = (np.empty((b, size, d.m, d.dim)), np.empty((b, size, d.m)),
+                                 np.empty((b, size, d.m, d.dim)))
+            noise, gain, bias = self._buffers
+
+            def draw(b: int) -> None:
+                self.inputs[b].chunk_into(first, noise[b, :count], gain[b, :count],
+                                          bias[b, :count])
+
+            if len(self.inputs) < 2 * DRAW_THREADS:
+                for b in range(len(self.inputs)):
+                    draw(b)
+            else:  # numpy draws normals without the GIL: trials in threads
+                with ThreadPoolExecutor(DRAW_THREADS) as pool:
+                    list(pool.map(draw, range(len(self.inputs))))
+            self._chunk = (first, count, noise, gain, bias)
         return self._chunk
 
     def _advance(self, end: int, first: int, noise, gain, bias) -> None:

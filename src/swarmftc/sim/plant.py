@@ -44,7 +44,18 @@ class PlantInputs:
         """Noise (K, m, n) in m, fault gain (K, m) and bias (K, m, n) in m/s for steps
         ``first .. first+count-1``. Must be called for consecutive chunks."""
         d = self.design
-        noise = self.rng.standard_normal((count, d.m, d.dim)) * self.std
-        steps = np.arange(first, first + count)
-        gain, bias = fault_effect(self.faults, self.fault_positions, steps, d.dt, d.m, d.dim)
-        return noise, gain, bias
+        out = (np.empty((count, d.m, d.dim)), np.empty((count, d.m)),
+               np.empty((count, d.m, d.dim)))
+        self.chunk_into(first, *out)
+        return out
+
+    def chunk_into(self, first: int, noise: np.ndarray, gain: np.ndarray,
+                   bias: np.ndarray) -> None:
+        """:meth:`chunk` of ``len(noise)`` steps written into C-contiguous ``noise``
+        (K, m, n), ``gain`` (K, m) and ``bias`` (K, m, n): the same numbers, no copy."""
+        d = self.design
+        self.rng.standard_normal(out=noise)
+        noise *= self.std
+        steps = np.arange(first, first + len(noise))
+        gain[...], bias[...] = fault_effect(self.faults, self.fault_positions, steps, d.dt,
+                                            d.m, d.dim)
