@@ -9,6 +9,7 @@ import pytest
 import swarmftc
 from swarmftc import Trial, simulate_batch
 from swarmftc.core import errordynamics as ed
+from swarmftc.core import thresholds as th
 from swarmftc.core.links import delivered
 from swarmftc.design import TeamDesign
 
@@ -77,13 +78,15 @@ def test_lossy_envelope_covers_the_loss_free_response_and_lasts_longer(paper_sce
     plan = d.plan()
     clean = TeamDesign(paper_scenario).plan()
     assert len(plan.decay) > len(clean.decay)
-    np.testing.assert_allclose(plan.steady, clean.steady)  # steady part: loss-free design
+    np.testing.assert_array_equal(plan.steady, a["lossy_steady"])  # steady: the mixture
+    assert 0.99 < np.min(plan.steady / clean.steady) and np.max(plan.steady / clean.steady) < 1.2
 
 
-@pytest.mark.parametrize("loss", [0.02, 0.05])
+@pytest.mark.parametrize("loss", [0.02, 0.05, 0.1])
 def test_no_false_alarms_and_every_detection_at_the_stated_loss_rates(paper_scenario, loss):
-    """README states: up to 5 % loss on every link, no false alarms (the sweep
-    scenarios/sweeps/link_loss.toml measures it over 200 trials per rate)."""
+    """README states: up to 10 % loss on every link, every teammate detects and no false
+    alarm (the sweep scenarios/sweeps/link_loss.toml measures it over 200 trials per
+    rate)."""
     sc = paper_scenario.replace(links={"loss": loss})
     res = simulate_batch(sc, [Trial(seed=900 + b) for b in range(24)], record_every=100,
                          residuals=False)
@@ -94,3 +97,46 @@ def test_no_false_alarms_and_every_detection_at_the_stated_loss_rates(paper_scen
         assert sorted(teammates) == [1, 3, 4, 5]
         assert all(60.0 < d["time"] < 61.0 for d in s["detections"] if d["observer"] != 2)
         assert s["final"]["team"] == [1, 3, 4, 5]
+
+
+def test_lossy_moments_and_thresholds_without_loss_are_the_loss_free_ones(paper_scenario):
+    d = TeamDesign(paper_scenario)
+    lap, std, rate = d.analysis()["lap"], 0.03, paper_scenario.fdi.false_alarm_rate
+    var, moments = ed.lossy_moments(lap, np.zeros_like(lap), d.ko, d.dt, std)
+    np.testing.assert_allclose(var, ed.residual_variance(lap, d.ko, d.dt, std), rtol=1e-9)
+    steady = th.lossy_steady(lap, np.zeros_like(lap), moments, std, rate, d.dt, 2)
+    np.testing.assert_allclose(steady, d.plan().steady, rtol=1e-9)
+
+
+def test_lossy_moments_match_monte_carlo(paper_scenario):
+    """The exact second moments under i.i.d. loss (20 % on every link, 50 % on one) against
+    the error recursion simulated with random link draws, for every k at once."""
+    d = TeamDesign(paper_scenario)
+    lap, std, c, m = d.analysis()["lap"], 0.03, d.ko * d.dt, d.m
+    links = [(i, j) for i in range(m) for j in range(m) if lap[i, j] < 0]
+    loss = np.zeros((m, m))
+    for i, j in links:
+        loss[i, j] = 0.2
+    loss[links[3]] = 0.5
+    var, moments = ed.lossy_moments(lap, loss, d.ko, d.dt, std)
+    rng = np.random.default_rng(7)
+    n, burn, steps = 1000, 500, 2500
+    z = np.zeros((n, m, m))           # [sample, observer i, robot k]: y_k - yh[i, k]
+    r_sq, z_sq = np.zeros((m, m)), np.zeros((m, m, m))
+    eye = np.arange(m)
+    for s in range(steps):
+        heard = rng.random((n, len(links))) >= np.array([loss[e] for e in links])
+        r = np.zeros((n, m, m))
+        for q, (i, j) in enumerate(links):  # r = A_k(s) z + e_k eta
+            r[:, i, :] += heard[:, q, None] * (z[:, i, :] - z[:, j, :])
+        eta = rng.standard_normal((n, m)) * std
+        r[:, eye, eye] += z[:, eye, eye] + eta
+        if s >= burn:
+            r_sq += np.mean(r * r, axis=0)
+            z_sq += np.einsum("nik,njk->kij", z, z) / n
+        z = z - c * r
+    r_sq /= steps - burn
+    z_sq /= steps - burn
+    np.testing.assert_allclose(r_sq, var, rtol=0.03)
+    for k in range(m):
+        np.testing.assert_allclose(np.diag(z_sq[k]), np.diag(moments[k]), rtol=0.05)

@@ -129,6 +129,12 @@ class TeamDesign:
                 loss = self.link_loss[np.ix_(live, live)]
                 out["envelope"] = ed.lossy_initial_envelope(lap, loss, self.ko, self.dt,
                                                             out["initial"])
+                if self.scenario.noise.std > 0:
+                    sc = self.scenario
+                    _, moments = ed.lossy_moments(lap, loss, self.ko, self.dt, sc.noise.std)
+                    out["lossy_steady"] = th.lossy_steady(lap, loss, moments, sc.noise.std,
+                                                          sc.fdi.false_alarm_rate, self.dt,
+                                                          self.dim)
             self._analysis[excluded] = out
         return self._analysis[excluded]
 
@@ -143,7 +149,8 @@ class TeamDesign:
             return th.paper(a["lap"], self.ko, self.dt, fdi.noise_bound, self.initial_error_bound)
         return th.statistical(a["lap"], self.ko, self.dt, self.scenario.noise.std,
                               fdi.false_alarm_rate, self.dim, self.initial_error_bound,
-                              variance=a["variance"], initial=a.get("envelope", a["initial"]))
+                              variance=a["variance"], initial=a.get("envelope", a["initial"]),
+                              steady=a.get("lossy_steady"))
 
     PLAN_CACHE = 32  # rosters kept; a run with many false exclusions must not hoard memory
 

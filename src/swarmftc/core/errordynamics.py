@@ -222,6 +222,118 @@ def fault_response(initial: np.ndarray, dt: float) -> np.ndarray:
     return np.concatenate([np.zeros((1, *initial.shape[1:])), cum])
 
 
+@njit(cache=True)
+def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: no cover
+    """Stationary ``S[i, k]`` and ``P_k`` (m, m, m) under i.i.d. message loss (see
+    :func:`lossy_moments`); ``q`` (nnz,) is each in-link's delivery probability."""
+    m = deg.shape[0]
+    out = np.empty((m, m))
+    moments = np.empty((m, m, m))
+    mean_deg = np.zeros(m)
+    for i in range(m):
+        for e in range(ptr[i], ptr[i + 1]):
+            mean_deg[i] += q[e]
+    pm = np.empty((m, m))
+    mp = np.empty((m, m))
+    var = np.empty(m)
+    c = dt_ko
+    for k in range(m):
+        p = np.zeros((m, m))
+        converged = False
+        for step in range(max_steps):
+            for i in range(m):                                  # link-draw variance
+                var[i] = 0.0
+                for e in range(ptr[i], ptr[i + 1]):
+                    j = idx[e]
+                    var[i] += q[e] * (1.0 - q[e]) * (p[i, i] + p[j, j] - 2.0 * p[i, j])
+            _mean_a_rows(mean_deg, ptr, idx, q, k, p, pm)       # F P = P - c A P
+            for i in range(m):
+                for j in range(m):
+                    pm[i, j] = p[i, j] - c * pm[i, j]
+            _mean_a_cols(mean_deg, ptr, idx, q, k, pm, mp)      # F P F^T = FP - c FP A^T
+            change = 0.0
+            size = 0.0
+            for i in range(m):
+                for j in range(m):
+                    new = pm[i, j] - c * mp[i, j]
+                    if i == j:
+                        new += c * c * var[i]
+                        if i == k:
+                            new += c * c * std * std
+                    change = max(change, abs(new - p[i, j]))
+                    size = max(size, abs(new))
+                    p[i, j] = new
+            if not np.isfinite(size):
+                break
+            if step >= m and change <= rtol * size:
+                converged = True
+                break
+        if not converged:
+            return out, moments, False
+        moments[k] = p
+        _mean_a_rows(mean_deg, ptr, idx, q, k, p, pm)
+        _mean_a_cols(mean_deg, ptr, idx, q, k, pm, mp)
+        for i in range(m):
+            v = mp[i, i]
+            for e in range(ptr[i], ptr[i + 1]):
+                j = idx[e]
+                v += q[e] * (1.0 - q[e]) * (p[i, i] + p[j, j] - 2.0 * p[i, j])
+            out[i, k] = v + (std * std if i == k else 0.0)
+    return out, moments, True
+
+
+@njit(cache=True)
+def _mean_a_rows(mean_deg, ptr, idx, q, k, p, out):  # pragma: no cover - compiled
+    """out = E[A_k] p, ``E[A_k] = E[L] + e_k e_k^T`` with in-link delivery probabilities q."""
+    m = p.shape[0]
+    for i in range(m):
+        d = mean_deg[i] + (1.0 if i == k else 0.0)
+        for j in range(m):
+            out[i, j] = d * p[i, j]
+        for e in range(ptr[i], ptr[i + 1]):
+            for j in range(m):
+                out[i, j] -= q[e] * p[idx[e], j]
+
+
+@njit(cache=True)
+def _mean_a_cols(mean_deg, ptr, idx, q, k, p, out):  # pragma: no cover - compiled
+    """out = p E[A_k]^T."""
+    m = p.shape[0]
+    for i in range(m):
+        d = mean_deg[i] + (1.0 if i == k else 0.0)
+        for r in range(m):
+            out[r, i] = d * p[r, i]
+        for e in range(ptr[i], ptr[i + 1]):
+            for r in range(m):
+                out[r, i] -= q[e] * p[r, idx[e]]
+
+
+def lossy_moments(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float, std: float,
+                  rtol: float = 1e-12,
+                  max_steps: int = 5_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Stationary second moments when link j -> i loses each message independently with
+    probability ``loss[i, j]`` ((m, m), as :func:`lossy_initial_envelope`; the receiver sums
+    eq. 14 over what arrived): per-axis residual variance ``S[i, k]`` (m^2) and the error
+    covariance ``P[k] = E[z_k z_k^T]`` (m, m, m), m^2.
+
+    ``A_k(s) = E[A_k] + sum_e (delta_e - q_e) G_e`` with ``G_e = e_i (e_i - e_j)^T`` for
+    link e = j -> i, delivered (``delta_e = 1``) with probability ``q_e``, independently of
+    ``z_k(s)``. So ``P <- F P F^T + (dt k_o)^2 (sum_e q_e (1 - q_e) (P_ii + P_jj - 2 P_ij)
+    e_i e_i^T + std^2 e_k e_k^T)`` exactly, with ``F = I - dt k_o E[A_k]``, and
+    ``S_k = diag(E[A_k] P E[A_k]^T) + (the same link term) + std^2 e_k``. Equal to
+    :func:`residual_variance` without loss, and to Monte Carlo with it (tested). Losses
+    *lower* most of ``S`` (fewer terms in each residual); what they add is spread: ``r`` is
+    a mixture over the messages heard (:func:`~swarmftc.core.thresholds.lossy_steady`).
+    """
+    deg, ptr, idx = _csr(lap)
+    rows = np.repeat(np.arange(lap.shape[0]), np.diff(ptr))
+    q = np.ascontiguousarray(1.0 - loss[rows, idx], dtype=np.float64)
+    out, moments, ok = _lossy_variance(deg, ptr, idx, q, dt * ko, std, rtol, max_steps)
+    if not ok:
+        raise RuntimeError("observer error does not decay under these losses")
+    return out, moments
+
+
 def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: float = 1e-12,
                       max_steps: int = 5_000_000) -> np.ndarray:
     """Stationary per-axis variance ``S[i, k]`` (m^2) of ``r[i, k]`` under white noise ``std``.

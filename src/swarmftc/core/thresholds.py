@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 from ..errors import DesignError
 from . import errordynamics as ed
@@ -72,13 +72,67 @@ def chi_quantile(rate_per_hour: float, dt: float, m: int, dim: int) -> float:
 
 def statistical(lap: np.ndarray, ko: float, dt: float, std: float, rate_per_hour: float,
                 dim: int, y0: float, variance: np.ndarray | None = None,
-                initial: np.ndarray | None = None) -> ThresholdSet:
-    """Statistical thresholds (module docstring) for Laplacian ``lap`` (m, m)."""
+                initial: np.ndarray | None = None,
+                steady: np.ndarray | None = None) -> ThresholdSet:
+    """Statistical thresholds (module docstring) for Laplacian ``lap`` (m, m); ``steady``:
+    the steady part if already known (:func:`lossy_steady`)."""
     m = lap.shape[0]
-    var = ed.residual_variance(lap, ko, dt, std) if variance is None else variance
     w = ed.initial_response(lap, ko, dt) if initial is None else initial
-    steady = chi_quantile(rate_per_hour, dt, m, dim) * np.sqrt(var)
+    if steady is None:
+        var = ed.residual_variance(lap, ko, dt, std) if variance is None else variance
+        steady = chi_quantile(rate_per_hour, dt, m, dim) * np.sqrt(var)
     return ThresholdSet(steady, np.abs(w) * (y0 / np.sqrt(m)))
+
+
+MAX_ENUMERATED_LINKS = 12   # in-degree up to which lossy_steady sums over every heard set
+
+
+def lossy_steady(lap: np.ndarray, loss: np.ndarray, moments: np.ndarray, std: float,
+                 rate_per_hour: float, dt: float, dim: int) -> np.ndarray:
+    """Steady thresholds (m, m) ``[i, k]`` of the statistical mode under i.i.d. message loss.
+
+    Given the in-links heard at a step (set H, probability ``w_H``, independent of the
+    error), ``r[i, k]`` is Gaussian per axis with variance ``V_H = a_H^T P_k a_H + std^2
+    delta_ik`` (``a_H``: row i of ``A_k`` with only H heard; ``P_k`` from
+    :func:`~swarmftc.core.errordynamics.lossy_moments`), so ``||r||^2`` is a mixture of
+    scaled chi-squares and the threshold solves ``sum_H w_H P(chi2_n > mu^2 / V_H) = p``
+    with the per-test probability ``p`` of :func:`chi_quantile`. Without loss it is the
+    plain ``q sqrt(S)``. Above :data:`MAX_ENUMERATED_LINKS` in-links it takes one variance
+    no heard set can exceed (the positive parts of every cross term).
+    """
+    m = lap.shape[0]
+    p = rate_per_hour * dt / (SECONDS_PER_HOUR * m)
+    q_chi = chi_quantile(rate_per_hour, dt, m, dim)
+    eye = np.eye(m)
+    out = np.empty((m, m))
+    for i in range(m):
+        nbrs = np.flatnonzero(lap[i] < 0)
+        heard_p = 1.0 - loss[i, nbrs]
+        diffs = eye[nbrs] - eye[i]                     # (d, m): e_j - e_i per in-link
+        for k in range(m):
+            pk = moments[k]
+            base = -eye[i] if i == k else np.zeros(m)  # the measurement term, always there
+            noise = std * std if i == k else 0.0
+            if len(nbrs) > MAX_ENUMERATED_LINKS:
+                cross = diffs @ pk @ diffs.T
+                bound = (base @ pk @ base + np.maximum(2.0 * diffs @ pk @ base, 0.0).sum()
+                         + np.maximum(cross, 0.0).sum() + noise)
+                out[i, k] = q_chi * np.sqrt(bound)
+                continue
+            sets = ((np.arange(2 ** len(nbrs))[:, None] >> np.arange(len(nbrs))) & 1).astype(bool)
+            weight = np.prod(np.where(sets, heard_p, 1.0 - heard_p), axis=1)
+            a = base + sets.astype(float) @ diffs      # (2^d, m)
+            var = np.einsum("hm,mn,hn->h", a, pk, a) + noise
+            keep = (weight > 0) & (var > 0)
+            weight, var = weight[keep], var[keep]
+
+            def excess(mu, weight=weight, var=var):
+                return float(np.sum(weight * stats.chi2.sf(mu * mu / var, dim))) - p
+
+            lo, hi = q_chi * np.sqrt(var.min()), q_chi * np.sqrt(var.max())
+            out[i, k] = hi if hi - lo <= 1e-15 * hi else optimize.brentq(
+                excess, lo, hi, xtol=1e-15, rtol=1e-12)
+    return out
 
 
 def paper_lambda(lap: np.ndarray, ko: float) -> float:
