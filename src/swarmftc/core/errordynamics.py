@@ -250,7 +250,7 @@ def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: n
             for i in range(m):
                 for j in range(m):
                     pm[i, j] = p[i, j] - c * pm[i, j]
-            _mean_a_cols(mean_deg, ptr, idx, q, k, pm, mp)      # F P F^T = FP - c FP A^T
+            _mean_a_rows(mean_deg, ptr, idx, q, k, pm.T, mp.T)  # (FP) A^T = (A (FP)^T)^T
             change = 0.0
             size = 0.0
             for i in range(m):
@@ -272,7 +272,7 @@ def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: n
             return out, moments, False
         moments[k] = p
         _mean_a_rows(mean_deg, ptr, idx, q, k, p, pm)
-        _mean_a_cols(mean_deg, ptr, idx, q, k, pm, mp)
+        _mean_a_rows(mean_deg, ptr, idx, q, k, pm.T, mp.T)  # A P A^T
         for i in range(m):
             v = mp[i, i]
             for e in range(ptr[i], ptr[i + 1]):
@@ -293,19 +293,6 @@ def _mean_a_rows(mean_deg, ptr, idx, q, k, p, out):  # pragma: no cover - compil
         for e in range(ptr[i], ptr[i + 1]):
             for j in range(m):
                 out[i, j] -= q[e] * p[idx[e], j]
-
-
-@njit(cache=True)
-def _mean_a_cols(mean_deg, ptr, idx, q, k, p, out):  # pragma: no cover - compiled
-    """out = p E[A_k]^T."""
-    m = p.shape[0]
-    for i in range(m):
-        d = mean_deg[i] + (1.0 if i == k else 0.0)
-        for r in range(m):
-            out[r, i] = d * p[r, i]
-        for e in range(ptr[i], ptr[i + 1]):
-            for r in range(m):
-                out[r, i] -= q[e] * p[r, idx[e]]
 
 
 def lossy_moments(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float, std: float,
