@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special, stats
 
 from ..errors import DesignError
 from . import errordynamics as ed
@@ -127,7 +127,7 @@ def lossy_steady(lap: np.ndarray, loss: np.ndarray, moments: np.ndarray, std: fl
             weight, var = weight[keep], var[keep]
 
             def excess(mu, weight=weight, var=var):
-                return float(np.sum(weight * stats.chi2.sf(mu * mu / var, dim))) - p
+                return float(np.sum(weight * special.chdtrc(dim, mu * mu / var))) - p
 
             lo, hi = q_chi * np.sqrt(var.min()), q_chi * np.sqrt(var.max())
             out[i, k] = hi if hi - lo <= 1e-15 * hi else optimize.brentq(
