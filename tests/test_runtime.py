@@ -118,13 +118,14 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
     assert "dropped message: bad_signature" in logs and "dropped command" in logs
 
 
-def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path):
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path, clock):
     """Robot 3's process dies at 12 s: its out-neighbours hear nothing for the silence
     timeout, exclude it, the exclusion travels with the rosters, the four re-form."""
     path = _short(tmp_path, faults=[], runtime={"silence_timeout": 0.5})
     from swarmftc.runtime.launch import start_team
 
-    team = start_team(path, tmp_path / "out", crash={3: 1200})
+    team = start_team(path, tmp_path / "out", crash={3: 1200}, clock=clock)
     res = team.wait(timeout=300, may_fail=frozenset({3}))
     s = res.summary()
     dropped_3 = {(r["observer"], r["robot"]) for r in s["resizes"] if r["robot"] == 3}

@@ -14,7 +14,9 @@ Two clocks (``--clock``):
   half a period late, or uses a measurement older than one step or an in-neighbour whose
   newest message is older than two periods, makes no FDI decision, nor do the next
   ``REALTIME_SETTLE`` periods (counted as ``undecided``): its residuals would measure the
-  lateness, and an overloaded team would otherwise exclude its own healthy members.
+  lateness, and an overloaded team would otherwise exclude its own healthy members. For
+  the same reason a robot excludes a silent in-neighbour only once it has itself run
+  ``REALTIME_SETTLE`` periods on time.
 
 Lossy links (``[links]``) are emulated at the receiver: a message the link loses
 (:func:`~swarmftc.core.links.delivered`) is received, then discarded, so a lock-step run
@@ -287,6 +289,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
+    on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     with box.cond:
         box.heard_at = dict.fromkeys(node.in_neighbours, t0)
@@ -305,7 +308,10 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                 newest = max(box.meas)
                 last_meas = (*box.meas[newest], newest)
             heard = [j for j in node.in_neighbours if node.track[pos(j)]]
-            quiet = [j for j in heard if now - box.heard_at[j] > silence]
+            on_time_run = on_time_run + 1 if now - slot < dt / 2 else 0
+            # a robot that is itself behind cannot tell silence from its own starvation
+            quiet = ([j for j in heard if now - box.heard_at[j] > silence]
+                     if on_time_run > REALTIME_SETTLE else [])
             inbox = {}
             for j in heard:  # the newest message sent before period s that the link delivers
                 hist = box.history[j]
