@@ -120,8 +120,7 @@ def main() -> None:
     print(f"CPU per robot process: median {np.median(cpu):.2f} s "
           f"({np.median(cpu / busy):.1%} of one core), max {cpu.max():.2f} s; "
           f"all robots {cpu.sum() / busy.mean():.2f} cores")
-    parts = np.concatenate([z["cpu_period"] for z in logs if "cpu_period" in z] or
-                           [np.full((1, 3), np.nan)]) * 1e6
+    parts = np.concatenate([z["cpu_period"] for z in logs]) * 1e6
     print("robot loop CPU per period (us, median / p90): "
           + ", ".join(f"{name} {np.median(parts[:, q]):.0f} / {np.percentile(parts[:, q], 90):.0f}"
                       for q, name in enumerate(("read and check messages", "RobotNode.step",

@@ -139,19 +139,17 @@ def sweep(
     out_console.print(f"Wrote {out}/trials.parquet, summary.json and figures.")
 
 
-class Clock(str, Enum):
-    lockstep = "lockstep"
-    realtime = "realtime"
+def _choices(name: str, *values: str) -> type[Enum]:
+    """A str Enum whose members are ``values`` (typer shows them as the valid choices)."""
+    return Enum(name, {v: v for v in values}, type=str)
 
 
-class Topology(str, Enum):
-    mesh = "mesh"
-    router = "router"
-
-
-class Auth(str, Enum):
-    hmac = "hmac"
-    ed25519 = "ed25519"
+# the runtime checks these too (robot_proc.CLOCKS, launch.TOPOLOGIES, auth.SCHEMES,
+# transport.MODES); kept literal so that the CLI does not import the runtime to start
+Clock = _choices("Clock", "lockstep", "realtime")
+Topology = _choices("Topology", "mesh", "router")
+Auth = _choices("Auth", "hmac", "ed25519")
+Mode = _choices("Mode", "peer", "client")
 
 
 ClockOpt = Annotated[Clock, typer.Option(
@@ -189,11 +187,6 @@ def launch(
 EndpointOpt = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")]
 ListenOpt = Annotated[Optional[list[str]], typer.Option(  # noqa: UP045 - typer needs Optional
     help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (none for a client).")]
-
-
-class Mode(str, Enum):
-    peer = "peer"
-    client = "client"
 
 
 ModeOpt = Annotated[Mode, typer.Option(

@@ -241,11 +241,8 @@ def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: n
         p = np.zeros((m, m))
         converged = False
         for step in range(max_steps):
-            for i in range(m):                                  # link-draw variance
-                var[i] = 0.0
-                for e in range(ptr[i], ptr[i + 1]):
-                    j = idx[e]
-                    var[i] += q[e] * (1.0 - q[e]) * (p[i, i] + p[j, j] - 2.0 * p[i, j])
+            for i in range(m):
+                var[i] = _link_draw_term(ptr, idx, q, p, i)
             _mean_a_rows(mean_deg, ptr, idx, q, k, p, pm)       # F P = P - c A P
             for i in range(m):
                 for j in range(m):
@@ -274,12 +271,19 @@ def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: n
         _mean_a_rows(mean_deg, ptr, idx, q, k, p, pm)
         _mean_a_rows(mean_deg, ptr, idx, q, k, pm.T, mp.T)  # A P A^T
         for i in range(m):
-            v = mp[i, i]
-            for e in range(ptr[i], ptr[i + 1]):
-                j = idx[e]
-                v += q[e] * (1.0 - q[e]) * (p[i, i] + p[j, j] - 2.0 * p[i, j])
-            out[i, k] = v + (std * std if i == k else 0.0)
+            out[i, k] = (mp[i, i] + _link_draw_term(ptr, idx, q, p, i)
+                         + (std * std if i == k else 0.0))
     return out, moments, True
+
+
+@njit(cache=True, inline="always")
+def _link_draw_term(ptr, idx, q, p, i):  # pragma: no cover - compiled
+    """``sum_e q_e (1 - q_e) (P_ii + P_jj - 2 P_ij)`` over the in-links e = j -> i."""
+    v = 0.0
+    for e in range(ptr[i], ptr[i + 1]):
+        j = idx[e]
+        v += q[e] * (1.0 - q[e]) * (p[i, i] + p[j, j] - 2.0 * p[i, j])
+    return v
 
 
 @njit(cache=True)

@@ -109,22 +109,25 @@ def lossy_steady(lap: np.ndarray, loss: np.ndarray, moments: np.ndarray, std: fl
         nbrs = np.flatnonzero(lap[i] < 0)
         heard_p = 1.0 - loss[i, nbrs]
         diffs = eye[nbrs] - eye[i]                     # (d, m): e_j - e_i per in-link
+        enumerate_sets = len(nbrs) <= MAX_ENUMERATED_LINKS
+        if enumerate_sets:   # every heard set H, its probability and sum_{j in H} (e_j - e_i)
+            sets = (np.arange(2 ** len(nbrs))[:, None] >> np.arange(len(nbrs))) & 1
+            set_p = np.prod(np.where(sets == 1, heard_p, 1.0 - heard_p), axis=1)
+            set_sums = sets.astype(float) @ diffs
         for k in range(m):
             pk = moments[k]
             base = -eye[i] if i == k else np.zeros(m)  # the measurement term, always there
             noise = std * std if i == k else 0.0
-            if len(nbrs) > MAX_ENUMERATED_LINKS:
+            if not enumerate_sets:
                 cross = diffs @ pk @ diffs.T
                 bound = (base @ pk @ base + np.maximum(2.0 * diffs @ pk @ base, 0.0).sum()
                          + np.maximum(cross, 0.0).sum() + noise)
                 out[i, k] = q_chi * np.sqrt(bound)
                 continue
-            sets = ((np.arange(2 ** len(nbrs))[:, None] >> np.arange(len(nbrs))) & 1).astype(bool)
-            weight = np.prod(np.where(sets, heard_p, 1.0 - heard_p), axis=1)
-            a = base + sets.astype(float) @ diffs      # (2^d, m)
+            a = base + set_sums                        # (2^d, m)
             var = np.einsum("hm,mn,hn->h", a, pk, a) + noise
-            keep = (weight > 0) & (var > 0)
-            weight, var = weight[keep], var[keep]
+            keep = (set_p > 0) & (var > 0)
+            weight, var = set_p[keep], var[keep]
 
             def excess(mu, weight=weight, var=var):
                 return float(np.sum(weight * special.chdtrc(dim, mu * mu / var))) - p

@@ -58,7 +58,7 @@ class _Mailbox:
     them (:meth:`read`, with ``cond`` held), so no Python thread wakes per message."""
 
     def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier):
-        self.design, self.node, self.inbox, self.verifier = design, node, inbox, verifier
+        self.design, self.inbox, self.verifier = design, inbox, verifier
         self.cond = threading.Condition()
         self._queued: list[tuple[str, float, bytes]] = []   # (kind, wall time, payload)
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
