@@ -55,3 +55,38 @@ def test_bad_trial_faults_are_named(paper_scenario):
                                                                "kind": "constant",
                                                                "value": [1.0]},))])
     assert info.value.key == "faults[0].value"
+
+
+def _mixed_trials(count):
+    kinds = [None, (), ({"robot": 3, "start": 40.0, "end": 41.0, "kind": "constant",
+                         "value": [0.5, 0.5]},),
+             ({"robot": 1, "start": 35.0, "kind": "stuck", "value": [0.0, 0.4]},
+              {"robot": 4, "start": 45.0, "kind": "loss_of_effectiveness", "loss": 1.0})]
+    return [Trial(seed=100 + b, faults=kinds[b % len(kinds)]) for b in range(count)]
+
+
+@pytest.mark.parametrize("recovery,loss", [({"strategy": "exclude"}, 0.0),
+                                           ({"strategy": "grace", "grace": 5.0}, 0.0),
+                                           ({"strategy": "exclude"}, 0.15)])
+def test_lanes_equal_the_per_trial_loops(paper_scenario, recovery, loss):
+    """The SIMD-lane kernel (two blocks of 32, the last padded) against each trial in its
+    own loop: every recorded number, event and resize, under exclusion, grace (faults that
+    clear are cleared) and lost messages."""
+    data = paper_scenario.model_dump()
+    data["faults"] = [{"robot": 2, "start": 30.0, "kind": "constant", "value": [0.5, 0.5]}]
+    sc = paper_scenario.replace(faults=data["faults"], recovery=recovery,
+                                links={"loss": loss}, sim={"duration": 60.0})
+    trials = _mixed_trials(41)
+    lanes = simulate_batch(sc, trials, record_every=7, estimates=True, lanes=True)
+    loops = simulate_batch(sc, trials, record_every=7, estimates=True, lanes=False)
+    for a, b in zip(lanes, loops):
+        for name in ["x", "u", "r_norm", "mu", "est_err", "xh"]:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-9, rtol=0,
+                                       err_msg=name)
+        assert a.isolations == b.isolations and a.resizes == b.resizes
+        assert a.summary()["final"]["team"] == b.summary()["final"]["team"]
+    finals = {tuple(r.summary()["final"]["team"]) for r in lanes}
+    assert len(finals) >= 3  # the lanes did diverge: rosters are per-lane data
+    if recovery["strategy"] == "grace":  # the fault of 1 s is cleared: the team whole
+        assert all(r.summary()["final"]["team"] == [1, 2, 3, 4, 5] for r in lanes[2::4])
+        assert all(r.summary()["recoveries"] for r in lanes[2::4])

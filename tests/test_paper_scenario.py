@@ -104,11 +104,3 @@ def test_same_seed_same_result_bit_for_bit(paper_scenario, paper_result):
     np.testing.assert_array_equal(again.x, paper_result.x)
     other = swarmftc.simulate(paper_scenario.replace(sim={"seed": 1}))
     assert not np.array_equal(other.x, paper_result.x)
-
-
-def test_noise_stream_does_not_depend_on_chunking():
-    a = np.random.default_rng(3)
-    b = np.random.default_rng(3)
-    whole = a.standard_normal((100, 5, 2))
-    parts = np.concatenate([b.standard_normal((37, 5, 2)), b.standard_normal((63, 5, 2))])
-    np.testing.assert_array_equal(whole, parts)

@@ -22,6 +22,7 @@ from ..core.fdi import grace_decisions, isolation_events, register_isolation, th
 from ..core.links import delivered
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
+from .lanes import LaneState, TrialView, lanes_for, run_blocks
 from .plant import CHUNK, PlantInputs
 from .recorder import Recorder
 from .result import Result
@@ -224,6 +225,11 @@ class BatchState:
         self.decide_at = np.full((b, m, m), -1, dtype=np.int64)
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
 
+    def trial(self, b: int) -> TrialView:
+        """Trial b's roster state (views)."""
+        return TrialView(self.resize_at[b], self.track[b], self.hold[b], self.steady[b],
+                         self.pid[b], self.hold_until[b], self.sent_pending[b])
+
 
 class PlanTable:
     """The rosters in use (shared by every trial of a batch), stacked for the compiled loop:
@@ -287,13 +293,23 @@ class BatchRunner:
 
     def __init__(self, design: TeamDesign, inputs: list[PlantInputs], *,
                  record_every: int | None = None, residuals: bool = True,
-                 estimates: bool | None = None):
+                 estimates: bool | None = None, lanes: bool | None = None):
+        """lanes: run the trials as SIMD lanes (:mod:`swarmftc.sim.lanes`); default for
+        two or more trials of a team under ``PARALLEL_FROM`` robots."""
         sc = design.scenario
-        m, n, trials = design.m, design.dim, len(inputs)
+        m, n = design.m, design.dim
         self.design = design
+        self.n_trials = len(inputs)
+        self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM) if lanes is None else lanes
+        if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
+            self.lane_count = lanes_for(len(inputs))
+            inputs = list(inputs) + [inputs[-1]] * (-len(inputs) % self.lane_count)
+        trials = len(inputs)
         self.inputs = inputs
         self.plans = PlanTable(design)
-        self.state = BatchState(design, np.stack([p.x0 for p in inputs]))
+        x0 = np.stack([p.x0 for p in inputs])
+        self.state = (LaneState(design, x0, self.lane_count) if self.lanes
+                      else BatchState(design, x0))
         self.total = design.n_steps + 1
         every = sc.sim.record_every if record_every is None else record_every
         estimates = sc.sim.record_estimates if estimates is None else estimates
@@ -306,24 +322,32 @@ class BatchRunner:
         threaded = trials == 1 and m >= PARALLEL_FROM
         self.loop = run_team_parallel if threaded else run_batch
         threads = get_num_threads() if threaded else 1
-        self._scratch = (np.empty((trials, threads, m)), np.zeros((trials, m), dtype=np.int64),
-                         np.empty((trials, m, m), dtype=np.int64))
-        self._rows = (np.empty((trials, m, n)), np.empty((trials, threads, m, n)),
-                      np.empty((trials, threads, m)))
+        degree = int(np.diff(design.nbr_ptr).max(initial=1))
+        if self.lanes:
+            self._block_steps = np.zeros(trials // self.lane_count, dtype=np.int64)
+            self._fpos = _fault_positions(inputs)
+            self._egrp, self._erep = _effect_groups(inputs)
+        else:
+            self._scratch = (np.empty((trials, threads, m)),
+                             np.zeros((trials, m), dtype=np.int64),
+                             np.empty((trials, m, m), dtype=np.int64))
+            self._rows = (np.empty((trials, m, n)), np.empty((trials, threads, m, n)),
+                          np.empty((trials, threads, m)))
+            self._rn = np.zeros((trials, m, m))
+            self._heard = np.zeros((trials, threads, degree), dtype=np.int64)
         self._ev = np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64)
         self._n_ev = np.zeros((trials, 1), dtype=np.int64)
-        self._rn = np.zeros((trials, m, m))
         self._lossy = bool(np.any(design.edge_loss > 0))
         self._link_seed = np.array([p.seed for p in inputs], dtype=np.int64)
-        degree = int(np.diff(design.nbr_ptr).max(initial=1))
-        self._heard = np.zeros((trials, threads, degree), dtype=np.int64)
         self.events: list[list[tuple[int, ...]]] = [[] for _ in range(trials)]
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
         self._chunk = None
         self._buffers = None
-        # steps per chunk: CHUNK, or fewer so that a batch's noise stays under CHUNK_VALUES
-        self._chunk_len = max(16, min(CHUNK, CHUNK_VALUES // (trials * m * n)))
+        # steps per chunk: CHUNK, or fewer so that a batch's inputs stay under CHUNK_VALUES
+        rows, width = (len(self._erep), self._fpos.shape[1] * n) if self.lanes else (trials,
+                                                                                    m * n)
+        self._chunk_len = max(16, min(CHUNK, CHUNK_VALUES // (rows * width)))
 
     @property
     def step(self) -> int:
@@ -340,13 +364,18 @@ class BatchRunner:
                 progress(self.step, self.total)
 
     def _current_chunk(self):
-        """Noise and fault effects of the chunk holding the slowest trial's step, drawn
-        straight into the batch's arrays (allocated once)."""
+        """Inputs of the chunk holding the slowest trial's step, drawn straight into the
+        batch's arrays (allocated once): noise, gain and bias of every robot, or, for
+        lanes (which draw their noise in the loop), gain and bias of the robots with
+        faults."""
         if self._chunk is None or self.step >= self._chunk[0] + self._chunk[1]:
             first = self.step
             count = min(self._chunk_len, self.total - first)
-            if self._buffers is None:
-                d, b, size = self.design, len(self.inputs), self._chunk_len
+            d, b, size = self.design, len(self.inputs), self._chunk_len
+            if self._buffers is None and self.lanes:  # one row per set of faults
+                e, f = len(self._erep), self._fpos.shape[1]
+                self._buffers = (None, np.empty((e, size, f)), np.empty((e, size, f, d.dim)))
+            elif self._buffers is None:
                 self._buffers = (np.empty((b, size, d.m, d.dim)), np.empty((b, size, d.m)),
                                  np.empty((b, size, d.m, d.dim)))
             noise, gain, bias = self._buffers
@@ -355,7 +384,11 @@ class BatchRunner:
                 self.inputs[b].chunk_into(first, noise[b, :count], gain[b, :count],
                                           bias[b, :count])
 
-            if len(self.inputs) < 2 * DRAW_THREADS:
+            if self.lanes:
+                for e, b in enumerate(self._erep):
+                    self.inputs[b].effects_into(first, gain[e, :count], bias[e, :count],
+                                                self._fpos[b])
+            elif len(self.inputs) < 2 * DRAW_THREADS:
                 for b in range(len(self.inputs)):
                     draw(b)
             else:  # numpy draws normals without the GIL: trials in threads
@@ -365,6 +398,9 @@ class BatchRunner:
         return self._chunk
 
     def _advance(self, end: int, first: int, noise, gain, bias) -> None:
+        if self.lanes:
+            self._advance_lanes(end, first, gain, bias)
+            return
         d, st, plans = self.design, self.state, self.plans
         mu_buf, n_iso, out_l = self._scratch
         xd_dot, acc, cnt = self._rows
@@ -397,30 +433,80 @@ class BatchRunner:
             for b in range(len(self.steps)):
                 self._apply_resizes(b)
 
+    def _advance_lanes(self, end: int, first: int, gain, bias) -> None:
+        d, st, plans, L = self.design, self.state, self.plans, self.lane_count
+        rx, ru, rrn, rmu, rest, rxh = self._rec_arrays
+        n_ev = self._n_ev.reshape(-1)
+        while np.any(self._block_steps < end):
+            next_resize = np.where(st.resize_at >= 0, st.resize_at, NO_STEP).min(axis=(1, 2))
+            ahead = st.decide_at >= self._block_steps[:, None, None, None]
+            next_decide = np.where(ahead, st.decide_at, NO_DECISION).min(axis=(1, 2))
+            run_blocks(self._block_steps, end, first, st.x, st.yh, st.yh_next, st.ui, st.U,
+                       st.u, st.track, st.sent, st.sent_pending, st.out, st.pid, st.hold,
+                       st.hold_until, plans.off, st.steady, plans.decay, d.nbr_ptr, d.nbr_idx,
+                       d.edge_loss, self._lossy, self._link_seed, d.scenario.noise.std,
+                       self._fpos, self._egrp, gain, bias, d.centroid, d.centroid_rate, d.ko,
+                       d.kc, d.dt, st.suspect, st.cond_prev, st.resize_at, next_resize.reshape(-1),
+                       d.delay_steps, st.decide_at, next_decide.reshape(-1), d.grace_steps,
+                       self._ev, n_ev, self.rec[0].every, d.n_steps, rx, ru, rrn, rmu, rest,
+                       rxh)
+            self.steps[:] = np.repeat(self._block_steps, L)
+            for b in np.flatnonzero(n_ev):
+                self.events[b].extend(map(tuple, self._ev[b, : n_ev[b]].tolist()))
+                n_ev[b] = 0
+            due = st.resize_at == self._block_steps[:, None, None, None]
+            for b in np.flatnonzero(due.any(axis=(1, 2)).reshape(-1)):
+                self._apply_resizes(b)
+
     def _apply_resizes(self, b: int) -> None:
         st, s, d = self.state, int(self.steps[b]), self.design
-        due = np.argwhere(st.resize_at[b] == s)
+        v = st.trial(b)
+        due = np.argwhere(v.resize_at == s)
         if not len(due):
             return
         for i in np.unique(due[:, 0]):  # thresholds held through the transition
             old = d.plan(st.excluded[b][i])
             key = st.excluded[b][i] | set(due[due[:, 0] == i, 1].tolist())
             new = d.plan(key)
-            st.hold[b, i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
-            st.hold_until[b, i] = s + new.hold_steps
+            v.hold[i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
+            v.hold_until[i] = s + new.hold_steps
             st.excluded[b][i] = key
-            st.pid[b, i] = self.plans.id(key)
-            st.steady[b, i] = new.steady[i]
+            v.pid[i] = self.plans.id(key)
+            v.steady[i] = new.steady[i]
         for q, (i, l) in enumerate(due):
-            st.track[b, i, l] = False
-            st.sent_pending[b, q] = (i, l)
-            st.resize_at[b, i, l] = -1
+            v.track[i, l] = False
+            v.sent_pending[q] = (i, l)
+            v.resize_at[i, l] = -1
             self.resizes[b].append((s, int(i), int(l)))
 
     def result(self, trial: int = 0) -> Result:
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults)
+
+
+def _fault_positions(inputs: list[PlantInputs]) -> np.ndarray:
+    """(B, F) roster positions each trial's faults touch, -1 padded (F >= 1)."""
+    sets = [sorted(set(p.fault_positions)) for p in inputs]
+    out = np.full((len(inputs), max([1] + [len(s) for s in sets])), -1, dtype=np.int64)
+    for b, pos in enumerate(sets):
+        out[b, : len(pos)] = pos
+    return out
+
+
+def _effect_groups(inputs: list[PlantInputs]) -> tuple[np.ndarray, list[int]]:
+    """Trials with the very same fault objects share one row of fault effects: each
+    trial's row (B,) and one trial per row."""
+    rows: dict[tuple[int, ...], int] = {}
+    rep: list[int] = []
+    grp = np.empty(len(inputs), dtype=np.int64)
+    for b, p in enumerate(inputs):
+        key = tuple(map(id, p.faults))
+        if key not in rows:
+            rows[key] = len(rep)
+            rep.append(b)
+        grp[b] = rows[key]
+    return grp, rep
 
 
 def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | None = None,

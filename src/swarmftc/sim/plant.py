@@ -1,9 +1,10 @@
 """The robots' physics as the simulators see it: start positions, noise and fault effects.
 
-Randomness comes from one ``numpy.random.Generator`` seeded by ``sim.seed``: first the
-start offsets, then measurement noise in chunks of :data:`CHUNK` steps (the stream is the
-same however it is cut). Lost messages are a hash of the same seed (no stream). Every
-backend draws through :class:`PlantInputs`, so the same scenario and seed give the same
+Start offsets come from a ``numpy.random.Generator`` seeded by ``sim.seed``. Measurement
+noise and lost messages are hashes of the same seed and the step
+(:mod:`swarmftc.core.normals`, :mod:`swarmftc.core.links`): no stream, so any chunking
+and any batch layout read the same numbers. Every backend draws through
+:class:`PlantInputs` (or the same kernels), so the same scenario and seed give the same
 noise and the same lost messages everywhere.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.normals import fill_normals
 from ..design import TeamDesign
 from ..faults import fault_effect
 
@@ -42,7 +44,7 @@ class PlantInputs:
 
     def chunk(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noise (K, m, n) in m, fault gain (K, m) and bias (K, m, n) in m/s for steps
-        ``first .. first+count-1``. Must be called for consecutive chunks."""
+        ``first .. first+count-1``, in any order (each step's draws depend on its index only)."""
         d = self.design
         out = (np.empty((count, d.m, d.dim)), np.empty((count, d.m)),
                np.empty((count, d.m, d.dim)))
@@ -53,9 +55,19 @@ class PlantInputs:
                    bias: np.ndarray) -> None:
         """:meth:`chunk` of ``len(noise)`` steps written into C-contiguous ``noise``
         (K, m, n), ``gain`` (K, m) and ``bias`` (K, m, n): the same numbers, no copy."""
+        fill_normals(self.seed, first, self.std, noise.reshape(len(noise), -1))
+        gain[...], bias[...] = self._effects(first, len(noise))
+
+    def effects_into(self, first: int, gain: np.ndarray, bias: np.ndarray,
+                     positions: np.ndarray) -> None:
+        """Fault gain (K, F) and bias (K, F, n) of ``len(gain)`` steps from ``first`` for
+        the robot positions (F,) given (-1: none, gain 1 and bias 0)."""
+        g, b = self._effects(first, len(gain))
+        for f, p in enumerate(positions):
+            gain[:, f] = g[:, p] if p >= 0 else 1.0
+            bias[:, f] = b[:, p] if p >= 0 else 0.0
+
+    def _effects(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         d = self.design
-        self.rng.standard_normal(out=noise)
-        noise *= self.std
-        steps = np.arange(first, first + len(noise))
-        gain[...], bias[...] = fault_effect(self.faults, self.fault_positions, steps, d.dt,
-                                            d.m, d.dim)
+        return fault_effect(self.faults, self.fault_positions,
+                            np.arange(first, first + count), d.dt, d.m, d.dim)
