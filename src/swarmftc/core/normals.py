@@ -61,10 +61,25 @@ def _uniform(z):  # pragma: no cover - compiled
     return np.float64(z >> uint64(11)) * (1.0 / 9007199254740992.0)
 
 
+@njit(cache=True, inline="always")
+def _rectangle(z):  # pragma: no cover - compiled
+    """The fast path from the 64-bit word ``z``: layer (low 8 bits), sign, 52-bit
+    abscissa; returns (x, whether x lies inside its layer's rectangle: 98.5 %)."""
+    idx = np.int64(z & uint64(0xFF))
+    r = z >> uint64(8)
+    rabs = (r >> uint64(1)) & _MASK52
+    x = np.float64(rabs) * WI[idx]
+    x = -x if (r & uint64(1)) != uint64(0) else x
+    return x, rabs < KI[idx]
+
+
 @njit(cache=True)
-def _slow_path(z, idx, x, sign):  # pragma: no cover - compiled
-    """The 1 % of draws outside a layer's rectangle: wedge tests, tail, and retries,
-    each further 64-bit word from ``z`` advanced by the SplitMix increment."""
+def _slow_path(z):  # pragma: no cover - compiled
+    """The draw from ``z`` when its rectangle rejects: wedge tests, tail and retries, each
+    further 64-bit word from ``z`` advanced by the SplitMix increment."""
+    idx = np.int64(z & uint64(0xFF))
+    sign = ((z >> uint64(8)) & uint64(1)) != uint64(0)
+    x, _ = _rectangle(z)
     t = uint64(0)
     while True:
         if idx == 0:  # tail beyond _R (Marsaglia's exponential method)
@@ -81,31 +96,19 @@ def _slow_path(z, idx, x, sign):  # pragma: no cover - compiled
             return x
         t += uint64(1)  # rejected: a fresh draw
         r = _mix(z + t * _GOLDEN)
-        idx = np.int64(r & uint64(0xFF))
-        r >>= uint64(8)
-        sign = (r & uint64(1)) != uint64(0)
-        rabs = (r >> uint64(1)) & _MASK52
-        x = np.float64(rabs) * WI[idx]
-        if sign:
-            x = -x
-        if rabs < KI[idx]:
+        x, inside = _rectangle(r)
+        if inside:
             return x
+        idx = np.int64(r & uint64(0xFF))
+        sign = ((r >> uint64(8)) & uint64(1)) != uint64(0)
 
 
 @njit(cache=True)
 def normal(key, q):  # pragma: no cover - compiled
     """The standard normal draw ``q`` of the step whose :func:`step_key` is ``key``."""
     z = _mix(key + uint64(q) * _GOLDEN)
-    idx = np.int64(z & uint64(0xFF))
-    r = z >> uint64(8)
-    sign = (r & uint64(1)) != uint64(0)
-    rabs = (r >> uint64(1)) & _MASK52
-    x = np.float64(rabs) * WI[idx]
-    if sign:
-        x = -x
-    if rabs < KI[idx]:
-        return x
-    return _slow_path(z, idx, x, sign)
+    x, inside = _rectangle(z)
+    return x if inside else _slow_path(z)
 
 
 @njit(cache=True)
@@ -115,6 +118,28 @@ def fill_normals(seed, first, scale, out):  # pragma: no cover - compiled
         key = step_key(seed, first + j)
         for c in range(out.shape[1]):
             out[j, c] = scale * normal(key, c)
+
+
+@njit(cache=True)
+def fill_lane_normals(keys, scale, out, words):  # pragma: no cover - compiled
+    """``out[c, l] = scale * N(key l, c)`` for the step keys (L,) of L trials: the same
+    draws as :func:`normal`, the fast path vectorised over lanes, the slow one after.
+    out (Q, L) float64; words (L,) uint64 scratch."""
+    for c in range(out.shape[0]):
+        rejected = False
+        for l in range(keys.shape[0]):
+            z = _mix(keys[l] + uint64(c) * _GOLDEN)
+            x, inside = _rectangle(z)
+            out[c, l] = x
+            words[l] = z
+            rejected |= not inside
+        if rejected:
+            for l in range(keys.shape[0]):
+                x, inside = _rectangle(words[l])
+                if not inside:
+                    out[c, l] = _slow_path(words[l])
+        for l in range(keys.shape[0]):
+            out[c, l] = scale * out[c, l]
 
 
 def normals(seed: int, first: int, count: int, size: int, scale: float = 1.0) -> np.ndarray:

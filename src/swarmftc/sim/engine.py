@@ -461,23 +461,24 @@ class BatchRunner:
     def _apply_resizes(self, b: int) -> None:
         st, s, d = self.state, int(self.steps[b]), self.design
         v = st.trial(b)
-        due = np.argwhere(v.resize_at == s)
-        if not len(due):
+        rows, cols = np.nonzero(v.resize_at == s)
+        if not len(rows):
             return
-        for i in np.unique(due[:, 0]):  # thresholds held through the transition
+        rows, cols = rows.tolist(), cols.tolist()
+        for i in sorted(set(rows)):  # thresholds held through the transition
             old = d.plan(st.excluded[b][i])
-            key = st.excluded[b][i] | set(due[due[:, 0] == i, 1].tolist())
+            key = st.excluded[b][i].union(c for r, c in zip(rows, cols) if r == i)
             new = d.plan(key)
             v.hold[i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
             v.hold_until[i] = s + new.hold_steps
             st.excluded[b][i] = key
             v.pid[i] = self.plans.id(key)
             v.steady[i] = new.steady[i]
-        for q, (i, l) in enumerate(due):
+        for q, (i, l) in enumerate(zip(rows, cols)):
             v.track[i, l] = False
             v.sent_pending[q] = (i, l)
             v.resize_at[i, l] = -1
-            self.resizes[b].append((s, int(i), int(l)))
+            self.resizes[b].append((s, i, l))
 
     def result(self, trial: int = 0) -> Result:
         return Result.from_run(self.design, self.rec[trial], self.events[trial],

@@ -29,7 +29,7 @@ from numba import njit, prange
 
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
-from ..core.normals import normal, step_key
+from ..core.normals import fill_lane_normals, step_key
 
 LANES = 32  # trials per block, at most (a multiple of 8: whole vectors of float64)
 
@@ -58,9 +58,8 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
     sent_pending (L, P, 2), next_resize, next_decide (L,), ev (L, E, 4), n_ev (L,) and the
     recordings (L, R, ...) are per lane, trial first. Shared: the plan tables off_tab
     (P, m, n) and decay_tab (P, S, m, m), the CSR in-neighbours (ptr, idx) with their
-    ``edge_loss``, the centroid ``cen``/``cen_rate`` (steps, n). Scratch: meas (m, n, L),
-    acc (m, n, L), cnt (m, L), heard (d, L) bool, xd (m, n, L), rn, mu (m, m, L), gain (m, L),
-    bias (m, n, L), n_iso (m, L), out_l (m, m, L), dec (L,), flag (L,) bool.
+    ``edge_loss``, the centroid ``cen``/``cen_rate`` (steps, n). Scratch is allocated here,
+    one set per block (so per thread: no false sharing between blocks).
     """
     m = x.shape[0]
     n = x.shape[1]
@@ -71,10 +70,23 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
     nxt = yh_next
     swapped = False
     meas = np.empty((m, n, L))  # measurements
+    keys = np.empty(L, dtype=np.uint64)  # the step's hash keys, and scratch of the draws
+    words = np.empty(L, dtype=np.uint64)
+    noise = np.empty((m * n, L))
     acc = np.empty((m, n, L))  # neighbour sums, then residuals, of one observer
     cnt = np.empty((m, L))  # heard in-neighbours carrying each component
     heard = np.zeros((max(1, idx.shape[0]), L), dtype=np.bool_)
-    xd = np.empty((m, n, L))  # desired positions of one observer's roster
+    # each observer's formation offsets and whether all lanes share its plan (roster):
+    # plans change only between calls (resizes are applied in Python)
+    offsets = np.empty((m, m, n, L))
+    same_plan = np.empty(m, dtype=np.bool_)
+    for i in range(m):
+        same_plan[i] = True
+        for l in range(L):
+            same_plan[i] &= pid[i, l] == pid[i, 0]
+            for k in range(m):
+                for a in range(n):
+                    offsets[i, k, a, l] = off_tab[pid[i, l], k, a]
     rn = np.empty((m, m, L))  # residual norms and thresholds, [observer, robot]
     mu = np.empty((m, m, L))
     gain = np.ones((m, L))  # fault effects of the step
@@ -92,10 +104,12 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
             break
         j = s - first
         for l in range(L):  # measurements: the plant's noise draws (PlantInputs order)
-            key = step_key(seeds[l], s)
-            for i in range(m):
-                for a in range(n):
-                    meas[i, a, l] = x[i, a, l] + std * normal(key, i * n + a)
+            keys[l] = step_key(seeds[l], s)
+        fill_lane_normals(keys, std, noise, words)
+        for i in range(m):
+            for a in range(n):
+                for l in range(L):
+                    meas[i, a, l] = x[i, a, l] + noise[i * n + a, l]
         r = -1
         if s % every == 0:
             r = s // every
@@ -108,16 +122,19 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
             deg = ptr[i + 1] - ptr[i]
             for jj in range(deg):
                 jn = idx[ptr[i] + jj]
+                if lossy:
+                    for l in range(L):
+                        h = track[i, jn, l]
+                        if h:
+                            h = delivered(seeds[l], jn, i, s, edge_loss[ptr[i] + jj])
+                        heard[jj, l] = h
+                else:
+                    for l in range(L):
+                        heard[jj, l] = track[i, jn, l]
+            for jj in range(deg):  # a heard roster without this robot: it was excluded
+                jn = idx[ptr[i] + jj]
                 for l in range(L):
-                    h = track[i, jn, l]
-                    if h and lossy:
-                        h = delivered(seeds[l], jn, i, s, edge_loss[ptr[i] + jj])
-                    heard[jj, l] = h
-            for l in range(L):  # a heard roster without this robot: it has been excluded
-                if not out[i, l]:
-                    for jj in range(deg):
-                        if heard[jj, l] and not sent[idx[ptr[i] + jj], i, l]:
-                            out[i, l] = True
+                    out[i, l] |= heard[jj, l] & ~sent[jn, i, l]
             # eq. 14, neighbour part (robot_step's sums, in its order). Each loop below
             # touches few arrays, so that the compiler can vectorise it over the lanes.
             acc[:, :, :] = 0.0
@@ -132,20 +149,8 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                         for l in range(L):
                             t = (1.0 if sent[jn, k, l] else 0.0) * cur[jn, k, a, l]
                             acc[k, a, l] += t if heard[jj, l] else 0.0
-            # the lanes' plans (rosters) of this observer: mostly one for all lanes
             p0 = pid[i, 0]
-            same = True
-            for l in range(1, L):
-                same &= pid[i, l] == p0
-            for k in range(m):  # desired positions of each lane's roster
-                for a in range(n):
-                    if same:
-                        c0 = cen[s, a] + off_tab[p0, k, a]
-                        for l in range(L):
-                            xd[k, a, l] = c0
-                    else:
-                        for l in range(L):
-                            xd[k, a, l] = cen[s, a] + off_tab[pid[i, l], k, a]
+            same = same_plan[i]
             # residuals r[i, k] (eq. 14) in acc: sum_j (yh[j, k] - yh[i, k]), plus the
             # measurement term delta_ik (x_meas_i - U_i - yh[i, i]) for the own component
             for k in range(m):
@@ -157,7 +162,8 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                     acc[i, a, l] = acc[i, a, l] + (meas[i, a, l] - U[i, a, l] - cur[i, i, a, l])
             for a in range(n):  # the command (eq. 12, own component) and its integral
                 for l in range(L):
-                    uh = cen_rate[s, a] + kc * (xd[i, a, l] - (cur[i, i, a, l] + ui[i, i, a, l]))
+                    xd = cen[s, a] + offsets[i, i, a, l]  # desired position (J^-1 sigma_d)
+                    uh = cen_rate[s, a] + kc * (xd - (cur[i, i, a, l] + ui[i, i, a, l]))
                     u[i, a, l] = uh if not out[i, l] else 0.0
                     U[i, a, l] += dt * u[i, a, l]
             for k in range(m):  # eq. 6 (y coordinates, Euler) and eq. 12 for every k
@@ -165,8 +171,8 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                     for l in range(L):
                         nxt[i, k, a, l] = cur[i, k, a, l] + dtko * acc[k, a, l]
                     for l in range(L):
-                        uh = cen_rate[s, a] + kc * (xd[k, a, l] - (cur[i, k, a, l]
-                                                                    + ui[i, k, a, l]))
+                        xd = cen[s, a] + offsets[i, k, a, l]
+                        uh = cen_rate[s, a] + kc * (xd - (cur[i, k, a, l] + ui[i, k, a, l]))
                         ui[i, k, a, l] += dt * uh
             for k in range(m):  # ||r[i, k]||, NaN off the roster (never the own one)
                 for l in range(L):
@@ -193,12 +199,12 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                 else:
                     for l in range(L):
                         dec[l] = 0.0
-                for l in range(L):
+                for l in range(L):  # (branch-free loops over few arrays: they vectorise)
                     v = steady[i, k, l] + dec[l]
                     h = hold[i, k, l]
-                    v = h if s < hold_until[i, l] and h > v else v
-                    mu[i, k, l] = v
-                    flag[l] |= (track[i, k, l] and rn[i, k, l] > v) or cond_prev[i, k, l]
+                    mu[i, k, l] = h if (s < hold_until[i, l]) & (h > v) else v
+                for l in range(L):
+                    flag[l] |= (track[i, k, l] & (rn[i, k, l] > mu[i, k, l])) | cond_prev[i, k, l]
             for l in range(L):
                 n_iso[i, l] = 0
                 if flag[l] and not out[i, l]:  # a robot that has left makes no decisions
