@@ -1,9 +1,9 @@
 """Monte Carlo throughput, measured in one run on this machine.
 
-Prints: 1,000 trials of the paper scenario batched (one process, threads over trials;
-target: under 20 s on 2 cores) and the speed-up over running the same trials one by one
-(target: at least 10x); the same 1,000 trials as a sweep on the local process pool and on
-a local Dask cluster of 2 worker processes.
+Prints: 1,000 trials of the paper scenario batched (one process: blocks of trials as SIMD
+lanes, blocks over the cores; target: under 20 s on 2 cores) and the speed-up over running
+the same trials one by one (target: at least 10x); the same 1,000 trials as a sweep on
+the local process pool and on a local Dask cluster of 2 worker processes.
 
     python benchmarks/bench_sweep.py [--trials 1000]
 """

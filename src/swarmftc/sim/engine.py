@@ -302,7 +302,7 @@ class BatchRunner:
         self.n_trials = len(inputs)
         self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM) if lanes is None else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
-            self.lane_count = lanes_for(len(inputs))
+            self.lane_count = lanes_for(len(inputs), get_num_threads())
             inputs = list(inputs) + [inputs[-1]] * (-len(inputs) % self.lane_count)
         trials = len(inputs)
         self.inputs = inputs

@@ -31,13 +31,14 @@ from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
 
-LANES = 32  # trials per block, at most (a multiple of 8: whole vectors of float64)
+LANES = 64  # trials per block, at most: longer lane loops, fewer of them (a multiple of 8)
 
 
-def lanes_for(trials: int) -> int:
-    """Lanes per block for a batch of ``trials``: up to :data:`LANES`, in steps of 8 (so
-    that a small batch is not padded to 32)."""
-    return min(LANES, 8 * -(-trials // 8))
+def lanes_for(trials: int, threads: int) -> int:
+    """Lanes per block for a batch: blocks of at most :data:`LANES` trials, at least one
+    per thread while the batch allows, in multiples of 8, with the least padding."""
+    blocks = max(-(-trials // LANES), min(threads, -(-trials // 8)))
+    return 8 * -(-trials // (8 * blocks))
 
 
 @njit(cache=True)
