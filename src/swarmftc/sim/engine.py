@@ -22,6 +22,7 @@ from ..core.fdi import grace_decisions, isolation_events, register_isolation, th
 from ..core.links import delivered
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
+from .events import CLEARED, ISOLATED, next_decision, record_event, release_rosters
 from .lanes import LaneState, TrialView, lanes_for, run_blocks
 from .plant import CHUNK, PlantInputs
 from .recorder import Recorder
@@ -107,11 +108,7 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
         for i in range(m):
             for c in range(n_iso[i]):
                 l = out_l[i, c]
-                ev[n_ev[0], 0] = s
-                ev[n_ev[0], 1] = i
-                ev[n_ev[0], 2] = l
-                ev[n_ev[0], 3] = 0
-                n_ev[0] += 1
+                n_ev[0] = record_event(ev, n_ev[0], s, i, l, ISOLATED)
                 due = register_isolation(i, l, s, suspect[i], resize_at[i], delay_steps,
                                          decide_at[i], grace_steps)
                 if due >= 0 and due < next_resize:
@@ -126,24 +123,12 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
                 cleared, due = grace_decisions(s, rn[i], mu_row, suspect[i], decide_at[i],
                                                resize_at[i], delay_steps, out_l[i])
                 for c in range(cleared):
-                    ev[n_ev[0], 0] = s
-                    ev[n_ev[0], 1] = i
-                    ev[n_ev[0], 2] = out_l[i, c]
-                    ev[n_ev[0], 3] = 1
-                    n_ev[0] += 1
+                    n_ev[0] = record_event(ev, n_ev[0], s, i, out_l[i, c], CLEARED)
                 if due >= 0 and due < next_resize:
                     next_resize = due
-            next_decide = NO_DECISION
-            for i in range(m):
-                for k in range(m):
-                    if decide_at[i, k] > s and decide_at[i, k] < next_decide:
-                        next_decide = decide_at[i, k]
+            next_decide = next_decision(decide_at, s)
         apply_input(x, u, gain[j], bias[j], dt)
-        for p in range(sent_pending.shape[0]):
-            if sent_pending[p, 0] < 0:
-                break
-            sent[sent_pending[p, 0], sent_pending[p, 1]] = False
-            sent_pending[p, 0] = -1
+        release_rosters(sent_pending, sent)
         cur, nxt = nxt, cur
         swapped = not swapped
         s += 1

@@ -30,6 +30,7 @@ from numba import njit, prange
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
+from .events import CLEARED, ISOLATED, next_decision, record_event, release_rosters
 
 LANES = 64  # trials per block, at most: longer lane loops, fewer of them (a multiple of 8)
 
@@ -224,12 +225,7 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
             for i in range(m):
                 for c in range(n_iso[i, l]):
                     lk = out_l[i, c, l]
-                    e = n_ev[l]
-                    ev[l, e, 0] = s
-                    ev[l, e, 1] = i
-                    ev[l, e, 2] = lk
-                    ev[l, e, 3] = 0
-                    n_ev[l] += 1
+                    n_ev[l] = record_event(ev[l], n_ev[l], s, i, lk, ISOLATED)
                     due = register_isolation(i, lk, s, suspect[i, :, l], resize_at[i, :, l],
                                              delay_steps, decide_at[i, :, l], grace_steps)
                     if due >= 0 and due < next_resize[l]:
@@ -241,12 +237,7 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                 for i in range(m):
                     _grace_lane(s, i, l, rn, mu, suspect, decide_at, resize_at, delay_steps,
                                 next_resize, ev, n_ev, out_l)
-                nd = np.iinfo(np.int64).max
-                for i in range(m):
-                    for k in range(m):
-                        if decide_at[i, k, l] > s and decide_at[i, k, l] < nd:
-                            nd = decide_at[i, k, l]
-                next_decide[l] = nd
+                next_decide[l] = next_decision(decide_at[:, :, l], s)
         # the plant (eq. 1): x += dt (gain u + bias), fault effects of this step
         for l in range(L):
             for f in range(fpos.shape[1]):
@@ -260,11 +251,7 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                 for l in range(L):
                     x[i, a, l] += dt * (gain[i, l] * u[i, a, l] + bias[i, a, l])
         for l in range(L):
-            for p in range(sent_pending.shape[1]):
-                if sent_pending[l, p, 0] < 0:
-                    break
-                sent[sent_pending[l, p, 0], sent_pending[l, p, 1], l] = False
-                sent_pending[l, p, 0] = -1
+            release_rosters(sent_pending[l], sent[:, :, l])
         cur, nxt = nxt, cur
         swapped = not swapped
         s += 1
@@ -282,12 +269,7 @@ def _grace_lane(s, i, l, rn, mu, suspect, decide_at, resize_at, delay_steps, nex
                                    decide_at[i, :, l], resize_at[i, :, l], delay_steps,
                                    out_l[i, :, l])
     for c in range(cleared):
-        e = n_ev[l]
-        ev[l, e, 0] = s
-        ev[l, e, 1] = i
-        ev[l, e, 2] = out_l[i, c, l]
-        ev[l, e, 3] = 1
-        n_ev[l] += 1
+        n_ev[l] = record_event(ev[l], n_ev[l], s, i, out_l[i, c, l], CLEARED)
     if due >= 0 and due < next_resize[l]:
         next_resize[l] = due
 
