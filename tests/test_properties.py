@@ -112,3 +112,67 @@ def test_random_strongly_connected_graphs_converge_without_faults(m, seed):
     assert s["false_alarms"] == [] and s["exclusions"] == []
     assert s["final"]["estimation_error"] < 0.05
     assert s["final"]["formation_error"] < 0.05
+
+
+_KINDS = ["constant", "ramp", "intermittent", "stuck", "runaway", "dead",
+          "loss_of_effectiveness"]
+
+
+@st.composite
+def faults(draw, robot, dim):
+    """One random fault of any kind on ``robot``, possibly one that clears."""
+    vec = st.lists(st.floats(-0.8, 0.8), min_size=dim, max_size=dim)
+    kind = draw(st.sampled_from(_KINDS))
+    start = round(draw(st.floats(3.0, 12.0)), 2)
+    f = {"robot": robot, "start": start, "kind": kind}
+    if kind in ("constant", "stuck", "intermittent", "runaway"):
+        f["value"] = draw(vec)
+    if kind == "ramp":
+        f["rate"] = draw(vec)
+    if kind == "intermittent":
+        f["period"], f["duty"] = draw(st.floats(0.5, 3.0)), draw(st.floats(0.1, 0.9))
+    if kind == "runaway":
+        f["time_constant"] = draw(st.floats(1.0, 5.0))
+    if kind == "loss_of_effectiveness":
+        f["loss"] = draw(st.floats(0.2, 1.0))
+    if draw(st.booleans()):
+        f["end"] = round(start + draw(st.floats(0.3, 3.0)), 2)
+    return f
+
+
+@st.composite
+def batches(draw):
+    """A random survivable team and a batch of 9-20 trials, each with its own seed and
+    0-2 random faults on one random robot (several faults on one robot combine)."""
+    team = draw(teams())
+    ids, dim = team[0], team[1]
+    trials = [swarmftc.Trial(seed=draw(st.integers(0, 2**31)), faults=tuple(
+        draw(st.lists(faults(draw(st.sampled_from(ids)), dim), max_size=2))))
+        for _ in range(draw(st.integers(9, 20)))]
+    return team, trials, draw(st.sampled_from(["exclude", "grace"])), draw(
+        st.sampled_from([0.0, 0.1]))
+
+
+@settings(deadline=None, max_examples=15, suppress_health_check=[HealthCheck.too_slow])
+@given(batches())
+def test_lanes_equal_the_per_trial_loops_for_any_team_and_faults(batch):
+    """The SIMD-lane batch kernel against each trial in its own loop, for random graphs,
+    sizes, dimensions, relabelled robots, fault kinds, several faults and both recovery
+    strategies, with and without lost messages: the same recorded numbers, events and
+    resizes."""
+    (ids, dim, edges, *_), trials, strategy, loss = batch
+    data = base_dict(m=len(ids), dim=dim)
+    data["team"]["ids"] = ids
+    data["graph"]["edges"] = edges
+    data["faults"] = []
+    data["recovery"] = {"strategy": strategy, "grace": 1.0}
+    data["links"] = {"loss": loss}
+    data["sim"] = {"duration": 20.0, "dt": 0.01, "seed": 0, "record_estimates": False}
+    sc = swarmftc.scenario_from_dict(data)
+    lanes = swarmftc.simulate_batch(sc, trials, record_every=3, lanes=True)
+    loops = swarmftc.simulate_batch(sc, trials, record_every=3, lanes=False)
+    for a, b in zip(lanes, loops):
+        for name in ["x", "u", "r_norm", "mu", "est_err"]:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-9, rtol=0,
+                                       err_msg=name)
+        assert a.isolations == b.isolations and a.resizes == b.resizes
