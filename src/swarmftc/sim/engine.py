@@ -454,7 +454,7 @@ class BatchRunner:
             old = d.plan(st.excluded[b][i])
             key = st.excluded[b][i].union(c for r, c in zip(rows, cols) if r == i)
             new = d.plan(key)
-            v.hold[i] = np.nan_to_num(old.thresholds_at(s, i), nan=0.0)
+            v.hold[i] = _finite(old.thresholds_at(s, i))
             v.hold_until[i] = s + new.hold_steps
             st.excluded[b][i] = key
             v.pid[i] = self.plans.id(key)
@@ -469,6 +469,16 @@ class BatchRunner:
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults)
+
+
+_FMAX = np.finfo(float).max
+
+
+def _finite(h: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(h, nan=0.0)`` (NaN -> 0, +-inf -> +-max float), in half the time."""
+    out = np.clip(h, -_FMAX, _FMAX)
+    out[np.isnan(out)] = 0.0
+    return out
 
 
 def _fault_positions(inputs: list[PlantInputs]) -> np.ndarray:
