@@ -53,3 +53,22 @@ def test_any_chunking_reads_the_same_numbers(seed, first, cut, size):
                             normals(seed, first + cut, 50 - cut, size)])
     np.testing.assert_array_equal(whole, parts)
     np.testing.assert_array_equal(normals(seed, first, 50, size + 3)[:, :size], whole)
+
+
+def test_lane_draws_equal_the_scalar_draws():
+    """fill_lane_normals (the fast path vectorised over trials, the slow one after) reads
+    the very numbers of normals() for each trial's seed, slow-path draws included."""
+    from swarmftc.core.normals import fill_lane_normals, step_key
+
+    seeds = np.arange(40, 104, dtype=np.int64)  # 64 lanes
+    steps, size = 300, 10
+    per_seed = np.stack([normals(int(s), 0, steps, size, scale=0.03) for s in seeds])
+    out = np.empty((size, len(seeds)))
+    words, outside = np.empty(len(seeds), np.uint64), np.empty(len(seeds), np.bool_)
+    slow = 0
+    for step in range(steps):
+        keys = np.array([step_key(int(s), step) for s in seeds], dtype=np.uint64)
+        fill_lane_normals(keys, 0.03, out, words, outside)
+        np.testing.assert_array_equal(out.T, per_seed[:, step])
+        slow += int(outside.sum())
+    assert slow > 100  # of the last index's 19,200 draws, about 1.5 % took the slow path

@@ -121,10 +121,10 @@ def fill_normals(seed, first, scale, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def fill_lane_normals(keys, scale, out, words):  # pragma: no cover - compiled
+def fill_lane_normals(keys, scale, out, words, outside):  # pragma: no cover - compiled
     """``out[c, l] = scale * N(key l, c)`` for the step keys (L,) of L trials: the same
     draws as :func:`normal`, the fast path vectorised over lanes, the slow one after.
-    out (Q, L) float64; words (L,) uint64 scratch."""
+    out (Q, L) float64; words (L,) uint64 and outside (L,) bool scratch."""
     for c in range(out.shape[0]):
         rejected = False
         for l in range(keys.shape[0]):
@@ -132,11 +132,11 @@ def fill_lane_normals(keys, scale, out, words):  # pragma: no cover - compiled
             x, inside = _rectangle(z)
             out[c, l] = x
             words[l] = z
+            outside[l] = not inside
             rejected |= not inside
         if rejected:
             for l in range(keys.shape[0]):
-                x, inside = _rectangle(words[l])
-                if not inside:
+                if outside[l]:
                     out[c, l] = _slow_path(words[l])
         for l in range(keys.shape[0]):
             out[c, l] = scale * out[c, l]

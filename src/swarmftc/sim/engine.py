@@ -22,7 +22,14 @@ from ..core.fdi import grace_decisions, isolation_events, register_isolation, th
 from ..core.links import delivered
 from ..core.observer import apply_input, excluded_by_neighbours, robot_step
 from ..design import TeamDesign
-from .events import CLEARED, ISOLATED, next_decision, record_event, release_rosters
+from .events import (
+    CLEARED,
+    ISOLATED,
+    next_decision,
+    record_event,
+    release_rosters,
+    sample_row,
+)
 from .lanes import LaneState, TrialView, lanes_for, run_blocks
 from .plant import CHUNK, PlantInputs
 from .recorder import Recorder
@@ -71,11 +78,7 @@ def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent
             for k in range(m):
                 for a in range(n):
                     xd_tab[v, k, a] = cen[s, a] + off_tab[v, k, a]
-        r = -1
-        if s % every == 0:
-            r = s // every
-        elif s == last:
-            r = rec_x.shape[0] - 1
+        r = sample_row(s, every, last, rec_x.shape[0])
         if r >= 0:
             _record_estimates(r, cur, ui, x, track, rec_x, rec_est, rec_xh)
         for i in prange(m):
@@ -209,6 +212,10 @@ class BatchState:
         self.resize_at = np.full((b, m, m), -1, dtype=np.int64)
         self.decide_at = np.full((b, m, m), -1, dtype=np.int64)
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
+
+    def resizing(self, steps: np.ndarray) -> np.ndarray:
+        """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
+        return (self.resize_at == steps[:, None, None]).any(axis=(1, 2))
 
     def trial(self, b: int) -> TrialView:
         """Trial b's roster state (views)."""
@@ -415,7 +422,7 @@ class BatchRunner:
             for b in np.flatnonzero(self._n_ev[:, 0]):
                 self.events[b].extend(map(tuple, self._ev[b, : self._n_ev[b, 0]].tolist()))
                 self._n_ev[b, 0] = 0
-            for b in range(len(self.steps)):
+            for b in np.flatnonzero(st.resizing(self.steps)):
                 self._apply_resizes(b)
 
     def _advance_lanes(self, end: int, first: int, gain, bias) -> None:
@@ -439,8 +446,7 @@ class BatchRunner:
             for b in np.flatnonzero(n_ev):
                 self.events[b].extend(map(tuple, self._ev[b, : n_ev[b]].tolist()))
                 n_ev[b] = 0
-            due = st.resize_at == self._block_steps[:, None, None, None]
-            for b in np.flatnonzero(due.any(axis=(1, 2)).reshape(-1)):
+            for b in np.flatnonzero(st.resizing(self.steps)):
                 self._apply_resizes(b)
 
     def _apply_resizes(self, b: int) -> None:

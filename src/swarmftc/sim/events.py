@@ -40,3 +40,14 @@ def next_decision(decide_at, step):  # pragma: no cover - compiled
             if step < decide_at[i, k] < due:
                 due = decide_at[i, k]
     return due
+
+
+@njit(cache=True, inline="always")
+def sample_row(step, every, last, count):  # pragma: no cover - compiled
+    """Recorder row of ``step`` (samples at ``0, every, 2 every, ...`` and the last step;
+    ``count`` rows), or -1 if the step is not recorded."""
+    if step % every == 0:
+        return step // every
+    if step == last:
+        return count - 1
+    return -1

@@ -30,7 +30,14 @@ from numba import njit, prange
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
-from .events import CLEARED, ISOLATED, next_decision, record_event, release_rosters
+from .events import (
+    CLEARED,
+    ISOLATED,
+    next_decision,
+    record_event,
+    release_rosters,
+    sample_row,
+)
 
 LANES = 64  # trials per block, at most: longer lane loops, fewer of them (a multiple of 8)
 
@@ -74,10 +81,14 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
     meas = np.empty((m, n, L))  # measurements
     keys = np.empty(L, dtype=np.uint64)  # the step's hash keys, and scratch of the draws
     words = np.empty(L, dtype=np.uint64)
+    outside = np.empty(L, dtype=np.bool_)
     noise = np.empty((m * n, L))
     acc = np.empty((m, n, L))  # neighbour sums, then residuals, of one observer
     cnt = np.empty((m, L))  # heard in-neighbours carrying each component
-    heard = np.zeros((max(1, idx.shape[0]), L), dtype=np.bool_)
+    degree = 1
+    for i in range(m):
+        degree = max(degree, ptr[i + 1] - ptr[i])
+    heard = np.zeros((degree, L), dtype=np.bool_)  # in-neighbours heard, of one observer
     # each observer's formation offsets and whether all lanes share its plan (roster):
     # plans change only between calls (resizes are applied in Python)
     offsets = np.empty((m, m, n, L))
@@ -107,16 +118,12 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
         j = s - first
         for l in range(L):  # measurements: the plant's noise draws (PlantInputs order)
             keys[l] = step_key(seeds[l], s)
-        fill_lane_normals(keys, std, noise, words)
+        fill_lane_normals(keys, std, noise, words, outside)
         for i in range(m):
             for a in range(n):
                 for l in range(L):
                     meas[i, a, l] = x[i, a, l] + noise[i * n + a, l]
-        r = -1
-        if s % every == 0:
-            r = s // every
-        elif s == last:
-            r = rec_x.shape[1] - 1
+        r = sample_row(s, every, last, rec_x.shape[1])
         if r >= 0:
             _record_lanes(r, cur, ui, x, track, rec_x, rec_est, rec_xh)
         for i in range(m):
@@ -355,6 +362,11 @@ class LaneState:
         self.resize_at = np.full((g, m, m, L), -1, dtype=np.int64)
         self.decide_at = np.full((g, m, m, L), -1, dtype=np.int64)
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
+
+    def resizing(self, steps: np.ndarray) -> np.ndarray:
+        """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
+        at = steps.reshape(len(self.resize_at), self.lanes)  # each block is at one step
+        return (self.resize_at == at[:, None, None, :]).any(axis=(1, 2)).reshape(-1)
 
     def trial(self, b: int):
         """Trial b's roster state as views: resize_at, track (m, m), hold (m, m), steady
