@@ -4,9 +4,13 @@ Prints, for a team of N robots (default 20) at 100 Hz for 30 s on this machine, 
 per robot plus the plant, peers over Zenoh on loopback, every message authenticated:
 
 - control periods missed per robot (a period that ended after its deadline),
-- message latency (send to arrival) and message age at use (send to the period that uses
-  it; about one period by design, since a message is used in the period after it is sent),
-  p50 and p99 over all robots (target: p99 latency under one period, 10 ms),
+- message latency, from the sender's clock when it sends to Zenoh's receive stamp in the
+  receiving session (so not the time a sample then waits for the robot's loop), and
+  message age at use (send to the period that uses it, from period 1 on: just under one
+  period by design, since a message is used in the period after it is sent, and over it
+  whenever the receiving period starts late), p50 and p99 over all robots (target: p99
+  latency under one period, 10 ms),
+- how late the robots' periods started (p50 / p99),
 - CPU per robot process (s and % of one core) and peak memory (RSS) per process,
 - and what the team did (detections, false alarms, final team).
 
@@ -106,8 +110,10 @@ def main() -> None:
     print(f"periods without FDI decisions (late or stale inputs) per robot: median "
           f"{np.median(undecided):.0f}, max {undecided.max()} ({share:.2%})")
     lat = np.concatenate([z["latency"] for z in logs])
-    age = np.concatenate([z["age"] for z in logs])
+    age = np.concatenate([z["age"][1:].ravel() for z in logs])   # period 0 uses the
+    age = age[np.isfinite(age)]                                     # start-up message
     mage = np.concatenate([z["meas_age"] for z in logs])
+    mage = mage[np.isfinite(mage)]
     period_ms = 1e3 / args.rate
     print(f"estimate latency, send -> arrival (ms): p50 {pct(lat, 50)}  p99 {pct(lat, 99)}"
           f"   (target p99 < {period_ms:g} ms; {len(lat)} messages)")
@@ -115,6 +121,9 @@ def main() -> None:
           f"   (one period = {period_ms:g} ms by design)")
     print(f"measurement age at use (ms):            p50 {pct(mage, 50)}  p99 {pct(mage, 99)}"
           f"   (half a period = {period_ms / 2:g} ms by design)")
+    lag = np.concatenate([z["lag"] for z in logs])
+    print(f"period start after its slot (ms):       p50 {pct(lag, 50)}  p99 {pct(lag, 99)}"
+          f"   (later than {period_ms / 2:g} ms: {np.mean(lag > 0.5 / args.rate):.2%} of periods)")
     cpu = np.array([float(z["cpu"]) for z in logs])
     busy = np.array([float(z["wall"]) for z in logs])
     print(f"CPU per robot process: median {np.median(cpu):.2f} s "

@@ -172,5 +172,7 @@ def test_realtime_processes_detect_isolate_and_reform(tmp_path):
     work = tmp_path / "out" / "runtime"
     for rid in [1, 2, 3, 4, 5]:
         log = np.load(work / f"robot-{rid}.npz")
-        assert len(log["latency"]) > 0 and np.all(np.isfinite(log["latency"]))
+        # Zenoh's receive stamp, after the send and well within the run
+        assert len(log["latency"]) > 0 and np.all((log["latency"] > 0) & (log["latency"] < 5))
+        assert np.nanmax(log["age"][1:]) < 5 and np.all(np.isfinite(log["meas_age"]))
         assert json.loads(str(log["dropped"])) == {}

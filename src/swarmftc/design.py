@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -76,6 +77,7 @@ class TeamDesign:
         self.warnings: list[str] = []
         self._notes_cache: list[str] | None = None
         self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
+        self._lock = threading.RLock()   # plans may be prepared on another thread
 
     def _edge_loss(self) -> np.ndarray:
         """Loss probability of each in-link (nnz,), aligned with ``nbr_idx``."""
@@ -104,6 +106,10 @@ class TeamDesign:
 
     def analysis(self, excluded: frozenset[int] = frozenset()) -> dict[str, np.ndarray]:
         """Error-dynamics arrays of a roster (live x live): ``lap``, ``variance``, ``initial``."""
+        with self._lock:
+            return self._analysis_of(excluded)
+
+    def _analysis_of(self, excluded: frozenset[int]) -> dict[str, np.ndarray]:
         if excluded in self._analysis:
             self._analysis[excluded] = self._analysis.pop(excluded)  # most recently used last
         else:
@@ -155,7 +161,12 @@ class TeamDesign:
     PLAN_CACHE = 32  # rosters kept; a run with many false exclusions must not hoard memory
 
     def plan(self, excluded: frozenset[int] = frozenset()) -> RosterPlan:
-        """Offsets and full-size thresholds of the roster without ``excluded`` positions."""
+        """Offsets and full-size thresholds of the roster without ``excluded`` positions
+        (thread-safe: a realtime robot prepares the next roster's plan on another thread)."""
+        with self._lock:
+            return self._plan_of(excluded)
+
+    def _plan_of(self, excluded: frozenset[int]) -> RosterPlan:
         if excluded in self._plans:
             self._plans[excluded] = self._plans.pop(excluded)  # most recently used last
         else:

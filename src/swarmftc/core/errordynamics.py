@@ -77,7 +77,7 @@ def _a_times(deg, ptr, idx, v, out):  # pragma: no cover - compiled
         out[k, k] += v[k, k]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _initial_table(deg, ptr, idx, dt_ko, tol, max_steps):  # pragma: no cover - compiled
     m = deg.shape[0]
     v = np.ones((m, m))
@@ -98,7 +98,7 @@ def _initial_table(deg, ptr, idx, dt_ko, tol, max_steps):  # pragma: no cover - 
     return out[:count], False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _variance_sum(deg, ptr, idx, dt_ko, std, rtol, max_steps):  # pragma: no cover - compiled
     m = deg.shape[0]
     v = np.eye(m) * (dt_ko * std)
@@ -149,7 +149,7 @@ def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
     return table
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lossy_initial(deg, ptr, idx, loss, dt_ko, n_steps, pattern):  # pragma: no cover
     """One realisation of ``W[s]`` when in-link ``jj`` loses each message with probability
     ``loss[jj]`` (the observer then sums over the messages that arrived, as
@@ -222,7 +222,7 @@ def fault_response(initial: np.ndarray, dt: float) -> np.ndarray:
     return np.concatenate([np.zeros((1, *initial.shape[1:])), cum])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lossy_variance(deg, ptr, idx, q, dt_ko, std, rtol, max_steps):  # pragma: no cover
     """Stationary ``S[i, k]`` and ``P_k`` (m, m, m) under i.i.d. message loss (see
     :func:`lossy_moments`); ``q`` (nnz,) is each in-link's delivery probability."""

@@ -22,7 +22,14 @@ from ..design import TeamDesign
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs
 from .auth import load_credentials, member
-from .transport import encode_json, key, open_json, open_session, sign_json, wait_for_peers
+from .transport import (
+    encode_json,
+    key,
+    open_json,
+    open_session,
+    sign_json,
+    wait_for_peers,
+)
 from .wire import WireError
 
 log = logging.getLogger(__name__)
@@ -62,8 +69,13 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             return
         cmds.setdefault(step, {}).setdefault(claimed, u)
 
+    polled: list[tuple[str, object]] = []   # (kind, subscriber) drained by read()
+
     def read() -> bool:
         """Decode what has arrived (with ``cond`` held); always False (for wait_for)."""
+        for kind, sub in polled:
+            while (sample := sub.try_recv()) is not None:
+                queued.append((kind, str(sample.key_expr), sample.payload.to_bytes()))
         items, queued[:] = queued[:], []
         for kind, claimed_key, data in items:
             if kind == "cmd":
@@ -72,9 +84,18 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 ready.add(int(claimed_key.rsplit("/", 1)[-1]))
         return False
 
-    def arrival(kind: str):
-        """A callback on Zenoh's receiving thread: it only queues the bytes."""
+    def subscribe(key_expr: str, kind: str):
+        """Lock-step: a callback on Zenoh's receiving thread that only queues the bytes and
+        wakes the plant. Realtime: a FIFO the plant drains at each tick (no Python on
+        Zenoh's threads; it holds ``FIFO_PERIODS`` periods of every robot's commands, and
+        if the plant stalls longer, Zenoh waits rather than lose a command)."""
         import zenoh
+
+        if clock == "realtime":
+            sub = session.declare_subscriber(key_expr,
+                                             zenoh.handlers.FifoChannel(FIFO_PERIODS * m))
+            polled.append((kind, sub))
+            return sub
 
         def on_sample(sample) -> None:
             item = (kind, str(sample.key_expr), sample.payload.to_bytes())
@@ -82,17 +103,20 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 queued.append(item)
                 cond.notify_all()
 
-        return zenoh.handlers.Callback(on_sample, indirect=False)
+        return session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample,
+                                                                            indirect=False))
 
     session = open_session(listen, connect, mode)
     try:
-        subs = [session.declare_subscriber(key(team, "cmd", "*"), arrival("cmd")),
-                session.declare_subscriber(key(team, "ctl", "ready", "*"), arrival("ready"))]
+        subs = [subscribe(key(team, "cmd", "*"), "cmd"),
+                subscribe(key(team, "ctl", "ready", "*"), "ready")]
         pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
         wait_for_peers(session, peers, 60.0, mode)
         with cond:
-            cond.wait_for(lambda: read() or len(ready) == m, timeout=60.0)
+            end = time.monotonic() + 60.0
+            while not (read() or len(ready) == m) and time.monotonic() < end:
+                cond.wait(0.01)
         t0 = time.time() + START_DELAY
         start.put(encode_json({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
@@ -114,6 +138,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
 
 START_DELAY = 0.5  # s from the start signal to step 0
+FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
 
 
 def _lockstep(d, inputs, publish, cond, read, cmds, timeout, t0):

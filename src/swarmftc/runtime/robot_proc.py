@@ -18,10 +18,20 @@ Two clocks (``--clock``):
   the same reason a robot excludes a silent in-neighbour only once it has itself run
   ``REALTIME_SETTLE`` periods on time.
 
+Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
+the loop drains each subscription's ring of samples when a period starts (no Python runs
+on Zenoh's threads). Either way a message's arrival time is Zenoh's own receive stamp
+(:func:`~swarmftc.runtime.transport.arrival_time`), so the logged latency is the
+network's, not the time the sample waited for Python. A realtime robot prepares the plan
+of the roster a pending resize will leave on a thread of its own (:class:`_Planner`).
+
 Lossy links (``[links]``) are emulated at the receiver: a message the link loses
 (:func:`~swarmftc.core.links.delivered`) is received, then discarded, so a lock-step run
 loses exactly the messages the simulators lose. At the end the robot writes its log
-(``robot-<id>.npz``: residuals, thresholds, estimates, commands, events, timing).
+(``robot-<id>.npz``: residuals, thresholds, estimates, commands, events, and timing:
+``latency`` (s, send to arrival, per estimate message), ``age`` (steps x m, s from send
+to use by sender position, NaN where none was used), ``meas_age`` and ``lag`` (per step:
+the measurement's age at use, and how late the period started), ``cpu_period``).
 """
 
 from __future__ import annotations
@@ -30,6 +40,7 @@ import json
 import logging
 import os
 import resource
+import sys
 import threading
 import time
 from pathlib import Path
@@ -41,7 +52,16 @@ from ..design import TeamDesign
 from ..robot import RobotNode
 from ..scenario import load_scenario
 from .auth import load_credentials, member
-from .transport import key, open_json, open_session, sign_json, wait_for_peers
+from .transport import (
+    RING,
+    arrival_time,
+    key,
+    open_json,
+    open_session,
+    sign_json,
+    stamped,
+    wait_for_peers,
+)
 from .wire import Inbox, WireError, encode_estimate
 
 log = logging.getLogger(__name__)
@@ -53,14 +73,21 @@ REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions r
 
 
 class _Mailbox:
-    """What has arrived. The transport's callbacks run on Zenoh's own threads and only queue
-    the bytes with their arrival time (:meth:`arrival`); the robot's loop decodes and checks
-    them (:meth:`read`, with ``cond`` held), so no Python thread wakes per message."""
+    """What has arrived, kept as bytes with their arrival time until the robot's loop
+    decodes and checks them (:meth:`take`).
 
-    def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier):
-        self.design, self.inbox, self.verifier = design, inbox, verifier
+    Lock-step (``polled=False``): rounds are paced by arrivals, so a Zenoh callback on
+    Zenoh's receiving thread queues each sample and wakes the loop (``cond``). Realtime
+    (``polled=True``): the loop runs on its own clock and drains each subscription's ring
+    of samples at the start of a period, so no Python runs on Zenoh's threads (that saved
+    about 0.15 of a core across 20 robots at 100 Hz)."""
+
+    def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier,
+                 polled: bool = False):
+        self.design, self.inbox, self.verifier, self.polled = design, inbox, verifier, polled
         self.cond = threading.Condition()
         self._queued: list[tuple[str, float, bytes]] = []   # (kind, wall time, payload)
+        self._rings: list[tuple[str, object]] = []           # (kind, subscriber), polled
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
         self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
@@ -72,20 +99,34 @@ class _Mailbox:
         self._loss = design.link_loss[self.me]   # (m,) by sender position
         self._readers = {"est": self._est, "meas": self._meas, "start": self._start}
 
-    def arrival(self, kind: str):
-        """A Zenoh callback for messages of ``kind`` (``"est"``, ``"meas"``, ``"start"``),
-        to run on Zenoh's receiving thread (``indirect=False``)."""
+    def subscribe(self, session, key_expr: str, kind: str):
+        """Subscribe to ``key_expr``, whose samples are messages of ``kind`` (``"est"``,
+        ``"meas"``, ``"start"``)."""
         import zenoh
 
+        if self.polled:
+            sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(RING))
+            self._rings.append((kind, sub))
+            return sub
         queued, cond = self._queued, self.cond
 
         def on_sample(sample) -> None:
-            item = (kind, time.time(), sample.payload.to_bytes())
+            item = (kind, arrival_time(sample), sample.payload.to_bytes())
             with cond:
                 queued.append(item)
                 cond.notify_all()
 
-        return zenoh.handlers.Callback(on_sample, indirect=False)
+        return session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample,
+                                                                            indirect=False))
+
+    def take(self) -> bool:
+        """Decode and keep everything that has arrived (call with ``cond`` held); always
+        False, for ``cond.wait_for``."""
+        for kind, sub in self._rings:
+            while (sample := sub.try_recv()) is not None:
+                self._queued.append((kind, arrival_time(sample), sample.payload.to_bytes()))
+        self.read()
+        return False
 
     def read(self) -> None:
         """Decode and take everything queued so far (call with ``cond`` held)."""
@@ -139,6 +180,31 @@ class _Mailbox:
                     del hist[old]
 
 
+class _Planner:
+    """Prepares, on a thread of its own, the plan of the roster that the scheduled resizes
+    will leave (:meth:`TeamDesign.plan`): a roster's thresholds take tens of ms, which in
+    the loop would stall that period and, on a loaded machine, hundreds of ms after it.
+    The resize itself then finds the plan ready (or waits for it)."""
+
+    def __init__(self, design: TeamDesign):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.design = design
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="planner")
+        self._asked: set[frozenset[int]] = set()
+
+    def ahead(self, node: RobotNode) -> None:
+        """Start on the roster left once every isolation now pending is resized."""
+        pending = np.flatnonzero((node.resize_at >= 0) | (node.decide_at >= 0))
+        roster = node.excluded | {int(l) for l in pending}
+        if len(pending) and roster not in self._asked:
+            self._asked.add(roster)
+            self._pool.submit(self.design.plan, roster)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
 class _Logs:
     """Per-step logs of one robot (what ``assemble`` reads back)."""
 
@@ -149,8 +215,9 @@ class _Logs:
         self.command = np.zeros((total, dim))
         self.events: list[tuple[int, int, int, int]] = []
         self.resizes: list[tuple[int, int, int]] = []
-        self.age: list[float] = []        # s from sending to use, estimates
-        self.meas_age: list[float] = []   # s from sending to use, measurements
+        self.age = np.full((total, m), np.nan)    # s from sending to use, by sender position
+        self.meas_age = np.full(total, np.nan)    # s from sending to use, measurement
+        self.lag = np.full(total, np.nan)   # realtime: s from a period's slot to its start
         self.cpu = np.zeros((total, 3))   # main-thread CPU s per period: read, step, send
         self.late = 0      # lock-step periods run without every message
         self.missed = 0    # realtime periods that ended after their deadline
@@ -177,15 +244,17 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         signer, verifier = load_credentials(keys, member(robot_id))
     readers = sorted({member(i) for j, i in design.topology.edges if j == robot_id})
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
-                                       verifier), verifier)
+                                       verifier), verifier, polled=clock == "realtime")
     logs = _Logs(design)
+    planner = _Planner(design) if clock == "realtime" else None
+    if planner is not None:
+        sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
     session = open_session(listen, connect, mode)                          # not in the first period
     try:
-        subs = [session.declare_subscriber(key(team, "est", j), box.arrival("est"))
-                for j in node.in_neighbours]
-        subs.append(session.declare_subscriber(key(team, "meas", robot_id), box.arrival("meas")))
-        subs.append(session.declare_subscriber(key(team, "ctl", "start"), box.arrival("start")))
+        subs = [box.subscribe(session, key(team, "est", j), "est") for j in node.in_neighbours]
+        subs.append(box.subscribe(session, key(team, "meas", robot_id), "meas"))
+        subs.append(box.subscribe(session, key(team, "ctl", "start"), "start"))
         pub_est = session.declare_publisher(key(team, "est", robot_id))
         pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
@@ -194,9 +263,10 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             while box.start is None:
                 ready.put(b"1")
                 box.cond.wait(0.1)
-                box.read()
+                box.take()
         pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer,
-                                    wall=time.time(), to=readers))
+                                    wall=time.time(), to=readers),
+                    timestamp_instrumentation=stamped())
 
         def period(s: int, z: np.ndarray, inbox: dict, decide: bool = True) -> None:
             if crash_at is not None and s == crash_at:
@@ -205,7 +275,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             out = node.step(s, z, inbox, decide)
             c1 = time.thread_time()
             pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
-                                        wall=time.time(), to=readers))
+                                        wall=time.time(), to=readers),
+                        timestamp_instrumentation=stamped())
             pub_cmd.put(sign_json({"step": s, "sender": robot_id,
                                    "u": out.command.tolist()}, signer, PLANT))
             logs.cpu[s, 1:] = c1 - c0, time.thread_time() - c1
@@ -215,6 +286,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             logs.events += [(s, me, pos(l), 0) for l in out.isolated]
             logs.events += [(s, me, pos(l), 1) for l in out.recovered]
             logs.resizes += [(s, me, pos(l)) for l in out.resized]
+            if out.isolated and planner is not None:
+                planner.ahead(node)
 
         cpu0, wall0 = time.process_time(), time.time()
         if clock == "lockstep":
@@ -229,12 +302,14 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                  resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
                  late=logs.late, missed=logs.missed,
                  undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
-                 latency=np.array(box.latency), age=np.array(logs.age),
-                 meas_age=np.array(logs.meas_age), cpu=cpu, wall=wall, cpu_period=logs.cpu,
+                 latency=np.array(box.latency), age=logs.age,
+                 meas_age=logs.meas_age, lag=logs.lag, cpu=cpu, wall=wall, cpu_period=logs.cpu,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
         for sub in subs:
             sub.undeclare()
     finally:
+        if planner is not None:
+            planner.close()
         session.close()
 
 
@@ -255,7 +330,7 @@ def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) 
         with box.cond:
             quiet_since = time.monotonic()
             while True:
-                box.read()
+                box.take()
                 heard = [j for j in node.in_neighbours if node.track[pos(j)]]
                 have = s in box.meas and all((s - 1) in box.history[j] for j in heard)
                 if have:
@@ -301,9 +376,12 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         now = time.time()
         c0 = time.thread_time()
         with box.cond:
-            box.read()
+            box.take()
             if last_meas is None:  # the first measurement may still be on its way
-                box.cond.wait_for(lambda: box.read() or bool(box.meas), timeout=timeout)
+                end = time.time() + timeout
+                while not box.meas and time.time() < end:
+                    box.cond.wait(0.001)
+                    box.take()
             if box.meas:
                 newest = max(box.meas)
                 last_meas = (*box.meas[newest], newest)
@@ -333,9 +411,9 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         fresh_run = fresh_run + 1 if fresh else 0
         decide = fresh_run > REALTIME_SETTLE
         logs.undecided += not decide
-        logs.age += [now - msg.sent for msg in inbox.values() if np.isfinite(msg.sent)]
-        if np.isfinite(last_meas[1]):
-            logs.meas_age.append(now - last_meas[1])
+        for j, msg in inbox.items():
+            logs.age[s, pos(j)] = now - msg.sent
+        logs.meas_age[s], logs.lag[s] = now - last_meas[1], now - slot
         z, k = last_meas[0], last_meas[2]
         logs.cpu[s, 0] = time.thread_time() - c0
         if k < s:  # a stale measurement: advance it by this robot's own commands since

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import time
+from functools import cache
 
 MODES = ("peer", "client", "router")
+RING = 64   # samples a polled subscription keeps (the newest; older ones are dropped)
 
 
 def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
@@ -28,6 +30,28 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return zenoh.open(cfg)
+
+
+@cache
+def stamped():
+    """What a publisher passes as ``timestamp_instrumentation``: Zenoh then records, in the
+    receiving session's own thread, when each sample arrived (:func:`arrival_time`)."""
+    import zenoh
+
+    return zenoh.TimestampInstrumentationBuilder().set_receive(True).build()
+
+
+def arrival_time(sample) -> float:
+    """When ``sample`` reached this session (s since the epoch): Zenoh's receive record if
+    the publisher asked for one (:func:`stamped`), else now."""
+    import zenoh
+
+    stack = sample.timestamp_stack
+    if stack is not None:
+        for record in stack.records:
+            if record.point == zenoh.InterceptionPoint.RECEIVE and not record.is_custom:
+                return record.timestamp().get_time_as_ntp64().as_secs_f64()
+    return time.time()
 
 
 def key(team: str, *parts) -> str:

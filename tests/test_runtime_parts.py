@@ -1,0 +1,153 @@
+"""Parts of the runtime in one process: Zenoh's arrival stamps, polled subscriptions, and
+the realtime robot's plan preparation (no robot processes)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import swarmftc
+from conftest import base_dict
+from swarmftc.design import TeamDesign
+from swarmftc.robot import RobotNode
+
+zenoh = pytest.importorskip("zenoh")
+
+from swarmftc.runtime.robot_proc import _Planner  # noqa: E402
+from swarmftc.runtime.transport import RING, arrival_time, open_session, stamped  # noqa: E402
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def pair():
+    """Two peer sessions linked on loopback."""
+    ep = f"tcp/127.0.0.1:{_port()}"
+    a = open_session([ep], [])
+    b = open_session([], [ep])
+    deadline = time.monotonic() + 10
+    while not list(b.info.peers_zid()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    yield a, b
+    b.close()
+    a.close()
+
+
+def _drain(sub, count: int, timeout: float = 5.0) -> list:
+    got, deadline = [], time.monotonic() + timeout
+    while len(got) < count and time.monotonic() < deadline:
+        sample = sub.try_recv()
+        if sample is None:
+            time.sleep(0.005)
+        else:
+            got.append(sample)
+    return got
+
+
+def test_arrival_is_zenohs_receive_stamp_taken_before_python_polls(pair):
+    """A stamped sample carries the time it reached the receiving session, which lies
+    between its sending and the moment Python polled it (here 0.2 s later); an unstamped
+    one falls back to the time of the call."""
+    a, b = pair
+    sub = b.declare_subscriber("t/x", zenoh.handlers.RingChannel(RING))
+    pub = a.declare_publisher("t/x")
+    time.sleep(0.3)   # let the declaration reach the publisher
+    sent = time.time()
+    pub.put(b"stamped", timestamp_instrumentation=stamped())
+    pub.put(b"plain")
+    time.sleep(0.2)
+    polled = time.time()
+    stamped_sample, plain = _drain(sub, 2)
+    arrived = arrival_time(stamped_sample)
+    assert bytes(stamped_sample.payload.to_bytes()) == b"stamped"
+    assert sent - 0.002 <= arrived <= polled - 0.1   # received long before it was polled
+    assert arrival_time(plain) >= polled
+
+
+def test_a_polled_ring_keeps_the_newest_samples(pair):
+    """What a realtime robot's subscription holds if it stops polling: the newest RING
+    samples, the older ones dropped (never a blocked Zenoh thread)."""
+    a, b = pair
+    sub = b.declare_subscriber("t/ring", zenoh.handlers.RingChannel(RING))
+    pub = a.declare_publisher("t/ring")
+    time.sleep(0.3)
+    for q in range(3 * RING):
+        pub.put(str(q).encode())
+    time.sleep(0.3)
+    got = [int(bytes(s.payload.to_bytes())) for s in _drain(sub, RING)]
+    assert got == list(range(2 * RING, 3 * RING))
+    assert sub.try_recv() is None
+
+
+def _team(tmp_path, m: int = 8):
+    data = base_dict(sim={"duration": 5.0, "dt": 0.01, "seed": 2})
+    data["team"]["ids"] = list(range(1, m + 1))
+    data["graph"] = {"kind": "ring_chords"}
+    data["faults"] = []
+    from test_scenario_errors import _toml
+
+    path = tmp_path / "team.toml"
+    path.write_text(_toml(data))
+    return TeamDesign(swarmftc.load_scenario(path))
+
+
+def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
+    """After an isolation, the roster without the isolated robot is planned on the planner's
+    thread, so the resize finds it in the design's cache; the plan is the one the loop
+    would have computed."""
+    design = _team(tmp_path)
+    node = RobotNode(design, 1)
+    planner = _Planner(design)
+    try:
+        planner.ahead(node)          # nothing pending: nothing asked
+        assert planner._asked == set()
+        node.resize_at[3] = 120      # an isolation of position 3, resized at step 120
+        planner.ahead(node)
+        planner.ahead(node)          # asked once
+        assert planner._asked == {frozenset({3})}
+        deadline = time.monotonic() + 30
+        while frozenset({3}) not in design._plans and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert frozenset({3}) in design._plans
+        ready = design.plan(frozenset({3}))
+        fresh = _team(tmp_path).plan(frozenset({3}))
+        for name in ("live", "offsets", "steady", "decay"):
+            np.testing.assert_array_equal(getattr(ready, name), getattr(fresh, name))
+        assert ready.hold_steps == fresh.hold_steps
+    finally:
+        planner.close()
+
+
+def test_plans_asked_from_two_threads_are_computed_once(tmp_path, monkeypatch):
+    design = _team(tmp_path)
+    from swarmftc.core import errordynamics as ed
+
+    calls = []
+    real = ed.residual_variance
+
+    def counted(*args, **kwargs):
+        calls.append(threading.get_ident())
+        time.sleep(0.05)   # widen the window in which the second thread asks
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ed, "residual_variance", counted)
+    roster = frozenset({2, 5})
+    out = [None, None]
+
+    def ask(q):
+        out[q] = design.plan(roster)
+
+    threads = [threading.Thread(target=ask, args=(q,)) for q in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert out[0] is out[1] and len(calls) == 1
