@@ -24,6 +24,7 @@ from ..sim.plant import CHUNK, PlantInputs
 from .auth import load_credentials, member
 from .transport import (
     encode_json,
+    finite_vector,
     key,
     open_json,
     open_session,
@@ -59,10 +60,9 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         try:
             claimed = int(claimed_key.rsplit("/", 1)[-1])
             msg = open_json(data, verifier, f"robot-{claimed}")
-            u = np.asarray(msg["u"], float)
-            if msg["sender"] != claimed or u.shape != (n,) or not np.all(np.isfinite(u)):
-                raise WireError("malformed", f"command {msg!r}")
-            step = int(msg["step"])
+            if msg["sender"] != claimed:
+                raise WireError("malformed", f"command {msg!r} on the key of {claimed}")
+            u, step = finite_vector(msg["u"], n, "command"), int(msg["step"])
         except (WireError, ValueError, KeyError, TypeError) as exc:
             dropped[exc.reason if isinstance(exc, WireError) else "malformed"] += 1
             log.warning("dropped command: %s", exc)

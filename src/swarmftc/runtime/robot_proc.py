@@ -10,13 +10,16 @@ Two clocks (``--clock``):
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
   commands since then: dead reckoning) and the latest message of each in-neighbour sent for
   a period before ``s``. A period that ends after ``t0 + (s + 3/2) dt`` is *missed*
-  (counted; the loop catches up, no period is skipped). A period that starts more than
-  half a period late, or uses a measurement older than one step or an in-neighbour whose
-  newest message is older than two periods, makes no FDI decision, nor do the next
-  ``REALTIME_SETTLE`` periods (counted as ``undecided``): its residuals would measure the
-  lateness, and an overloaded team would otherwise exclude its own healthy members. For
-  the same reason a robot excludes a silent in-neighbour only once it has itself run
-  ``REALTIME_SETTLE`` periods on time.
+  (counted; the loop catches up, no period is skipped). A period that uses a measurement
+  older than one step or an in-neighbour whose newest message is older than two periods
+  makes no FDI decision, nor do the next ``REALTIME_SETTLE`` periods (counted as
+  ``undecided``): its residuals would measure the staleness, and an overloaded team would
+  otherwise exclude its own healthy members. A period that merely starts late still
+  decides: the plant moves each robot by that robot's own steps, so a late period has the
+  inputs of an on-time one. (Until this release a start more than half a period late also
+  withheld decisions; at 20 robots on 2 cores that cost a third of the undecided periods.)
+  A robot excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE``
+  periods on time: its own starvation would look like their silence.
 
 Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
 the loop drains each subscription's ring of samples when a period starts (no Python runs
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import resource
 import sys
@@ -55,6 +59,7 @@ from .auth import load_credentials, member
 from .transport import (
     RING,
     arrival_time,
+    finite_vector,
     key,
     open_json,
     open_session,
@@ -70,6 +75,11 @@ CLOCKS = ("lockstep", "realtime")
 PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
+
+
+def _no_stamp(sample) -> float:
+    """The arrival time of a message whose arrival is not used (measurements, start)."""
+    return math.nan
 
 
 class _Mailbox:
@@ -109,9 +119,10 @@ class _Mailbox:
             self._rings.append((kind, sub))
             return sub
         queued, cond = self._queued, self.cond
+        stamp = arrival_time if kind == "est" else _no_stamp
 
         def on_sample(sample) -> None:
-            item = (kind, arrival_time(sample), sample.payload.to_bytes())
+            item = (kind, stamp(sample), sample.payload.to_bytes())
             with cond:
                 queued.append(item)
                 cond.notify_all()
@@ -123,8 +134,11 @@ class _Mailbox:
         """Decode and keep everything that has arrived (call with ``cond`` held); always
         False, for ``cond.wait_for``."""
         for kind, sub in self._rings:
+            stamp = arrival_time if kind == "est" else _no_stamp
             while (sample := sub.try_recv()) is not None:
-                self._queued.append((kind, arrival_time(sample), sample.payload.to_bytes()))
+                self._queued.append((kind, stamp(sample), sample.payload.to_bytes()))
+        if self.start is not None and any(kind == "start" for kind, _ in self._rings):
+            self._rings = [(k, sub) for k, sub in self._rings if k != "start"]  # comes once
         self.read()
         return False
 
@@ -153,10 +167,8 @@ class _Mailbox:
         dim = self.design.dim
         try:
             d = open_json(data, self.verifier, "plant")
-            step, pos = int(d["step"]), np.asarray(d["pos"], float)
+            step, pos = int(d["step"]), finite_vector(d["pos"], dim, "measurement")
             sent = float(d.get("wall", np.nan))
-            if pos.shape != (dim,) or not np.all(np.isfinite(pos)):
-                raise WireError("malformed", f"measurement {d['pos']!r}")
         except (WireError, ValueError, KeyError, TypeError) as exc:
             reason = exc.reason if isinstance(exc, WireError) else "malformed"
             self.inbox.dropped[f"measurement_{reason}"] += 1
@@ -403,9 +415,9 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             inbox = {j: msg for j, msg in inbox.items() if j not in quiet}
         if last_meas is None:
             raise TimeoutError(f"robot {node.id}: no measurement in {timeout} s")
-        # residuals of a late period, or of one using late data, would mostly measure the
-        # lateness: such periods, and the next few, update the estimates but decide nothing
-        fresh = (now - slot < dt / 2 and last_meas[2] >= s - 1
+        # residuals of a period using stale data would mostly measure the staleness: such
+        # periods, and the next few, update the estimates but decide nothing
+        fresh = (last_meas[2] >= s - 1
                  and all(max(box.history[j], default=-2) >= s - 2
                          for j in heard if j not in quiet))
         fresh_run = fresh_run + 1 if fresh else 0

@@ -8,8 +8,11 @@ command), ``ctl/ready/<id>`` and ``ctl/start`` / ``ctl/stop`` (start-up and shut
 from __future__ import annotations
 
 import json
+import math
 import time
 from functools import cache
+
+import numpy as np
 
 MODES = ("peer", "client", "router")
 RING = 64   # samples a polled subscription keeps (the newest; older ones are dropped)
@@ -99,6 +102,18 @@ def sign_json(obj, signer, to=()) -> bytes:
     ``to`` if ``signer`` is given."""
     data = encode_json(obj)
     return signer.sign(data, to) if signer is not None else data
+
+
+def finite_vector(value, n: int, what: str) -> np.ndarray:
+    """``value`` as an (n,) float array if it is a list of n finite numbers; else raises
+    ``WireError("malformed")`` naming ``what`` (checked in Python: for a few numbers that
+    is several times faster than numpy's reductions)."""
+    from .wire import WireError
+
+    if (type(value) is not list or len(value) != n
+            or not all(type(v) in (float, int) and math.isfinite(v) for v in value)):
+        raise WireError("malformed", f"{what} {value!r}: {n} finite numbers expected")
+    return np.array(value, dtype=float)
 
 
 def open_json(data: bytes, verifier, name: str):

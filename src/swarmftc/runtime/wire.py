@@ -75,7 +75,7 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
                     verifier=None) -> EstimateMessage:
     """Parse and check one message; raises :class:`WireError` with the reason. With a
     ``verifier`` the message must carry the claimed sender's signature."""
-    known = set(ids)
+    known = ids if isinstance(ids, (set, frozenset)) else set(ids)
     header, size = _header(data)
     if verifier is not None:  # tags and signatures trail the message: the header stands
         data = verifier.check(f"robot-{header.get('sender')}", data)
@@ -97,16 +97,18 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
         raise WireError("malformed", "sender, seq, step, n and roster must be integers")
     if sender not in known or not known.issuperset(roster) or len(set(roster)) != len(roster):
         raise WireError("unknown_sender", f"sender {sender} or roster {roster} not in the team")
-    body = data[8 + size:]
-    if n != dim or len(body) != 8 * dim * len(roster):
-        raise WireError("wrong_length", f"{len(body)} bytes for {len(roster)} x {dim} values "
+    body = len(data) - 8 - size
+    if n != dim or body != 8 * dim * len(roster):
+        raise WireError("wrong_length", f"{body} bytes for {len(roster)} x {dim} values "
                         f"(n = {n})")
-    est = np.frombuffer(body, dtype="<f8").reshape(len(roster), dim).astype(float)
+    # a read-only view of the payload, no copy on a little-endian machine
+    est = np.frombuffer(data, dtype="<f8", offset=8 + size).reshape(len(roster), dim)
+    est = est.astype(float, copy=False)
     try:
         stamps = (float(header.get("time", 0.0)), float(header.get("wall", 0.0)))
     except (TypeError, ValueError):
         raise WireError("malformed", "time and wall must be numbers") from None
-    if not np.all(np.isfinite(est)) or not all(map(math.isfinite, stamps)):
+    if not np.isfinite(est).all() or not all(map(math.isfinite, stamps)):
         raise WireError("not_finite", "NaN or infinite values")
     try:
         excluded = tuple((int(e["robot"]), int(e["step"]), str(e["reason"]))
@@ -142,6 +144,7 @@ class Inbox:
                  verifier=None):
         self.team, self.dim, self.verifier = team, dim, verifier
         self.ids = tuple(ids)
+        self._known = frozenset(self.ids)
         self.senders = set(senders)
         self.latest: dict[int, EstimateMessage] = {}
         self.dropped: Counter[str] = Counter()
@@ -149,7 +152,7 @@ class Inbox:
     def offer(self, data: bytes) -> EstimateMessage | None:
         """Take a message if it is valid and new; otherwise count, log and drop it."""
         try:
-            msg = decode_estimate(data, self.team, self.dim, self.ids, self.verifier)
+            msg = decode_estimate(data, self.team, self.dim, self._known, self.verifier)
             if msg.sender not in self.senders:
                 raise WireError("unknown_sender", f"{msg.sender} is not an in-neighbour")
             last = self.latest.get(msg.sender)
