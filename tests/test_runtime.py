@@ -176,3 +176,43 @@ def test_realtime_processes_detect_isolate_and_reform(tmp_path):
         assert len(log["latency"]) > 0 and np.all((log["latency"] > 0) & (log["latency"] < 5))
         assert np.nanmax(log["age"][1:]) < 5 and np.all(np.isfinite(log["meas_age"]))
         assert json.loads(str(log["dropped"])) == {}
+
+
+def _stall(procs, seconds: float) -> None:
+    import os
+    import signal
+    import time
+
+    for p in procs:
+        os.kill(p.pid, signal.SIGSTOP)
+    time.sleep(seconds)
+    for p in procs:
+        os.kill(p.pid, signal.SIGCONT)
+
+
+def test_realtime_team_rides_out_stalled_processes(tmp_path):
+    """What a loaded machine does to a realtime team, done on purpose: two robots stopped
+    for 0.3 s (their neighbours get stale estimates), then the plant (every robot gets
+    stale measurements), then every process at once. Below the silence timeout none of
+    this is a fault: no false alarm, and robot 2's fault at 12 s is still isolated."""
+    import time
+
+    path = _short(tmp_path)
+    from swarmftc.runtime.launch import start_team
+
+    team = start_team(path, tmp_path / "out", clock="realtime")
+    try:
+        t0 = team.started()
+        plant, robots = team.procs[0], team.procs[1:]
+        for at, procs in [(4.0, [robots[0], robots[3]]), (6.5, [plant]), (9.0, team.procs)]:
+            time.sleep(max(0.0, t0 + at - time.time()))
+            _stall(procs, 0.3)
+    finally:
+        res = team.wait(timeout=300)
+    s = res.summary()
+    assert s["false_alarms"] == [], s["false_alarms"]
+    mates = {d["observer"] for d in s["detections"] if d["robot"] == 2 and d["observer"] != 2}
+    assert mates == {1, 3, 4, 5} and s["final"]["team"] == [1, 3, 4, 5]
+    work = tmp_path / "out" / "runtime"
+    lags = [np.nanmax(np.load(work / f"robot-{rid}.npz")["lag"]) for rid in [1, 4]]
+    assert min(lags) > 0.2   # the stalls did happen

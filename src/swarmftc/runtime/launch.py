@@ -39,6 +39,7 @@ def _free_ports(count: int) -> list[int]:
 
 
 TOPOLOGIES = ("mesh", "router")
+ROBOT_NICE = 3   # niceness of the robot processes relative to the plant (see start_team)
 
 
 def _cpu_seconds(pid: int) -> float | None:
@@ -59,6 +60,25 @@ class Team:
         self.design, self.work, self.endpoints, self.clock = design, work, endpoints, clock
         self.procs, self.cmds, self.logs, self.router = procs, cmds, logs, router
         self.router_cpu: float | None = None   # s, read when the router is stopped (Linux)
+
+    def started(self, timeout: float = 120.0) -> float:
+        """Wall time ``t0`` (s since the epoch) of step 0, once the plant has sent the start
+        signal (it writes ``start.json``); raises ``RuntimeFailure`` after ``timeout``."""
+        import json
+        import time
+
+        path = self.work / "start.json"
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if path.exists():
+                try:
+                    return float(json.loads(path.read_text())["t0"])
+                except (ValueError, KeyError):
+                    pass   # being written
+            if self.procs[0].poll() is not None:
+                break
+            time.sleep(0.05)
+        raise RuntimeFailure(f"the plant sent no start signal within {timeout} s")
 
     @property
     def outputs(self) -> list[str]:
@@ -91,13 +111,17 @@ class Team:
 
 def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
                crash: dict[int, int] | None = None, clock: str = "lockstep",
-               auth: str = "hmac", topology: str = "mesh") -> Team:
+               auth: str = "hmac", topology: str = "mesh",
+               robot_nice: int = ROBOT_NICE) -> Team:
     """Start the plant and one process per robot on loopback, as peers (``topology="mesh"``:
     each listens on its own port and connects to all the others) or as clients of one router
     process (``"router"``); with ``secure`` every member authenticates its messages with its
     own keys (:mod:`swarmftc.runtime.auth`, scheme ``auth``: ``"hmac"`` or ``"ed25519"``),
     generated into ``out/runtime/keys``.
-    ``clock``: ``"lockstep"`` or ``"realtime"`` (:mod:`swarmftc.runtime.robot_proc`)."""
+    ``clock``: ``"lockstep"`` or ``"realtime"`` (:mod:`swarmftc.runtime.robot_proc`).
+    ``robot_nice``: the robots run this much nicer than the plant (POSIX), since the plant
+    stands for physics, which never waits for a CPU on real robots; on a loaded machine a
+    late plant would otherwise hand every robot stale measurements."""
     if clock not in CLOCKS:
         raise RuntimeFailure(f"--clock {clock!r}: one of {', '.join(CLOCKS)}")
     if topology not in TOPOLOGIES:
@@ -106,6 +130,7 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
     design = TeamDesign(load_scenario(scenario_path))
     work = Path(out) / "runtime"
     work.mkdir(parents=True, exist_ok=True)
+    (work / "start.json").unlink(missing_ok=True)   # a previous run's
     ids = list(design.ids)
     keys = []
     if secure:
@@ -139,9 +164,11 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
                      *(["--crash-at", str(crash[rid])] if crash and rid in crash else [])])
     logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
     procs = []
-    for c, log in zip(cmds, logs):
+    for q, (c, log) in enumerate(zip(cmds, logs)):
+        lower = (lambda: os.nice(robot_nice)) if q and robot_nice and os.name == "posix" else None
         with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
-            procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT))
+            procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT,
+                                          preexec_fn=lower))
     return Team(design, work, eps, procs, cmds, logs, clock, router)
 
 

@@ -119,6 +119,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 cond.wait(0.01)
         t0 = time.time() + START_DELAY
         start.put(encode_json({"t0": t0}))
+        (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
         def publish(s: int, pos: np.ndarray, rid: int) -> None:

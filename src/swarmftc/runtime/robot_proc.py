@@ -9,17 +9,25 @@ Two clocks (``--clock``):
   ``t0 + (s + 1/2) dt`` (``t0`` comes with the plant's start signal), with what has
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
   commands since then: dead reckoning) and the latest message of each in-neighbour sent for
-  a period before ``s``. A period that ends after ``t0 + (s + 3/2) dt`` is *missed*
-  (counted; the loop catches up, no period is skipped). A period that uses a measurement
-  older than one step or an in-neighbour whose newest message is older than two periods
-  makes no FDI decision, nor do the next ``REALTIME_SETTLE`` periods (counted as
-  ``undecided``): its residuals would measure the staleness, and an overloaded team would
-  otherwise exclude its own healthy members. A period that merely starts late still
-  decides: the plant moves each robot by that robot's own steps, so a late period has the
-  inputs of an on-time one. (Until this release a start more than half a period late also
-  withheld decisions; at 20 robots on 2 cores that cost a third of the undecided periods.)
-  A robot excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE``
-  periods on time: its own starvation would look like their silence.
+  a period before ``s``, if it is not older than ``REALTIME_MAX_AGE`` periods; an older one
+  counts as lost, as in the lossy-link model, rather than pull the estimates towards a
+  stale value. A period that ends after ``t0 + (s + 3/2) dt`` is *missed* (counted; the
+  loop catches up, no period is skipped).
+
+  A period that uses a measurement older than one step, or has an in-neighbour whose
+  newest message is older than two periods, makes no FDI decision (counted as
+  ``undecided``), nor do the fresh periods after it: ``REALTIME_SETTLE``, or
+  ``SETTLE_PER_STALE`` per stale period before them if that is more. Residuals of such
+  periods measure the staleness, and an overloaded team would otherwise exclude its own
+  healthy members: a 0.3 s stall of the plant, or of every process, raised false alarms
+  with a fixed settling of 5 periods, and none with it scaled
+  (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A period
+  that merely starts late still decides: the plant moves each robot by that robot's own
+  steps, so a late period has the inputs of an on-time one. (Until this release a start
+  more than half a period late also withheld decisions; at 20 robots on 2 cores that was a
+  third of the undecided periods.) A robot excludes a silent in-neighbour only once it has
+  itself run ``REALTIME_SETTLE`` periods on time: its own starvation would look like their
+  silence.
 
 Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
 the loop drains each subscription's ring of samples when a period starts (no Python runs
@@ -75,6 +83,8 @@ CLOCKS = ("lockstep", "realtime")
 PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
+REALTIME_MAX_AGE = 2  # periods; an older in-neighbour message counts as lost, not used
+SETTLE_PER_STALE = 3  # fresh periods to wait per stale one, beyond REALTIME_SETTLE
 
 
 def _no_stamp(sample) -> float:
@@ -376,6 +386,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
+    stale_run, settle = 0, REALTIME_SETTLE   # the last run of stale periods; its settling
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     with box.cond:
@@ -403,10 +414,10 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             quiet = ([j for j in heard if now - box.heard_at[j] > silence]
                      if on_time_run > REALTIME_SETTLE else [])
             inbox = {}
-            for j in heard:  # the newest message sent before period s that the link delivers
-                hist = box.history[j]
+            for j in heard:  # the newest message sent before period s that the link delivers,
+                hist = box.history[j]   # if it is not older than REALTIME_MAX_AGE periods
                 t = next((t for t in sorted(hist, reverse=True)
-                          if t < s and not box.lost(j, t + 1)), None)
+                          if s - REALTIME_MAX_AGE <= t < s and not box.lost(j, t + 1)), None)
                 if t is not None:
                     inbox[j] = hist[t]
             box.prune(s)
@@ -420,8 +431,13 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         fresh = (last_meas[2] >= s - 1
                  and all(max(box.history[j], default=-2) >= s - 2
                          for j in heard if j not in quiet))
-        fresh_run = fresh_run + 1 if fresh else 0
-        decide = fresh_run > REALTIME_SETTLE
+        if fresh:
+            fresh_run += 1
+        else:   # the longer the inputs were stale, the longer the estimates take to recover
+            stale_run = stale_run + 1 if fresh_run == 0 else 1
+            fresh_run = 0
+            settle = max(REALTIME_SETTLE, round(SETTLE_PER_STALE * stale_run))
+        decide = fresh_run > settle
         logs.undecided += not decide
         for j, msg in inbox.items():
             logs.age[s, pos(j)] = now - msg.sent
