@@ -16,8 +16,9 @@ Two clocks (``--clock``):
 
   A period that uses a measurement older than one step, or has an in-neighbour whose
   newest message is older than two periods, makes no FDI decision (counted as
-  ``undecided``), nor do the fresh periods after it: ``REALTIME_SETTLE``, or
-  ``SETTLE_PER_STALE`` per stale period before them if that is more. Residuals of such
+  ``undecided``), nor do the fresh periods after it: at least ``REALTIME_SETTLE`` in a
+  row, and ``SETTLE_PER_STALE`` for every stale period not yet paid for by a fresh one
+  (so stale periods close together add up, to at most ``SETTLE_MAX`` s). Residuals of such
   periods measure the staleness, and an overloaded team would otherwise exclude its own
   healthy members: a 0.3 s stall of the plant, or of every process, raised false alarms
   with a fixed settling of 5 periods, and none with it scaled
@@ -84,7 +85,8 @@ PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
 REALTIME_MAX_AGE = 2  # periods; an older in-neighbour message counts as lost, not used
-SETTLE_PER_STALE = 3  # fresh periods to wait per stale one, beyond REALTIME_SETTLE
+SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
+SETTLE_MAX = 1.0      # s, the most that can be owed
 
 
 def _no_stamp(sample) -> float:
@@ -386,7 +388,8 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
-    stale_run, settle = 0, REALTIME_SETTLE   # the last run of stale periods; its settling
+    debt = 0   # fresh periods still owed for the stale ones before (SETTLE_PER_STALE each)
+    max_debt = round(SETTLE_MAX / dt)
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     with box.cond:
@@ -432,12 +435,10 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                  and all(max(box.history[j], default=-2) >= s - 2
                          for j in heard if j not in quiet))
         if fresh:
-            fresh_run += 1
-        else:   # the longer the inputs were stale, the longer the estimates take to recover
-            stale_run = stale_run + 1 if fresh_run == 0 else 1
-            fresh_run = 0
-            settle = max(REALTIME_SETTLE, round(SETTLE_PER_STALE * stale_run))
-        decide = fresh_run > settle
+            fresh_run, debt = fresh_run + 1, max(0, debt - 1)
+        else:   # the more periods were stale, the longer the estimates take to recover
+            fresh_run, debt = 0, min(debt + SETTLE_PER_STALE, max_debt)
+        decide = fresh_run > REALTIME_SETTLE and debt == 0
         logs.undecided += not decide
         for j, msg in inbox.items():
             logs.age[s, pos(j)] = now - msg.sent
