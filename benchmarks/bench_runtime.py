@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmftc.runtime.launch import start_team
+from swarmftc.runtime.launch import ROBOT_NICE, start_team
 
 
 def scenario_text(robots: int, duration: float, rate: float, fault_at: float) -> str:
@@ -100,7 +100,8 @@ def main() -> None:
              else "clients of one router process")
     print(f"swarmftc runtime benchmark: {args.robots} robot processes + plant, "
           f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, HMAC-authenticated messages, "
-          f"Zenoh on loopback, {where}), {cores} cores; {wall:.1f} s wall in all\n")
+          f"Zenoh on loopback, {where}, robots {ROBOT_NICE} nice levels below the plant), "
+          f"{cores} cores; {wall:.1f} s wall in all\n")
     missed = np.array([int(z["missed"]) for z in logs])
     print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "
           f"max {missed.max()}, total {missed.sum()} ({missed.sum() / missed.size / periods:.2%})"
