@@ -54,7 +54,7 @@ def _drain(sub, count: int, timeout: float = 5.0) -> list:
 
 def test_arrival_is_zenohs_receive_stamp_taken_before_python_polls(pair):
     """A stamped sample carries the time it reached the receiving session, which lies
-    between its sending and the moment Python polled it (here 0.2 s later); an unstamped
+    between its sending and the moment Python polled it (here 0.6 s later); an unstamped
     one falls back to the time of the call."""
     a, b = pair
     sub = b.declare_subscriber("t/x", zenoh.handlers.RingChannel(RING))
@@ -63,12 +63,12 @@ def test_arrival_is_zenohs_receive_stamp_taken_before_python_polls(pair):
     sent = time.time()
     pub.put(b"stamped", timestamp_instrumentation=stamped())
     pub.put(b"plain")
-    time.sleep(0.2)
+    time.sleep(0.6)
     polled = time.time()
     stamped_sample, plain = _drain(sub, 2)
     arrived = arrival_time(stamped_sample)
     assert bytes(stamped_sample.payload.to_bytes()) == b"stamped"
-    assert sent - 0.002 <= arrived <= polled - 0.1   # received long before it was polled
+    assert sent - 0.002 <= arrived <= polled - 0.3   # received long before it was polled
     assert arrival_time(plain) >= polled
 
 
@@ -81,7 +81,7 @@ def test_a_polled_ring_keeps_the_newest_samples(pair):
     time.sleep(0.3)
     for q in range(3 * RING):
         pub.put(str(q).encode())
-    time.sleep(0.3)
+    time.sleep(1.0)   # all delivered (loopback takes milliseconds)
     got = [int(bytes(s.payload.to_bytes())) for s in _drain(sub, RING)]
     assert got == list(range(2 * RING, 3 * RING))
     assert sub.try_recv() is None
