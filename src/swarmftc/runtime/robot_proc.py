@@ -8,27 +8,28 @@ Two clocks (``--clock``):
 - ``realtime``: the robot runs its own loop, period ``s`` at wall time
   ``t0 + (s + 1/2) dt`` (``t0`` comes with the plant's start signal), with what has
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
-  commands since then: dead reckoning) and the latest message of each in-neighbour sent for
-  a period before ``s``, if it is not older than ``REALTIME_MAX_AGE`` periods; an older one
-  counts as lost, as in the lossy-link model, rather than pull the estimates towards a
-  stale value. A period that ends after ``t0 + (s + 3/2) dt`` is *missed* (counted; the
-  loop catches up, no period is skipped).
+  commands since then: dead reckoning) and each in-neighbour's message of period ``s-1``
+  unless the link model loses it (then it is omitted, as in the simulators). An
+  in-neighbour whose message of ``s-1`` has not arrived is *late*: its newest message of
+  the ``REALTIME_MAX_AGE`` periods before is used, or none. A period that ends after
+  ``t0 + (s + 3/2) dt`` is *missed* (counted; the loop catches up, no period is skipped).
 
-  A period that uses a measurement older than one step, or has an in-neighbour whose
-  newest message is older than two periods, makes no FDI decision (counted as
-  ``undecided``), nor do the fresh periods after it: at least ``REALTIME_SETTLE`` in a
-  row, and ``SETTLE_PER_STALE`` for every stale period not yet paid for by a fresh one
-  (so stale periods close together add up, to at most ``SETTLE_MAX`` s). Residuals of such
-  periods measure the staleness, and an overloaded team would otherwise exclude its own
-  healthy members: a 0.3 s stall of the plant, or of every process, raised false alarms
-  with a fixed settling of 5 periods, and none with it scaled
-  (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A period
-  that merely starts late still decides: the plant moves each robot by that robot's own
-  steps, so a late period has the inputs of an on-time one. (Until this release a start
-  more than half a period late also withheld decisions; at 20 robots on 2 cores that was a
-  third of the undecided periods.) A robot excludes a silent in-neighbour only once it has
-  itself run ``REALTIME_SETTLE`` periods on time: its own starvation would look like their
-  silence.
+  A period that uses a measurement older than one step, or has a late in-neighbour,
+  makes no FDI decision (counted as ``undecided``), nor do the fresh periods after it: at
+  least ``REALTIME_SETTLE`` in a row, and ``SETTLE_PER_STALE`` for every stale period not
+  yet paid for by a fresh one (so stale periods close together add up, to at most
+  ``SETTLE_MAX`` s). Residuals of such periods measure the staleness, and an overloaded
+  team would otherwise exclude its own healthy members: a 0.3 s stall of the plant, or of
+  every process, raised false alarms with a fixed settling of 5 periods, and none with it
+  scaled (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A
+  period that merely starts late still decides: the plant moves each robot by that
+  robot's own steps, so a late period has the inputs of an on-time one. (Until this
+  release a start more than half a period late also withheld decisions, a third of the
+  undecided periods at 20 robots on 2 cores; and an in-neighbour counted as late only
+  from two periods, which let a one-period-old estimate decide during the initial
+  transient, when estimates move fast: a false alarm at 2.2 s in a 20-robot run.) A robot
+  excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE`` periods
+  on time: its own starvation would look like their silence.
 
 Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
 the loop drains each subscription's ring of samples when a period starts (no Python runs
@@ -84,7 +85,7 @@ CLOCKS = ("lockstep", "realtime")
 PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
-REALTIME_MAX_AGE = 2  # periods; an older in-neighbour message counts as lost, not used
+REALTIME_MAX_AGE = 2  # periods; an older in-neighbour message is not used
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
 
@@ -388,6 +389,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
+    used = -1  # the newest measurement step used so far
     debt = 0   # fresh periods still owed for the stale ones before (SETTLE_PER_STALE each)
     max_debt = round(SETTLE_MAX / dt)
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
@@ -416,11 +418,15 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             # a robot that is itself behind cannot tell silence from its own starvation
             quiet = ([j for j in heard if now - box.heard_at[j] > silence]
                      if on_time_run > REALTIME_SETTLE else [])
-            inbox = {}
-            for j in heard:  # the newest message sent before period s that the link delivers,
-                hist = box.history[j]   # if it is not older than REALTIME_MAX_AGE periods
-                t = next((t for t in sorted(hist, reverse=True)
-                          if s - REALTIME_MAX_AGE <= t < s and not box.lost(j, t + 1)), None)
+            inbox, late = {}, set()
+            for j in heard:
+                hist = box.history[j]
+                if s - 1 in hist:   # on time: the link model decides if it is delivered
+                    if not box.lost(j, s):
+                        inbox[j] = hist[s - 1]
+                    continue
+                late.add(j)   # not here yet: a recent older one, if any, and no decisions
+                t = max((t for t in hist if s - REALTIME_MAX_AGE <= t < s - 1), default=None)
                 if t is not None:
                     inbox[j] = hist[t]
             box.prune(s)
@@ -431,9 +437,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             raise TimeoutError(f"robot {node.id}: no measurement in {timeout} s")
         # residuals of a period using stale data would mostly measure the staleness: such
         # periods, and the next few, update the estimates but decide nothing
-        fresh = (last_meas[2] >= s - 1
-                 and all(max(box.history[j], default=-2) >= s - 2
-                         for j in heard if j not in quiet))
+        fresh = last_meas[2] >= s - 1 and not late.difference(quiet)
         if fresh:
             fresh_run, debt = fresh_run + 1, max(0, debt - 1)
         else:   # the more periods were stale, the longer the estimates take to recover
@@ -447,6 +451,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         logs.cpu[s, 0] = time.thread_time() - c0
         if k < s:  # a stale measurement: advance it by this robot's own commands since
             z = z + node.U - u_before[k]
+        used = max(used, k)
         period(s, z, inbox, decide)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:
