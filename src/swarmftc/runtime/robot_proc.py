@@ -10,26 +10,27 @@ Two clocks (``--clock``):
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
   commands since then: dead reckoning) and each in-neighbour's message of period ``s-1``
   unless the link model loses it (then it is omitted, as in the simulators). An
-  in-neighbour whose message of ``s-1`` has not arrived is *late*: its newest message of
-  the ``REALTIME_MAX_AGE`` periods before is used, or none. A period that ends after
-  ``t0 + (s + 3/2) dt`` is *missed* (counted; the loop catches up, no period is skipped).
+  in-neighbour whose message of ``s-1`` has not arrived is *late* and counts as lost. A
+  period that ends after ``t0 + (s + 3/2) dt`` is *missed* (counted; the loop catches up,
+  no period is skipped).
 
   A period that uses a measurement older than one step, or has a late in-neighbour,
   makes no FDI decision (counted as ``undecided``), nor do the fresh periods after it: at
   least ``REALTIME_SETTLE`` in a row, and ``SETTLE_PER_STALE`` for every stale period not
   yet paid for by a fresh one (so stale periods close together add up, to at most
-  ``SETTLE_MAX`` s). Residuals of such periods measure the staleness, and an overloaded
-  team would otherwise exclude its own healthy members: a 0.3 s stall of the plant, or of
-  every process, raised false alarms with a fixed settling of 5 periods, and none with it
-  scaled (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A
-  period that merely starts late still decides: the plant moves each robot by that
-  robot's own steps, so a late period has the inputs of an on-time one. (Until this
-  release a start more than half a period late also withheld decisions, a third of the
-  undecided periods at 20 robots on 2 cores; and an in-neighbour counted as late only
-  from two periods, which let a one-period-old estimate decide during the initial
-  transient, when estimates move fast: a false alarm at 2.2 s in a 20-robot run.) A robot
-  excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE`` periods
-  on time: its own starvation would look like their silence.
+  ``SETTLE_MAX`` s, which is also what the first periods owe: every process starts at
+  once, and the estimates move fastest then). Residuals of such periods measure the
+  staleness, and an overloaded team would otherwise exclude its own healthy members: a
+  0.3 s stall of the plant, or of every process, raised false alarms with a fixed
+  settling of 5 periods, and none with it scaled
+  (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A period
+  that merely starts late still decides: the plant moves each robot by that robot's own
+  steps, so a late period has the inputs of an on-time one. (Until this release a start
+  more than half a period late also withheld decisions, a third of the undecided periods
+  at 20 robots on 2 cores; a late in-neighbour's older message was used, at any age, and
+  with it a lag error that far observers integrate over the slow modes of the graph.) A
+  robot excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE``
+  periods on time: its own starvation would look like their silence.
 
 Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
 the loop drains each subscription's ring of samples when a period starts (no Python runs
@@ -85,7 +86,6 @@ CLOCKS = ("lockstep", "realtime")
 PLANT = (member(None),)
 REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
-REALTIME_MAX_AGE = 2  # periods; an older in-neighbour message is not used
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
 
@@ -390,8 +390,10 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
     used = -1  # the newest measurement step used so far
-    debt = 0   # fresh periods still owed for the stale ones before (SETTLE_PER_STALE each)
     max_debt = round(SETTLE_MAX / dt)
+    # fresh periods still owed for the stale ones before (SETTLE_PER_STALE each); at the
+    # start all of SETTLE_MAX: every process starts at once, and the estimates move fastest
+    debt = max_debt
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     with box.cond:
@@ -425,10 +427,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                     if not box.lost(j, s):
                         inbox[j] = hist[s - 1]
                     continue
-                late.add(j)   # not here yet: a recent older one, if any, and no decisions
-                t = max((t for t in hist if s - REALTIME_MAX_AGE <= t < s - 1), default=None)
-                if t is not None:
-                    inbox[j] = hist[t]
+                late.add(j)   # not here yet: lost for this period, which decides nothing
             box.prune(s)
         if quiet:
             _exclude_silent(design, node, logs, s, quiet)
