@@ -18,7 +18,13 @@ from swarmftc.robot import RobotNode
 zenoh = pytest.importorskip("zenoh")
 
 from swarmftc.runtime.robot_proc import _Planner  # noqa: E402
-from swarmftc.runtime.transport import RING, arrival_time, open_session, stamped  # noqa: E402
+from swarmftc.runtime.transport import (  # noqa: E402
+    RING,
+    Arrivals,
+    arrival_time,
+    open_session,
+    stamped,
+)
 
 
 def _port() -> int:
@@ -72,19 +78,27 @@ def test_arrival_is_zenohs_receive_stamp_taken_before_python_polls(pair):
     assert arrival_time(plain) >= polled
 
 
-def test_a_polled_ring_keeps_the_newest_samples(pair):
-    """What a realtime robot's subscription holds if it stops polling: the newest RING
-    samples, the older ones dropped (never a blocked Zenoh thread)."""
+@pytest.mark.parametrize("polled, fifo, kept", [(True, 0, "newest"), (True, 256, "all"),
+                                                (False, 0, "all")])
+def test_arrivals_keep_what_their_channel_promises(pair, polled, fifo, kept):
+    """What a loop gets from :class:`Arrivals` after 192 samples it did not take in time:
+    a realtime robot's ring the newest RING (the older dropped, never a blocked Zenoh
+    thread), the realtime plant's FIFO all of them, a lock-step callback all of them; in
+    order, tagged with their kind and their key."""
     a, b = pair
-    sub = b.declare_subscriber("t/ring", zenoh.handlers.RingChannel(RING))
+    arrivals = Arrivals(polled)
+    arrivals.subscribe(b, "t/ring", "cmd", fifo=fifo)
     pub = a.declare_publisher("t/ring")
     time.sleep(0.3)
     for q in range(3 * RING):
         pub.put(str(q).encode())
     time.sleep(1.0)   # all delivered (loopback takes milliseconds)
-    got = [int(bytes(s.payload.to_bytes())) for s in _drain(sub, RING)]
-    assert got == list(range(2 * RING, 3 * RING))
-    assert sub.try_recv() is None
+    with arrivals.cond:
+        got = arrivals.take()
+        assert arrivals.take() == []
+    first = 2 * RING if kept == "newest" else 0
+    assert [int(data) for _, _, data in got] == list(range(first, 3 * RING))
+    assert {(kind, meta) for kind, meta, _ in got} == {("cmd", "t/ring")}
 
 
 def _team(tmp_path, m: int = 8):

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import resource
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -23,6 +22,7 @@ from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs
 from .auth import load_credentials, member
 from .transport import (
+    Arrivals,
     encode_json,
     finite_vector,
     key,
@@ -50,11 +50,11 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     signer = verifier = None
     if keys is not None:
         signer, verifier = load_credentials(keys, member(None))
-    cond = threading.Condition()
+    arrivals = Arrivals(polled=clock == "realtime")
+    cond = arrivals.cond
     cmds: dict[int, dict[int, np.ndarray]] = {}
     ready: set[int] = set()
     dropped: Counter[str] = Counter()
-    queued: list[tuple[str, str, bytes]] = []   # (kind, key, payload), not yet read
 
     def take_command(claimed_key: str, data: bytes) -> None:
         try:
@@ -69,47 +69,21 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             return
         cmds.setdefault(step, {}).setdefault(claimed, u)
 
-    polled: list[tuple[str, object]] = []   # (kind, subscriber) drained by read()
-
     def read() -> bool:
         """Decode what has arrived (with ``cond`` held); always False (for wait_for)."""
-        for kind, sub in polled:
-            while (sample := sub.try_recv()) is not None:
-                queued.append((kind, str(sample.key_expr), sample.payload.to_bytes()))
-        items, queued[:] = queued[:], []
-        for kind, claimed_key, data in items:
+        for kind, claimed_key, data in arrivals.take():
             if kind == "cmd":
                 take_command(claimed_key, data)
             else:
                 ready.add(int(claimed_key.rsplit("/", 1)[-1]))
         return False
 
-    def subscribe(key_expr: str, kind: str):
-        """Lock-step: a callback on Zenoh's receiving thread that only queues the bytes and
-        wakes the plant. Realtime: a FIFO the plant drains at each tick (no Python on
-        Zenoh's threads; it holds ``FIFO_PERIODS`` periods of every robot's commands, and
-        if the plant stalls longer, Zenoh waits rather than lose a command)."""
-        import zenoh
-
-        if clock == "realtime":
-            sub = session.declare_subscriber(key_expr,
-                                             zenoh.handlers.FifoChannel(FIFO_PERIODS * m))
-            polled.append((kind, sub))
-            return sub
-
-        def on_sample(sample) -> None:
-            item = (kind, str(sample.key_expr), sample.payload.to_bytes())
-            with cond:
-                queued.append(item)
-                cond.notify_all()
-
-        return session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample,
-                                                                            indirect=False))
-
     session = open_session(listen, connect, mode)
     try:
-        subs = [subscribe(key(team, "cmd", "*"), "cmd"),
-                subscribe(key(team, "ctl", "ready", "*"), "ready")]
+        # realtime: a FIFO of FIFO_PERIODS periods of every robot's commands, so that no
+        # command is lost; if the plant stalls for longer, Zenoh waits
+        subs = [arrivals.subscribe(session, key(team, "cmd", "*"), "cmd", fifo=FIFO_PERIODS * m),
+                arrivals.subscribe(session, key(team, "ctl", "ready", "*"), "ready")]
         pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
         wait_for_peers(session, peers, 60.0, mode)

@@ -56,7 +56,6 @@ import math
 import os
 import resource
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -68,7 +67,7 @@ from ..robot import RobotNode
 from ..scenario import load_scenario
 from .auth import load_credentials, member
 from .transport import (
-    RING,
+    Arrivals,
     arrival_time,
     finite_vector,
     key,
@@ -96,21 +95,14 @@ def _no_stamp(sample) -> float:
 
 
 class _Mailbox:
-    """What has arrived, kept as bytes with their arrival time until the robot's loop
-    decodes and checks them (:meth:`take`).
-
-    Lock-step (``polled=False``): rounds are paced by arrivals, so a Zenoh callback on
-    Zenoh's receiving thread queues each sample and wakes the loop (``cond``). Realtime
-    (``polled=True``): the loop runs on its own clock and drains each subscription's ring
-    of samples at the start of a period, so no Python runs on Zenoh's threads (that saved
-    about 0.15 of a core across 20 robots at 100 Hz)."""
+    """What has arrived (:class:`~swarmftc.runtime.transport.Arrivals`: polled in realtime,
+    by callback in lock-step), decoded and checked by the robot's loop (:meth:`take`)."""
 
     def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier,
                  polled: bool = False):
-        self.design, self.inbox, self.verifier, self.polled = design, inbox, verifier, polled
-        self.cond = threading.Condition()
-        self._queued: list[tuple[str, float, bytes]] = []   # (kind, wall time, payload)
-        self._rings: list[tuple[str, object]] = []           # (kind, subscriber), polled
+        self.design, self.inbox, self.verifier = design, inbox, verifier
+        self.arrivals = Arrivals(polled)
+        self.cond = self.arrivals.cond
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
         self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
@@ -124,42 +116,16 @@ class _Mailbox:
 
     def subscribe(self, session, key_expr: str, kind: str):
         """Subscribe to ``key_expr``, whose samples are messages of ``kind`` (``"est"``,
-        ``"meas"``, ``"start"``)."""
-        import zenoh
-
-        if self.polled:
-            sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(RING))
-            self._rings.append((kind, sub))
-            return sub
-        queued, cond = self._queued, self.cond
-        stamp = arrival_time if kind == "est" else _no_stamp
-
-        def on_sample(sample) -> None:
-            item = (kind, stamp(sample), sample.payload.to_bytes())
-            with cond:
-                queued.append(item)
-                cond.notify_all()
-
-        return session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample,
-                                                                            indirect=False))
+        ``"meas"``, ``"start"``); only estimates need their arrival time."""
+        meta = arrival_time if kind == "est" else _no_stamp
+        return self.arrivals.subscribe(session, key_expr, kind, meta)
 
     def take(self) -> bool:
         """Decode and keep everything that has arrived (call with ``cond`` held); always
         False, for ``cond.wait_for``."""
-        for kind, sub in self._rings:
-            stamp = arrival_time if kind == "est" else _no_stamp
-            while (sample := sub.try_recv()) is not None:
-                self._queued.append((kind, stamp(sample), sample.payload.to_bytes()))
-        if self.start is not None and any(kind == "start" for kind, _ in self._rings):
-            self._rings = [(k, sub) for k, sub in self._rings if k != "start"]  # comes once
-        self.read()
-        return False
-
-    def read(self) -> None:
-        """Decode and take everything queued so far (call with ``cond`` held)."""
-        items, self._queued[:] = self._queued[:], []
-        for kind, now, data in items:
+        for kind, now, data in self.arrivals.take():
             self._readers[kind](data, now)
+        return False
 
     def lost(self, sender: int, step: int) -> bool:
         """True if the link from ``sender`` (ID) loses its message used in period ``step``."""
@@ -389,7 +355,6 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
     fresh_run = REALTIME_SETTLE + 1   # the start is on time by construction
-    used = -1  # the newest measurement step used so far
     max_debt = round(SETTLE_MAX / dt)
     # fresh periods still owed for the stale ones before (SETTLE_PER_STALE each); at the
     # start all of SETTLE_MAX: every process starts at once, and the estimates move fastest
@@ -450,7 +415,6 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         logs.cpu[s, 0] = time.thread_time() - c0
         if k < s:  # a stale measurement: advance it by this robot's own commands since
             z = z + node.U - u_before[k]
-        used = max(used, k)
         period(s, z, inbox, decide)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:

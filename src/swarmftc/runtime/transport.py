@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
+from collections.abc import Callable
 from functools import cache
 
 import numpy as np
@@ -55,6 +57,59 @@ def arrival_time(sample) -> float:
             if record.point == zenoh.InterceptionPoint.RECEIVE and not record.is_custom:
                 return record.timestamp().get_time_as_ntp64().as_secs_f64()
     return time.time()
+
+
+def sample_key(sample) -> str:
+    """The key expression a sample came on (for :class:`Arrivals`' ``meta``)."""
+    return str(sample.key_expr)
+
+
+class Arrivals:
+    """Samples that have arrived, kept as ``(kind, meta(sample), payload bytes)`` until the
+    owner's loop takes them (:meth:`take`, with ``cond`` held).
+
+    ``polled=False`` (lock-step rounds, paced by arrivals): a callback on Zenoh's receiving
+    thread queues each sample and wakes the loop through ``cond``. ``polled=True``
+    (realtime loops, on their own clock): each subscription is a Zenoh channel that
+    :meth:`take` drains, so no Python runs on Zenoh's threads."""
+
+    def __init__(self, polled: bool):
+        self.polled = polled
+        self.cond = threading.Condition()
+        self._queued: list[tuple[str, object, bytes]] = []
+        self._channels: list[tuple[str, Callable, object]] = []   # (kind, meta, subscriber)
+
+    def subscribe(self, session, key_expr: str, kind: str, meta: Callable = sample_key,
+                  fifo: int = 0):
+        """Subscribe to ``key_expr``, whose samples are tagged ``kind``. Polled, the
+        channel keeps the newest ``RING`` samples, or with ``fifo`` > 0 up to that many in
+        order (Zenoh then waits rather than drop one)."""
+        import zenoh
+
+        if self.polled:
+            channel = (zenoh.handlers.FifoChannel(fifo) if fifo
+                       else zenoh.handlers.RingChannel(RING))
+            sub = session.declare_subscriber(key_expr, channel)
+            self._channels.append((kind, meta, sub))
+            return sub
+        queued, cond = self._queued, self.cond
+
+        def on_sample(sample) -> None:
+            item = (kind, meta(sample), sample.payload.to_bytes())
+            with cond:
+                queued.append(item)
+                cond.notify_all()
+
+        return session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample,
+                                                                            indirect=False))
+
+    def take(self) -> list[tuple[str, object, bytes]]:
+        """Everything that has arrived since the last call, in order per subscription."""
+        for kind, meta, sub in self._channels:
+            while (sample := sub.try_recv()) is not None:
+                self._queued.append((kind, meta(sample), sample.payload.to_bytes()))
+        items, self._queued[:] = self._queued[:], []
+        return items
 
 
 def key(team: str, *parts) -> str:
