@@ -10,7 +10,7 @@ import pytest
 
 from swarmftc.robot import EstimateMessage
 from swarmftc.runtime import Inbox, WireError, decode_estimate, encode_estimate
-from swarmftc.runtime.wire import REASONS
+from swarmftc.runtime.wire import REASONS, REPLAY_WINDOW
 
 IDS = (1, 2, 3, 4, 5)
 
@@ -72,16 +72,34 @@ def test_inbox_keeps_the_latest_and_counts_drops(caplog):
     inbox = Inbox("paper", 2, IDS, senders=[3, 4])
     assert inbox.offer(encode_estimate(_msg(seq=5), "paper", 0.01)).seq == 5
     assert inbox.offer(encode_estimate(_msg(seq=5), "paper", 0.01)) is None      # replayed
-    assert inbox.offer(encode_estimate(_msg(seq=4), "paper", 0.01)) is None      # old
+    # overtaken, never taken: still taken, once; the newest stays the newest
+    assert inbox.offer(encode_estimate(_msg(seq=4), "paper", 0.01)).seq == 4
+    assert inbox.offer(encode_estimate(_msg(seq=4), "paper", 0.01)) is None      # replayed
+    assert inbox.latest[3].seq == 5
+    old = 5 - REPLAY_WINDOW
+    assert inbox.offer(encode_estimate(_msg(seq=old), "paper", 0.01)) is None    # too old
     assert inbox.offer(encode_estimate(_msg(sender=1, seq=9), "paper", 0.01)) is None
     assert inbox.offer(b"garbage") is None
     nan = np.full((4, 2), np.nan)
     assert inbox.offer(encode_estimate(_msg(seq=6, values=nan), "paper", 0.01)) is None
     assert inbox.offer(encode_estimate(_msg(seq=7), "paper", 0.01)).seq == 7
     assert inbox.latest[3].seq == 7
-    assert inbox.dropped == {"old_sequence": 2, "unknown_sender": 1, "malformed": 1,
+    assert inbox.dropped == {"old_sequence": 3, "unknown_sender": 1, "malformed": 1,
                              "not_finite": 1}
-    assert sum("dropped message" in r.message for r in caplog.records) == 5
+    assert sum("dropped message" in r.message for r in caplog.records) == 6
+
+
+def test_the_replay_window_forgets_only_what_has_fallen_out_of_it():
+    """Over many messages, any sequence number taken within the window is refused again,
+    one below the window is refused unseen, and the set it keeps stays bounded."""
+    inbox = Inbox("paper", 2, IDS, senders=[3])
+    for seq in range(1, 10 * REPLAY_WINDOW):
+        assert inbox.offer(encode_estimate(_msg(seq=seq), "paper", 0.01)).seq == seq
+    top = 10 * REPLAY_WINDOW - 1
+    assert len(inbox._seen[3]) <= 2 * REPLAY_WINDOW
+    for seq in (top, top - 1, top - REPLAY_WINDOW + 1, top - REPLAY_WINDOW, 1):
+        assert inbox.offer(encode_estimate(_msg(seq=seq), "paper", 0.01)) is None
+    assert inbox.dropped == {"old_sequence": 5}
 
 
 @pytest.mark.parametrize("scheme", ["hmac", "ed25519"])

@@ -137,8 +137,17 @@ def _header(data: bytes) -> tuple[dict, int]:
     return header, size
 
 
+REPLAY_WINDOW = 64   # sequence numbers below a sender's newest that may still come late
+
+
 class Inbox:
-    """The latest valid message of each in-neighbour, with counts of what was dropped."""
+    """The latest valid message of each in-neighbour, with counts of what was dropped.
+
+    Replays are refused with a sliding window (as IPsec and DTLS do): a sequence number
+    already taken, or ``REPLAY_WINDOW`` or more below the sender's newest, is *old*. A
+    genuine message overtaken by a newer one (a replay of it can arrive first on another
+    path) is still taken; refusing it would let a replaying outsider starve a robot of
+    its neighbour's messages until it excluded it as silent (seen in the rogue test)."""
 
     def __init__(self, team: str, dim: int, ids: Iterable[int], senders: Iterable[int],
                  verifier=None):
@@ -147,6 +156,7 @@ class Inbox:
         self._known = frozenset(self.ids)
         self.senders = set(senders)
         self.latest: dict[int, EstimateMessage] = {}
+        self._seen: dict[int, set[int]] = {}   # sequence numbers taken within the window
         self.dropped: Counter[str] = Counter()
 
     def offer(self, data: bytes) -> EstimateMessage | None:
@@ -156,12 +166,18 @@ class Inbox:
             if msg.sender not in self.senders:
                 raise WireError("unknown_sender", f"{msg.sender} is not an in-neighbour")
             last = self.latest.get(msg.sender)
-            if last is not None and msg.seq <= last.seq:
+            seen = self._seen.setdefault(msg.sender, set())
+            if last is not None and (msg.seq <= last.seq - REPLAY_WINDOW or msg.seq in seen):
                 raise WireError("old_sequence", f"seq {msg.seq} after {last.seq} from "
                                 f"{msg.sender}")
         except WireError as exc:
             self.dropped[exc.reason] += 1
             log.warning("dropped message: %s", exc)
             return None
-        self.latest[msg.sender] = msg
+        seen.add(msg.seq)
+        if last is None or msg.seq > last.seq:
+            self.latest[msg.sender] = msg
+            if len(seen) > 2 * REPLAY_WINDOW:
+                floor = msg.seq - REPLAY_WINDOW
+                self._seen[msg.sender] = {q for q in seen if q > floor}
         return msg
