@@ -53,9 +53,9 @@ def _lossy_grace() -> swarmftc.Scenario:
     return swarmftc.scenario_from_dict(data)
 
 
-def _large() -> swarmftc.Scenario:
+def _large(**sections) -> swarmftc.Scenario:
     """A team large enough for the threaded per-observer loop (PARALLEL_FROM robots)."""
-    data = base_dict(256, initial={"spread": 0.0},
+    data = base_dict(256, initial={"spread": 0.0}, **sections,
                      fdi={"thresholds": "constant", "constant": 0.2,
                           "max_detection_delay": 0.5},
                      faults=[{"robot": 2, "start": 0.5, "kind": "constant",
@@ -76,11 +76,11 @@ class _Raw:
                       np.array(runner.events[0]), np.array(runner.resizes[0])]
 
 
-def _large_run() -> _Raw:
+def _large_run(**sections) -> _Raw:
     from swarmftc.design import TeamDesign
     from swarmftc.sim.engine import TeamRunner
 
-    runner = TeamRunner(TeamDesign(_large()))
+    runner = TeamRunner(TeamDesign(_large(**sections)))
     runner.run()
     return _Raw(runner)
 
@@ -99,6 +99,7 @@ CASES = {
         swarmftc.scenario_from_dict(base_dict(sim={"duration": 30.0})), backend="nodes")],
     "short": lambda: [swarmftc.simulate(swarmftc.scenario_from_dict(base_dict()))],
     "large_threads": lambda: [_large_run()],
+    "large_threads_lossy": lambda: [_large_run(links={"loss": 0.2})],
     "lossy_grace": lambda: [swarmftc.simulate(_lossy_grace())],
     "lossy_grace_nodes": lambda: [swarmftc.simulate(_lossy_grace(), backend="nodes")],
     "batch_lanes": lambda: _batch(True),
@@ -121,6 +122,7 @@ GOLDEN = {
     'batch_lanes': BATCH,
     'batch_loops': BATCH,
     'large_threads': ['e2f55bda541572f593d31f35'],
+    'large_threads_lossy': ['aaf0cce9d1bc5b890dec15c9'],
     'lossy_grace': ['320e39b44405db4fa7e6cc9f'],
     'lossy_grace_nodes': ['70570e500a2577ef9bbd26a4'],
     'paper': ['2c0f8e278544009d0a73ac99'],

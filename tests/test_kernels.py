@@ -6,6 +6,14 @@ import numpy as np
 
 from swarmftc.core.fdi import grace_decisions, isolation_events, register_isolation
 from swarmftc.core.observer import robot_step
+from swarmftc.core.records import Inbox, Observers, Team
+
+
+def _observers(yh, ui, U, meas, i):
+    """Observer i's row of the team state as a one-slot record (robot_step's view)."""
+    m, n = yh.shape[1], yh.shape[2]
+    return Observers(yh[i:i + 1], np.empty((1, m, n)), ui[i:i + 1], U[None], np.empty((1, n)),
+                     meas[None], np.empty((1, m)))
 
 
 def test_robot_step_is_eqs_14_12_6(rng):
@@ -23,12 +31,15 @@ def test_robot_step_is_eqs_14_12_6(rng):
     track[3] = False                 # robot 3 excluded by this observer
     sends = np.ones((m, m), bool)
     sends[5, 1] = False              # neighbour 5 no longer carries robot 1
-    yh_out, rn, u = np.empty((m, n)), np.empty(m), np.empty(n)
     ui0, U0 = ui[i].copy(), U.copy()
     acc, cnt = np.empty((m, n)), np.empty(m)
     xd_dot = np.broadcast_to(cd, (m, n)).copy()
-    robot_step(yh, i, nbrs, nbrs, sends, track, i, True, meas, U, ui[i], c + off, xd_dot, ko,
-               kc, dt, yh_out, rn, u, acc, cnt)
+    team = Team(np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0), False,
+                np.zeros((1, n)), np.zeros((1, n)), ko, kc, dt, 1, -1, True)
+    obs = _observers(yh, ui, U, meas, i)
+    inbox = Inbox(yh, sends, i, nbrs, nbrs)
+    robot_step(inbox, 0, i, track, True, obs, c + off, xd_dot, team, acc, cnt)
+    yh_out, rn, u = obs.yh_next[0], obs.rn[0], obs.u[0]
     for k in range(m):
         if not track[k]:
             assert np.isnan(rn[k])
@@ -42,12 +53,10 @@ def test_robot_step_is_eqs_14_12_6(rng):
         np.testing.assert_allclose(ui[i, k], ui0[k] + dt * uh, rtol=1e-13)
         if k == i:
             np.testing.assert_allclose(u, uh, rtol=1e-13)
-    np.testing.assert_allclose(U, U0 + dt * u)
+    np.testing.assert_allclose(obs.U[0], U0 + dt * u)
     # an excluded robot computes but applies no input
-    robot_step(yh, i, nbrs, nbrs, sends, track, i, False, meas, U, ui[i], c + off, xd_dot, ko,
-               kc, dt,
-               yh_out, rn, u, acc, cnt)
-    np.testing.assert_array_equal(u, 0.0)
+    robot_step(inbox, 0, i, track, False, obs, c + off, xd_dot, team, acc, cnt)
+    np.testing.assert_array_equal(obs.u[0], 0.0)
 
 
 def test_isolation_is_eq_25():

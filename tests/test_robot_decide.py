@@ -8,8 +8,8 @@ import numpy as np
 
 import swarmftc
 from conftest import base_dict
-from swarmftc.core.observer import apply_input
 from swarmftc.design import TeamDesign
+from swarmftc.plants import integrate
 from swarmftc.robot import RobotNode
 from swarmftc.sim.plant import PlantInputs
 
@@ -29,7 +29,7 @@ def _run(data: dict, quiet: range = range(0)):
         for node, out in zip(nodes, outs):
             isolated.update({(node.id, r): s for r in out.isolated})
             recovered.update({(node.id, r): s for r in out.recovered})
-        apply_input(x, np.array([out.command for out in outs]), gain, bias, design.dt)
+        integrate(x, np.array([out.command for out in outs]), gain, bias, design.dt)
         outbox = {out.message.sender: out.message for out in outs}
     return isolated, recovered
 

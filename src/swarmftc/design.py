@@ -19,11 +19,11 @@ import numpy as np
 from .core import errordynamics as ed
 from .core import thresholds as th
 from .errors import DesignError, ScenarioError
-from .faults import magnitude, start_step
+from .faults import magnitude
 from .mission import centroid_table, formation_offsets
 from .scenario import Scenario
 from .topology import Topology
-from .validation import required_initial_bound, stability_limits
+from .validation import required_initial_bound
 
 log = logging.getLogger(__name__)
 
@@ -292,166 +292,17 @@ class TeamDesign:
 
     # ------------------------------------------------------------- report
     def report(self) -> dict:
-        """The analysis ``swarmftc check`` prints (no simulation)."""
-        sc = self.scenario
-        fdi = sc.fdi
-        exact, gersh = stability_limits(self.topology, self.ko, [f.robot for f in sc.faults])
-        splitting = set(self.topology.splitting_exclusions())
-        thr = self.threshold_set()
-        own = np.diag(thr.steady)
-        others = thr.steady[~np.eye(self.m, dtype=bool)]
-        lam = self.paper_lambda
-        rep: dict = {
-            "scenario": sc.name,
-            "robots": list(self.ids),
-            "dim": self.dim,
-            "graph": {
-                "kind": sc.graph.kind,
-                "edges": len(sc.edges),
-                "strongly_connected": True,
-                "in_degrees": dict(zip(self.ids, map(int, self.topology.in_degrees()))),
-                "exclusion_keeps_team_connected": {r: r not in splitting for r in self.ids},
-            },
-            "stability": {"dt": self.dt, "max_stable_dt": exact, "gershgorin_dt": gersh},
-            "decay_rate": lam,
-            "thresholds": {
-                "mode": fdi.thresholds,
-                "own_residual": [float(own.min()), float(own.max())],
-                "other_residuals": [float(others.min()), float(others.max())],
-                "settle_time": self._settle_time(thr),
-            },
-            "initial_error_bound": self.initial_error_bound,
-        }
-        notes: list[str] = []
-        if "variance" in self.analysis():
-            var = self.analysis()["variance"]
-            rate = th.expected_exceedances(thr, var, self.dt, self.dim)
-            rep["thresholds"]["expected_false_alarms_per_robot_hour"] = float(rate.max())
-            rep["residual_std"] = {
-                "own": [float(np.sqrt(np.diag(var)).min()), float(np.sqrt(np.diag(var)).max())],
-                "other": [float(np.sqrt(var[~np.eye(self.m, dtype=bool)]).min()),
-                          float(np.sqrt(var[~np.eye(self.m, dtype=bool)]).max())],
-            }
-            if fdi.thresholds == "statistical":
-                rep["thresholds"]["design_false_alarms_per_robot_hour"] = fdi.false_alarm_rate
-        try:
-            delay, source = self.max_detection_delay
-            rep["max_detection_delay"] = {"used": delay, "source": source}
-        except ScenarioError as exc:
-            rep["max_detection_delay"] = {"used": None, "source": str(exc)}
-        rep["max_detection_delay"]["eq36"] = _nan_none(th.paper_eq36(
-            self.m, self.ko, lam, fdi.noise_bound, self.initial_error_bound,
-            self.design_fault_size or float("nan")))
-        rep["min_detectable_fault"] = {"eq37": self.paper_eq37,
-                                       "thresholds_in_use": self.min_detectable_fault}
-        rep["faults"] = [self._fault_report(f) for f in sc.faults]
-        notes += self._notes(rep)
-        rep["notes"] = notes
-        return rep
+        """The analysis ``swarmftc check`` prints (no simulation):
+        :func:`~swarmftc.design_report.design_report`."""
+        from .design_report import design_report
+
+        return design_report(self)
 
     def notes(self) -> list[str]:
         """What the design implies for this scenario, in plain words (also in the summary)."""
         if self._notes_cache is None:
             self._notes_cache = self.report()["notes"]
         return list(self._notes_cache)
-
-    def _settle_time(self, thr: th.ThresholdSet) -> float:
-        """First time (s) after which the decaying term is under 10 % of the steady one."""
-        if len(thr.decay) == 0:
-            return 0.0
-        big = np.any(np.abs(thr.decay) > 0.1 * thr.steady, axis=(1, 2))
-        idx = np.flatnonzero(big)
-        return float((idx[-1] + 1) * self.dt) if len(idx) else 0.0
-
-    def _fault_report(self, fault) -> dict:
-        if fault.kind != "constant":
-            return {"robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": None,
-                    "steady_signature": None, "guaranteed_isolation_delay": None}
-        size = magnitude(fault)
-        p = self.topology.position(fault.robot)
-        steps = self.delay_bound_steps(size, start_step(fault.start, self.dt))[:, p]
-        others = np.delete(steps, p)
-        worst = float(np.max(others))
-        return {
-            "robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": size,
-            "steady_signature": size / self.ko,
-            "guaranteed_isolation_delay": None if math.isinf(worst) else worst * self.dt,
-        }
-
-    def _notes(self, rep: dict) -> list[str]:
-        sc, fdi = self.scenario, self.scenario.fdi
-        notes = []
-        t = rep["thresholds"]
-        if fdi.thresholds == "paper":
-            eta_true = 3.0 * sc.noise.std * math.sqrt(self.dim)
-            honest = th.paper(self.analysis()["lap"], self.ko, self.dt, max(eta_true, 1e-12),
-                              self.initial_error_bound)
-            notes.append(
-                f"eq. 22 with noise_bound = {fdi.noise_bound:g} m puts the own-residual floor "
-                f"at {t['own_residual'][0]:.3g}-{t['own_residual'][1]:.3g} m and the others at "
-                f"{t['other_residuals'][0]:.3g}-{t['other_residuals'][1]:.3g} m.")
-            if sc.noise.std > 0:
-                notes.append(
-                    f"That bound does not hold for Gaussian noise of std {sc.noise.std:g} m: a "
-                    f"bound that does (3 std sqrt(n) = {eta_true:.3g} m) gives floors of "
-                    f"{honest.steady.min():.3g}-{honest.steady.max():.3g} m, above any fault "
-                    f"signature phi/k_o here, so eq. 22 read honestly detects nothing.")
-                rate = t.get("expected_false_alarms_per_robot_hour")
-                if rate is not None:
-                    notes.append(
-                        f"With noise_bound = {fdi.noise_bound:g} m each robot's residuals "
-                        f"exceed their thresholds about {rate:.3g} times per robot-hour in "
-                        "fault-free operation (mostly its own residual, which carries the raw "
-                        "measurement noise): expect false alarms.")
-        elif fdi.thresholds == "statistical":
-            notes.append(
-                f"Statistical thresholds for {fdi.false_alarm_rate:g} false alarms per "
-                "robot-hour (chi-square on the exact residual covariance), plus a decaying "
-                f"initial-error term that settles by t = {t['settle_time']:.3g} s.")
-            notes.append(
-                "The own residual carries the raw measurement noise: its threshold is "
-                f"{t['own_residual'][0] / max(t['other_residuals'][1], 1e-300):.3g}x the "
-                "others', so a robot mostly learns of its own fault from its teammates.")
-        mdf = self.min_detectable_fault
-        for f in rep["faults"]:
-            delay = f["guaranteed_isolation_delay"]
-            if f["kind"] != "constant":
-                what = {"ramp": "once rate (t - t_f) exceeds",
-                        "intermittent": "during its on-phases if their value exceeds",
-                        "runaway": "once its growing bias exceeds",
-                        "stuck": "while the held value differs from the command by more than",
-                        "loss_of_effectiveness": "while loss * |u| exceeds",
-                        "dead": "while the robot's command exceeds"}[f["kind"]]
-                notes.append(
-                    f"The {f['kind']} fault on robot {f['robot']} at t = {f['start']:g} s is "
-                    f"guaranteed to be isolated only {what} {mdf:.3g} m/s (long enough for the "
-                    "residual to settle); no closed-form delay bound for this kind.")
-                continue
-            if delay is None:
-                notes.append(
-                    f"The fault on robot {f['robot']} ({f['size']:.3g} m/s, signature "
-                    f"{f['steady_signature']:.3g} m) is not guaranteed to be isolated by "
-                    f"every teammate (needs {self.min_detectable_fault:.3g} m/s).")
-            else:
-                notes.append(
-                    f"The fault on robot {f['robot']} at t = {f['start']:g} s is guaranteed "
-                    f"isolated by every teammate within {delay:.3g} s.")
-        delay = rep["max_detection_delay"]["used"]
-        if delay is not None:
-            notes.append(f"Delta_d_max = {delay:.3g} s ({rep['max_detection_delay']['source']}).")
-            for f in rep["faults"]:
-                need = f["guaranteed_isolation_delay"]
-                if need is not None and need > delay:
-                    notes.append(
-                        f"WARNING: Delta_d_max = {delay:.3g} s is shorter than the guaranteed "
-                        f"isolation delay ({need:.3g} s) of the fault on robot {f['robot']}: "
-                        "robots may resize before every teammate has isolated it, and the "
-                        "others then see a changed graph (false alarms are likely).")
-        return notes
-
-
-def _nan_none(x: float) -> float | None:
-    return None if (x is None or math.isnan(x)) else float(x)
 
 
 __all__ = ["DesignError", "RosterPlan", "TeamDesign"]

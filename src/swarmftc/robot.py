@@ -13,41 +13,27 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .core.fdi import grace_decisions, isolation_events, register_isolation, threshold_row
-from .core.observer import excluded_by_neighbours, robot_step
+from .core.period import desired_positions, observer_period
+from .core.records import (
+    Inbox,
+    Observers,
+    Plans,
+    Rosters,
+    new_schedule,
+    new_scratch,
+    team_record,
+)
 from .design import TeamDesign
 
 
 @njit(cache=True)
-def _node_period(stack, nbr_rows, nbr_cols, sends, track, col, state, meas, U, ui, xd,
-                 xd_dot, ko, kc, dt, yh_out, r_norm, u, acc, cnt, steady, decay, step, hold,
-                 hold_until, mu, suspect, cond_prev, resize_at, delay_steps, decide_at,
-                 grace_steps, iso, clr):  # pragma: no cover - compiled
-    """One robot's period in one call, the same kernels in the same order as the team
-    simulator: leave if excluded (``state[0]``: out), eq. 14/12/6, thresholds, isolation
-    and, with ``state[1]`` (decide), its schedule and grace decisions; a grace decision due
-    in a period that does not decide waits for the next one. Isolated positions go to
-    ``iso``, cleared ones to ``clr``; returns (isolated, cleared)."""
-    if not state[0] and excluded_by_neighbours(nbr_rows, nbr_cols, sends, track, col):
-        state[0] = True
-    robot_step(stack, 0, nbr_rows, nbr_cols, sends, track, col, not state[0], meas, U, ui,
-               xd, xd_dot, ko, kc, dt, yh_out, r_norm, u, acc, cnt)
-    threshold_row(steady, decay, step, col, hold, hold_until, mu)
-    count = 0
-    if state[1] and not state[0]:  # a robot that has left the team makes no decisions
-        count = isolation_events(r_norm, mu, track, suspect, cond_prev, iso)
-    for c in range(count):
-        register_isolation(col, iso[c], step, suspect, resize_at, delay_steps, decide_at,
-                           grace_steps)
-    cleared = 0
-    if state[1]:
-        cleared, _ = grace_decisions(step, r_norm, mu, suspect, decide_at, resize_at,
-                                     delay_steps, clr)
-    else:
-        for k in range(decide_at.shape[0]):
-            if decide_at[k] == step:
-                decide_at[k] = step + 1
-    return count, cleared
+def _node_period(s, col, inbox, obs, ros, fdi, plans, team, scr,
+                 decide):  # pragma: no cover - compiled
+    """One robot's period: its roster's desired positions, then
+    :func:`~swarmftc.core.period.observer_period` on its own row (slot 0 of records that
+    hold one observer), exactly as the team simulator runs it for every row."""
+    desired_positions(s, team, plans, scr)
+    observer_period(s, 0, col, inbox, obs, ros, fdi, plans, team, scr, 0, decide)
 
 
 @dataclass(frozen=True)
@@ -83,11 +69,6 @@ class NodeStep:
     recovered: list[int] = field(default_factory=list)  # robot IDs cleared after a grace time
 
 
-def _filled(buf: np.ndarray, value) -> np.ndarray:
-    buf[...] = value
-    return buf
-
-
 class RobotNode:
     """The scheme at one robot (MATH.md, "One control period")."""
 
@@ -97,26 +78,24 @@ class RobotNode:
         self.col = design.topology.position(robot_id)
         m, n = design.m, design.dim
         self.yh = design.initial_estimate_row().copy()
-        self.ui = np.zeros((m, n))
-        self.U = np.zeros(n)
-        self.track = np.ones(m, dtype=np.bool_)
-        self.suspect = np.zeros(m, dtype=np.bool_)
-        self.cond_prev = np.zeros(m, dtype=np.bool_)
-        self.resize_at = np.full(m, -1, dtype=np.int64)
-        self.decide_at = np.full(m, -1, dtype=np.int64)
+        # its own observer row as records of one slot (:mod:`swarmftc.core.records`)
+        self._team = team_record(design)
+        self._ros = Rosters(np.ones((1, m), dtype=np.bool_), np.ones((1, m), dtype=np.bool_),
+                            np.full((0, 2), -1, dtype=np.int64), np.zeros(1, dtype=np.bool_),
+                            np.zeros(1, dtype=np.int64), np.empty((1, m)), np.zeros((1, m)),
+                            np.zeros(1, dtype=np.int64))
+        self._fdi = new_schedule((1, m), ())
+        self._scr = new_scratch(design, 1)
+        self._ui, self._U = np.zeros((1, m, n)), np.zeros((1, n))
+        self.ui, self.U = self._ui[0], self._U[0]
+        self.track = self._ros.track[0]
+        self.suspect, self.cond_prev = self._fdi.suspect[0], self._fdi.cond_prev[0]
+        self.resize_at, self.decide_at = self._fdi.resize_at[0], self._fdi.decide_at[0]
         self.excluded: frozenset[int] = frozenset()
-        self.plan = design.plan(self.excluded)
+        self._use_plan(design.plan(self.excluded))
         self.in_neighbours = design.topology.in_neighbour_ids(robot_id)
         self.seq = 0
         self.exclusions: list[tuple[int, int, str]] = []
-        self.out = False  # excluded by the team: applies no input any more
-        self._out_l = np.zeros(m, dtype=np.int64)
-        self._hold = np.zeros(m)
-        self._hold_until = 0
-        self._acc = np.empty((m, n))
-        self._cnt = np.empty(m)
-        self._clr = np.zeros(m, dtype=np.int64)
-        self._state = np.zeros(2, dtype=np.bool_)   # out, decide (for the compiled period)
         self._nbr_pos = {rid: design.topology.position(rid) for rid in self.in_neighbours}
         self._roster_pos: dict[tuple[int, ...], np.ndarray] = {}
         degree = len(self.in_neighbours)
@@ -124,10 +103,26 @@ class RobotNode:
         self._sends = np.zeros((degree + 1, m), dtype=np.bool_)
         self._nbr_rows = np.arange(1, degree + 1, dtype=np.int64)
         self._nbr_cols = np.zeros(degree, dtype=np.int64)
-        self._xd = np.empty((m, n))
-        self._xd_dot = np.empty((m, n))
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
+
+    @property
+    def out(self) -> bool:
+        """Excluded by the team: applies no input any more."""
+        return bool(self._ros.out[0])
+
+    def _use_plan(self, plan) -> None:
+        """Run on ``plan`` (a :class:`~swarmftc.design.RosterPlan`) from now on."""
+        self.plan = plan
+        self._plans = Plans(plan.offsets[None], plan.decay[None])
+        self._ros.steady[0] = plan.steady[self.col]
+
+    def _hold_from(self, step: int) -> None:
+        """Keep the current plan's thresholds at ``step`` where they are larger, for the
+        hold time of the plan of ``self.excluded`` (which becomes the plan in use)."""
+        self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
+        self._use_plan(self.design.plan(self.excluded))
+        self._ros.hold_until[0] = step + self.plan.hold_steps
 
     @property
     def roster(self) -> tuple[int, ...]:
@@ -159,9 +154,7 @@ class RobotNode:
         if not self.track[l] or l == self.col:
             return False
         self._dropped(l)
-        self._hold = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
-        self.plan = self.design.plan(self.excluded)
-        self._hold_until = step + self.plan.hold_steps
+        self._hold_from(step)
         self.exclusions.append((robot_id, step, reason))
         return True
 
@@ -208,28 +201,21 @@ class RobotNode:
                 if reason == "silent" and self.exclude(rid, step, "silent"):
                     resized.append(rid)
         if resized:
-            self._hold = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
-            self.plan = d.plan(self.excluded)
-            self._hold_until = step + self.plan.hold_steps
+            self._hold_from(step)
         estimate = np.where(self.track[:, None], self.yh + self.ui, np.nan)
         stack, sends, nbr_rows, nbr_cols = self._stack(inbox)
-        yh_out = np.empty_like(self.yh)
-        r_norm = np.empty(d.m)
-        u = np.zeros(d.dim)
-        mu = np.empty(d.m)
-        self._state[0], self._state[1] = self.out, decide
-        count, cleared = _node_period(
-            stack, nbr_rows, nbr_cols, sends, self.track, self.col, self._state,
-            np.ascontiguousarray(measurement, dtype=np.float64), self.U, self.ui,
-            np.add(d.centroid[step], self.plan.offsets, out=self._xd),
-            _filled(self._xd_dot, d.centroid_rate[step]), d.ko, d.kc, d.dt,
-            yh_out, r_norm, u, self._acc, self._cnt, self.plan.steady, self.plan.decay, step,
-            self._hold, self._hold_until, mu, self.suspect, self.cond_prev, self.resize_at,
-            d.delay_steps, self.decide_at, d.grace_steps, self._out_l, self._clr)
-        self.out = bool(self._state[0])
-        isolated = [d.ids[l] for l in self._out_l[:count]]
-        recovered = [d.ids[l] for l in self._clr[:cleared]]
-        self.yh = yh_out
+        yh_out = np.empty((1, d.m, d.dim))
+        r_norm = np.empty((1, d.m))
+        u = np.zeros((1, d.dim))
+        meas = np.ascontiguousarray(measurement, dtype=np.float64).reshape(1, d.dim)
+        obs = Observers(self.yh[None], yh_out, self._ui, self._U, u, meas, r_norm)
+        self._fdi.due[1] = step  # a grace decision may be due in any period
+        _node_period(step, self.col, Inbox(stack, sends, 0, nbr_rows, nbr_cols), obs,
+                     self._ros, self._fdi, self._plans, self._team, self._scr, decide)
+        scr = self._scr
+        isolated = [d.ids[l] for l in scr.iso[0, : scr.n_iso[0]]]
+        recovered = [d.ids[l] for l in scr.clr[0, : scr.n_clr[0]]]
+        self.yh = yh_out[0]
         self.seq += 1
-        return NodeStep(u, self.message(step), estimate, r_norm, mu, isolated, resized,
-                        recovered)
+        return NodeStep(u[0], self.message(step), estimate, r_norm[0], scr.mu[0].copy(),
+                        isolated, resized, recovered)

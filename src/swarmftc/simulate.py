@@ -14,12 +14,14 @@ BACKENDS = ("vectorized", "nodes")
 
 
 def simulate(scenario: Scenario | str | Path, backend: str = "vectorized",
-             progress: Callable[[int, int], None] | None = None) -> Result:
+             progress: Callable[[int, int], None] | None = None, plant=None) -> Result:
     """Run a scenario (object or TOML path) and return its :class:`Result`.
 
     backend: ``"vectorized"`` (the team in one compiled loop) or ``"nodes"`` (one
     :class:`~swarmftc.robot.RobotNode` per robot exchanging messages; slow, a reference).
-    progress: called as ``progress(steps_done, steps_total)``.
+    progress: called as ``progress(steps_done, steps_total)``. plant: the robot model, a
+    name in :data:`swarmftc.plants.PLANTS` or a :class:`~swarmftc.plants.Plant` subclass
+    (default: the single integrator, compiled into the loop).
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
@@ -28,9 +30,9 @@ def simulate(scenario: Scenario | str | Path, backend: str = "vectorized",
     if backend == "vectorized":
         from .sim.engine import simulate_team
 
-        return simulate_team(design, progress)
+        return simulate_team(design, progress, plant=plant)
     if backend == "nodes":
         from .sim.nodes import simulate_nodes
 
-        return simulate_nodes(design, progress)
+        return simulate_nodes(design, progress, plant=plant)
     raise ScenarioError("<call>", "backend", backend, f"one of {list(BACKENDS)}")

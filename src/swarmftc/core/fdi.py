@@ -51,15 +51,16 @@ def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no 
 
 @njit(cache=True, inline="always")
 def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: no cover
-    """Thresholds (m,) of observer ``row`` at ``step`` into ``out``.
+    """Thresholds (m,) of the observer at roster position ``row`` at ``step`` into ``out``.
 
-    steady (m, m) and decay (S, m, m) are its roster's; after a resize the observer keeps
-    the larger of these and its previous thresholds ``hold`` (m,) until ``hold_until``,
-    while its residuals still carry the previous graph's covariance.
+    steady (m,) is its own row of its roster's steady thresholds and decay (S, m, m) its
+    roster's decaying terms; after a resize the observer keeps the larger of these and its
+    previous thresholds ``hold`` (m,) until ``hold_until``, while its residuals still carry
+    the previous graph's covariance.
     """
     m = out.shape[0]
     for k in range(m):
-        out[k] = steady[row, k]
+        out[k] = steady[k]
         if step < decay.shape[0]:
             out[k] += decay[step, row, k]
         if step < hold_until and hold[k] > out[k]:

@@ -1,8 +1,10 @@
 """One robot's control period: residual (eq. 14), control (eq. 12), observer (eq. 6).
 
 :func:`robot_step` is the only implementation of these equations. It updates one
-observer row; the team simulator calls it for every row and :class:`~swarmftc.robot.RobotNode`
-for its own, so one robot, a team and a batch run the same compiled code.
+observer row; :func:`~swarmftc.core.period.observer_period` calls it for every row of the
+team simulator and for the own row of a :class:`~swarmftc.robot.RobotNode`, so one robot, a
+team and a batch run the same compiled code (the SIMD lanes, :mod:`swarmftc.sim.lanes`,
+are a second copy held equal by tests). The plant (eq. 1) is :mod:`swarmftc.plants`.
 
 Coordinates (MATH.md): robot i keeps ``yh[i, k]`` (estimate of ``y_k = x_k - int u_k``),
 ``ui[i, k]`` (integral of its estimate of ``u_k``) and ``U_i`` (integral of its applied
@@ -18,22 +20,24 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas, U, ui, xd,
-               xd_dot, ko, kc, dt, yh_out, r_norm, u, acc, cnt):  # pragma: no cover
-    """Advance observer ``row`` of the stack ``yh`` by one period ``dt``.
+def robot_step(inbox, slot, col, track, active, obs, xd, xd_dot, team, acc,
+               cnt):  # pragma: no cover - compiled
+    """Advance one observer by one period ``team.dt``: eq. 14, eq. 12 and eq. 6.
 
-    yh (P, m, n): estimate rows available to this robot (its own is ``row``; in-neighbour
-        messages are ``nbr_rows``). sends (P, m) bool: which components each row carries.
-    nbr_cols (d,): roster position of each in-neighbour; it is heard only if ``track`` has it.
-    track (m,) bool: the robot's roster. self_col: its own roster position. active: False
-    once the robot has been excluded (it then applies no input).
-    meas (n,): its position measurement. U (n,): integral of its applied input (updated).
-    ui (m, n): integral of its input estimates (updated). xd, xd_dot (m, n): desired
-    positions ``J^-1 sigma_d`` of its roster and their rates (m, m/s).
-    Outputs: yh_out (m, n) the next estimate row; r_norm (m,) ``||r[row, k]||`` (NaN off the
-    roster); u (n,) the command to apply, ``u_hat[row, self_col]`` (zero if not active).
-    acc (m, n) and cnt (m,) are scratch. Components off the roster are computed but unused.
+    inbox: the rows it reads (:class:`~swarmftc.core.records.Inbox`). slot: its row in the
+    observer state ``obs`` (:class:`~swarmftc.core.records.Observers`: reads
+    ``meas[slot]``; updates ``U[slot]``, ``ui[slot]``; writes ``yh_next[slot]``,
+    ``rn[slot]`` and ``u[slot]``, the command ``u_hat[slot, col]``, zero if not
+    ``active``). col: its roster position. track (m,)
+    bool: its roster. xd, xd_dot (m, n): desired positions ``J^-1 sigma_d`` of its roster
+    (m) and their rates (m/s). team: gains ``ko``, ``kc`` and period ``dt``. acc (m, n) and
+    cnt (m,) are scratch. Components off the roster are computed but unused.
     """
+    yh, sends, nbr_rows, nbr_cols = inbox.yh, inbox.sends, inbox.rows, inbox.cols
+    row = inbox.own
+    ko, kc, dt = team.ko, team.kc, team.dt
+    meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
+    yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
     m = yh.shape[1]
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
@@ -59,6 +63,7 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
         acc[:, :] = 0.0
         cnt[:] = 0.0
     dtko = dt * ko
+    self_col = col
     # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i])
     sq = 0.0
     for a in range(n):
@@ -86,19 +91,11 @@ def robot_step(yh, row, nbr_rows, nbr_cols, sends, track, self_col, active, meas
 
 
 @njit(cache=True, inline="always")
-def apply_input(x, u, gain, bias, dt):  # pragma: no cover - compiled
-    """Plant (eq. 1): ``x += dt * (gain u + bias)``; x, u, bias (m, n), gain (m,)."""
-    m, n = x.shape
-    for i in range(m):
-        for a in range(n):
-            x[i, a] += dt * (gain[i] * u[i, a] + bias[i, a])
-
-
-@njit(cache=True, inline="always")
-def excluded_by_neighbours(nbr_rows, nbr_cols, sends, track, self_col):  # pragma: no cover
-    """True if a heard in-neighbour's message no longer carries this robot: the team has
-    excluded it (it then leaves: no input, its fault alone moves it)."""
-    for jj in range(nbr_rows.shape[0]):
-        if track[nbr_cols[jj]] and not sends[nbr_rows[jj], self_col]:
+def excluded_by_neighbours(inbox, track, self_col):  # pragma: no cover - compiled
+    """True if a heard in-neighbour's message (:class:`~swarmftc.core.records.Inbox`) no
+    longer carries this robot: the team has excluded it (it then leaves: no input, its
+    fault alone moves it)."""
+    for jj in range(inbox.rows.shape[0]):
+        if track[inbox.cols[jj]] and not inbox.sends[inbox.rows[jj], self_col]:
             return True
     return False

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.observer import apply_input
 from ..design import TeamDesign
+from ..plants import make_plant
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs
 from .auth import load_credentials, member
@@ -38,11 +38,13 @@ log = logging.getLogger(__name__)
 
 def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir: str,
               peers: int, timeout: float = 2.0, keys: str | None = None,
-              clock: str = "lockstep", mode: str = "peer") -> None:
+              clock: str = "lockstep", mode: str = "peer", plant=None) -> None:
     """Run the plant (``mode`` and ``peers`` as for :func:`~.robot_proc.run_robot`).
     Lock-step: a robot whose command has not come within ``timeout`` s applies nothing, and
     the plant stops waiting for it until it speaks again. Realtime: the plant waits
-    ``timeout`` s after the last period for late commands."""
+    ``timeout`` s after the last period for late commands. ``plant``: the robot model
+    (:func:`~swarmftc.plants.plant_factory`), stepped through the same interface as in the
+    simulators."""
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     team, m, n = sc.name, d.m, d.dim
@@ -102,7 +104,8 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
-        xs, us, stats = run(d, inputs, publish, cond, read, cmds, timeout, t0)
+        bodies = make_plant(d, inputs.x0, plant)
+        xs, us, stats = run(d, inputs, bodies, publish, cond, read, cmds, timeout, t0)
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
                  cpu=time.process_time() - cpu0,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, **stats)
@@ -116,10 +119,10 @@ START_DELAY = 0.5  # s from the start signal to step 0
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
 
 
-def _lockstep(d, inputs, publish, cond, read, cmds, timeout, t0):
+def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     m, n = d.m, d.dim
     total = d.n_steps + 1
-    x = inputs.x0.copy()
+    x = bodies.positions[0]
     xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
     missing = 0
     dead: set[int] = set()  # robots that sent nothing for a whole timeout
@@ -141,18 +144,21 @@ def _lockstep(d, inputs, publish, cond, read, cmds, timeout, t0):
             else:
                 missing += 1   # a silent robot applies nothing
         xs[s], us[s] = x, u
-        apply_input(x, u, gain, bias, d.dt)
+        bodies.step(u[None], gain[None], bias[None])
+        x = bodies.positions[0]
     return xs, us, {"missing": missing, "missed": 0}
 
 
-def _realtime(d, inputs, publish, cond, read, cmds, timeout, t0):
+def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     """Ticks at wall time t0 + s dt. Each robot's motion is integrated step by step with
     *its own* commands, in order, as they arrive (its actuators are on board: no command is
     skipped or applied twice), then each robot's latest position is published, tagged with
     its own step. A robot that sends no more commands does not move any more."""
     m, n, dt = d.m, d.dim, d.dt
     total = d.n_steps + 1
-    x = inputs.x0.copy()
+    x = bodies.positions[0]
+    one_u = np.zeros((1, m, n))   # one robot's command, the others' zero and not stepped
+    one = np.zeros((1, m), dtype=bool)
     xs, us = np.full((total, m, n), np.nan), np.zeros((total, m, n))
     k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
     tables = _Tables(inputs, total)
@@ -172,7 +178,10 @@ def _realtime(d, inputs, publish, cond, read, cmds, timeout, t0):
                     u = cmds[q].pop(rid)
                     _, gain, bias = tables.at(q)
                     xs[q, p], us[q, p] = x[p], u
-                    x[p] += dt * (gain[p] * u + bias[p])
+                    one_u[0, p], one[0, p] = u, True
+                    bodies.step(one_u, gain[None], bias[None], active=one)
+                    one_u[0, p], one[0, p] = 0.0, False
+                    x = bodies.positions[0]
                     k[p] += 1
             for q in [q for q, got in cmds.items() if not got or q < k.min()]:
                 del cmds[q]

@@ -56,13 +56,15 @@ def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
                    record_every: int | None = None, residuals: bool = True,
                    estimates: bool = False,
                    progress: Callable[[int, int], None] | None = None,
-                   lanes: bool | None = None) -> list[Result]:
+                   lanes: bool | None = None, plant=None) -> list[Result]:
     """Run ``trials`` of ``scenario`` together; one :class:`Result` per trial, in order.
 
     record_every: sample spacing in steps (default ``sim.record_every``); residuals and
     estimates: whether to record residual norms/thresholds and every observer's estimates;
     lanes: trials as SIMD lanes (:mod:`swarmftc.sim.lanes`; default for 2+ trials of a
-    small team) or each trial in its own loop (the same numbers, slower).
+    small team) or each trial in its own loop (the same numbers, slower); plant: the robot
+    model (:func:`~swarmftc.plants.plant_factory`; one that is not compiled into the loop
+    steps every trial from Python each period, in per-trial loops).
     """
     design = TeamDesign(scenario)
     design.max_detection_delay  # noqa: B018 - raise design errors before running
@@ -72,6 +74,6 @@ def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
                                                                 f"trials[{t}].faults")
         inputs.append(PlantInputs(design, seed=trial.seed, faults=faults))
     runner = BatchRunner(design, inputs, record_every=record_every, residuals=residuals,
-                         estimates=estimates, lanes=lanes)
+                         estimates=estimates, lanes=lanes, plant=plant)
     runner.run(progress=progress)
     return [runner.result(b) for b in range(len(trials))]

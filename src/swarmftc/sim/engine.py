@@ -1,11 +1,11 @@
 """Vectorised team simulator: every robot's period in one compiled loop.
 
-The loop calls the same kernels as :class:`~swarmftc.robot.RobotNode`
-(:func:`~swarmftc.core.observer.robot_step` per observer row,
-:func:`~swarmftc.core.fdi.isolation_events` and
-:func:`~swarmftc.core.fdi.register_isolation`). Messages are the estimate rows of the
-previous step, exactly what each robot would have received. It stops only for a resize
-(handled here, in Python, like a robot re-planning its roster) or a full event buffer.
+The loop runs the period of :mod:`swarmftc.core.period` over observer rows, exactly as
+:class:`~swarmftc.robot.RobotNode` runs it for its own row, on the named records of
+:mod:`swarmftc.core.records`. Messages are the estimate rows of the previous step, exactly
+what each robot would have received. It stops only for a resize (handled here, in Python,
+like a robot re-planning its roster), a full event buffer, or, with a plant that is not
+compiled inline (:mod:`swarmftc.plants`), after every period for the plant's step.
 """
 
 from __future__ import annotations
@@ -14,14 +14,31 @@ import os
 import types
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
 
 import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
 
-from ..core.fdi import grace_decisions, isolation_events, register_isolation, threshold_row
 from ..core.links import delivered
-from ..core.observer import apply_input, excluded_by_neighbours, robot_step
+from ..core.period import desired_positions, observer_period
+from ..core.records import (
+    NO_STEP,
+    Events,
+    Inbox,
+    Inputs,
+    Observers,
+    Plans,
+    PlantState,
+    Recording,
+    Rosters,
+    Scratch,
+    new_schedule,
+    new_scratch,
+    take,
+    team_record,
+)
 from ..design import TeamDesign
+from ..plants import integrate, is_compiled, make_plant
 from .events import (
     CLEARED,
     ISOLATED,
@@ -30,138 +47,133 @@ from .events import (
     release_rosters,
     sample_row,
 )
-from .lanes import LaneState, TrialView, lanes_for, run_blocks
+from .lanes import Effects, LaneState, lanes_for, run_blocks
 from .plant import CHUNK, PlantInputs
 from .recorder import Recorder
 from .result import Result
 
-NO_STEP = np.iinfo(np.int64).max
-NO_DECISION = np.iinfo(np.int64).max
 
+def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
+              scr):  # pragma: no cover - compiled
+    """Advance one trial from step ``s`` until ``s_end``, a due resize (``fdi.due[0]``)
+    or a full event buffer; returns the next step to run.
 
-def _run_team(s, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending, out,
-              pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss, lossy,
-              link_seed, heard, noise, gain, bias, cen, cen_rate, ko, kc, dt, suspect,
-              cond_prev, resize_at, next_resize, delay_steps, decide_at, next_decide,
-              grace_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
-              rec_xh, rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc, cnt):  # pragma: no cover
-    """Advance the team from step ``s`` until ``s_end``, a due resize or a full event buffer.
-
-    State arrays (x, yh, ui, U, track, suspect, cond_prev, resize_at, out) are updated in
-    place; ``yh_next`` is scratch. ``pid`` (m,): each observer's plan (roster) in the shared
-    tables off_tab (P, m, n) and decay_tab (P, S, m, m); ``steady`` (m, m): each observer's
-    own row of steady thresholds. In-neighbours are CSR (ptr, idx); with ``lossy`` a message
-    on in-link e is lost with probability ``edge_loss[e]`` (:func:`delivered` with
-    ``link_seed``) and the neighbours heard are gathered in ``heard`` (threads, max degree).
-    ``sent`` (m, m) bool is each robot's roster as carried by
-    the messages of the previous step; rows of ``sent_pending`` ((P, 2) observer, robot; -1
-    for unused) are copied from ``track`` after the first step run, when the reduced
-    messages go out. Chunk inputs (noise, gain, bias) start at step ``first``. Scratch:
-    xd_tab (V, m, n), xd_dot (m, n); acc (threads, m, n), cnt and mu_buf (threads, m): one
-    row per thread; n_iso (m,) and out_l (m, m): each observer's isolations this step.
-    Returns the next step to run.
+    Records as in :mod:`swarmftc.core.records`, one trial's; state is updated in place
+    (``obs.yh_next`` is the swap buffer). The period is :mod:`swarmftc.core.period`'s, over
+    observer rows: measure, desired positions, each observer's period (its in-neighbours'
+    messages of the previous period, less those the links lose), events and schedule,
+    the plant (inline single integrator, if ``team.integrate``), rosters reaching the
+    messages. Inputs (noise, fault effects) start at step ``inputs.first``.
     """
-    m = x.shape[0]
-    n = x.shape[1]
-    cur = yh
-    nxt = yh_next
+    x = plant.x
+    m, n = x.shape
+    ptr, idx = team.ptr, team.idx
+    ev, n_ev = events.rows, events.count
+    cur = obs.yh
+    nxt = obs.yh_next
     swapped = False
     while s < s_end:
-        if s == next_resize or n_ev[0] + 2 * m * m > ev.shape[0]:
+        if s == fdi.due[0] or n_ev[0] + 2 * m * m > ev.shape[0]:
             break
-        j = s - first
+        j = s - inputs.first
+        now = Observers(cur, nxt, obs.ui, obs.U, obs.u, obs.meas, obs.rn)
         for i in range(m):
             for a in range(n):
-                meas[i, a] = x[i, a] + noise[j, i, a]
-                xd_dot[i, a] = cen_rate[s, a]
-        for v in range(off_tab.shape[0]):
-            for k in range(m):
-                for a in range(n):
-                    xd_tab[v, k, a] = cen[s, a] + off_tab[v, k, a]
-        r = sample_row(s, every, last, rec_x.shape[0])
+                obs.meas[i, a] = x[i, a] + inputs.noise[j, i, a]
+        desired_positions(s, team, plans, scr)
+        r = sample_row(s, rec.every, rec.last, rec.x.shape[0])
         if r >= 0:
-            _record_estimates(r, cur, ui, x, track, rec_x, rec_est, rec_xh)
+            _record_estimates(r, now, x, ros.track, rec)
         for i in prange(m):
             t = thread_id()
             nb = idx[ptr[i]:ptr[i + 1]]
-            if lossy:  # this period's messages that arrived
-                c = 0
-                for e in range(ptr[i], ptr[i + 1]):
-                    if delivered(link_seed, idx[e], i, s, edge_loss[e]):
-                        heard[t, c] = idx[e]
-                        c += 1
-                nb = heard[t, :c]
-            if not out[i] and excluded_by_neighbours(nb, nb, sent, track[i], i):
-                out[i] = True
-            robot_step(cur, i, nb, nb, sent, track[i], i, not out[i], meas[i], U[i], ui[i],
-                       xd_tab[pid[i]], xd_dot, ko, kc, dt, nxt[i], rn[i], u[i], acc[t], cnt[t])
-            mu_row = mu_buf[t]
-            threshold_row(steady, decay_tab[pid[i]], s, i, hold[i], hold_until[i], mu_row)
-            n_iso[i] = 0
-            if not out[i]:  # a robot that has left the team makes no more decisions
-                n_iso[i] = isolation_events(rn[i], mu_row, track[i], suspect[i], cond_prev[i],
-                                            out_l[i])
+            if team.lossy:  # this period's messages that arrived
+                nb = _heard(s, i, team, inputs.seed, scr.heard[t])
+            observer_period(s, i, i, Inbox(cur, ros.sent, i, nb, nb), now, ros, fdi, plans,
+                            team, scr, t, True)
             if r >= 0:
-                if rec_rn.shape[0] > 0:
-                    for k in range(m):
-                        rec_mu[r, i, k] = mu_row[k]
-                        rec_rn[r, i, k] = rn[i, k]
-                for a in range(n):
-                    rec_u[r, i, a] = u[i, a]
-        for i in range(m):
-            for c in range(n_iso[i]):
-                l = out_l[i, c]
-                n_ev[0] = record_event(ev, n_ev[0], s, i, l, ISOLATED)
-                due = register_isolation(i, l, s, suspect[i], resize_at[i], delay_steps,
-                                         decide_at[i], grace_steps)
-                if due >= 0 and due < next_resize:
-                    next_resize = due
-                if due < 0 and grace_steps >= 0 and decide_at[i, l] >= 0:
-                    next_decide = min(next_decide, decide_at[i, l])
-        if s == next_decide:  # end of grace times (rare): decide, then find the next one
-            mu_row = mu_buf[0]
-            for i in range(m):
-                threshold_row(steady, decay_tab[pid[i]], s, i, hold[i], hold_until[i],
-                              mu_row)
-                cleared, due = grace_decisions(s, rn[i], mu_row, suspect[i], decide_at[i],
-                                               resize_at[i], delay_steps, out_l[i])
-                for c in range(cleared):
-                    n_ev[0] = record_event(ev, n_ev[0], s, i, out_l[i, c], CLEARED)
-                if due >= 0 and due < next_resize:
-                    next_resize = due
-            next_decide = next_decision(decide_at, s)
-        apply_input(x, u, gain[j], bias[j], dt)
-        release_rosters(sent_pending, sent)
+                _record_observer(r, i, obs, scr.mu[t], rec)
+        _bookkeeping(s, fdi, scr, events)
+        if team.integrate:
+            integrate(x, obs.u, inputs.gain[j], inputs.bias[j], team.dt)
+        release_rosters(ros.pending, ros.sent)
         cur, nxt = nxt, cur
         swapped = not swapped
         s += 1
     if swapped:
-        yh[:] = cur
+        obs.yh[:] = cur
     return s
 
 
 @njit(cache=True)
-def _record_estimates(r, yh, ui, x, track, rec_x, rec_est, rec_xh):  # pragma: no cover
+def _bookkeeping(s, fdi, scr, events):  # pragma: no cover - compiled
+    """After every observer's period: its events in order (isolations, then clearances)
+    and the trial's next resize and grace decision (``fdi.due``)."""
+    due, ev, n_ev = fdi.due, events.rows, events.count
+    m = scr.n_iso.shape[0]
+    grace_due = s == due[1]
+    for i in range(m):
+        for c in range(scr.n_iso[i]):
+            l = scr.iso[i, c]
+            n_ev[0] = record_event(ev, n_ev[0], s, i, l, ISOLATED)
+            if fdi.decide_at[i, l] >= 0:
+                due[1] = min(due[1], fdi.decide_at[i, l])
+        if scr.due[i] >= 0 and scr.due[i] < due[0]:
+            due[0] = scr.due[i]
+    for i in range(m):
+        for c in range(scr.n_clr[i]):
+            n_ev[0] = record_event(ev, n_ev[0], s, i, scr.clr[i, c], CLEARED)
+    if grace_due:  # decided: find the next one
+        due[1] = next_decision(fdi.decide_at, s)
+
+
+@njit(cache=True)
+def _heard(s, i, team, seed, out):  # pragma: no cover - compiled
+    """The in-neighbours of observer i whose messages of period s arrived (a view of
+    ``out``, written here: :func:`~swarmftc.core.links.delivered`)."""
+    c = 0
+    for e in range(team.ptr[i], team.ptr[i + 1]):
+        if delivered(seed, team.idx[e], i, s, team.edge_loss[e]):
+            out[c] = team.idx[e]
+            c += 1
+    return out[:c]
+
+
+@njit(cache=True)
+def _record_observer(r, i, obs, mu, rec):  # pragma: no cover - compiled
+    """Observer i's residual norms, thresholds ``mu`` (m,) and command at sample ``r``
+    (a function of its own: written in a parallel loop's body, numba dropped the stores)."""
+    if rec.rn.shape[0] > 0:
+        for k in range(mu.shape[0]):
+            rec.mu[r, i, k] = mu[k]
+            rec.rn[r, i, k] = obs.rn[i, k]
+    for a in range(obs.u.shape[1]):
+        rec.u[r, i, a] = obs.u[i, a]
+
+
+@njit(cache=True)
+def _record_estimates(r, obs, x, track, rec):  # pragma: no cover - compiled
     """Positions, estimates and each observer's worst estimation error at sample ``r``."""
     m, n = x.shape
+    yh, ui = obs.yh, obs.ui
     for i in range(m):
         worst = 0.0
         for k in range(m):
             if not track[i, k]:
-                if rec_xh.shape[0] > 0:
+                if rec.xh.shape[0] > 0:
                     for a in range(n):
-                        rec_xh[r, i, k, a] = np.nan
+                        rec.xh[r, i, k, a] = np.nan
                 continue
             sq = 0.0
             for a in range(n):
                 e = yh[i, k, a] + ui[i, k, a] - x[k, a]
                 sq += e * e
-                if rec_xh.shape[0] > 0:
-                    rec_xh[r, i, k, a] = yh[i, k, a] + ui[i, k, a]
+                if rec.xh.shape[0] > 0:
+                    rec.xh[r, i, k, a] = yh[i, k, a] + ui[i, k, a]
             worst = max(worst, np.sqrt(sq))
-        rec_est[r, i] = worst
+        rec.est[r, i] = worst
         for a in range(n):
-            rec_x[r, i, a] = x[i, a]
+            rec.x[r, i, a] = x[i, a]
 
 
 @njit(cache=True)
@@ -170,15 +182,13 @@ def thread_id():  # pragma: no cover - compiled
     return 0
 
 
-# One code object, two compilations: serial (cached) for small teams, the kernels inlined;
-# threads over observer rows for large ones, with numba's thread id, the kernels called
-# (inlined there they ran about 40% slower at N = 1000) and no on-disk cache (it would
-# collide).
+# One code object, two compilations: serial (cached) for small teams, the period inlined;
+# threads over observer rows for large ones, with numba's thread id, the observer's period
+# called (inlined there the kernels ran about 40% slower at N = 1000) and no on-disk cache
+# (it would collide).
 run_team = njit(cache=True)(_run_team)
 _CALLED = {name: njit(cache=False)(fn.py_func) for name, fn in [
-    ("robot_step", robot_step), ("threshold_row", threshold_row),
-    ("isolation_events", isolation_events), ("excluded_by_neighbours", excluded_by_neighbours),
-    ("delivered", delivered)]}
+    ("observer_period", observer_period), ("delivered", delivered)]}
 run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
     _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
     "_run_team_parallel"))
@@ -188,44 +198,41 @@ CHUNK_VALUES = 2**23  # largest batch noise chunk, values (64 MiB; bias the same
 
 
 class BatchState:
-    """Mutable state of B trials of one team, batch first (positions by roster position)."""
+    """Mutable state of B trials of one team as records, batch first (positions by roster
+    position): ``plant``, ``obs``, ``ros``, ``fdi`` (:mod:`swarmftc.core.records`)."""
 
     def __init__(self, design: TeamDesign, x0: np.ndarray):
         b, m, n = len(x0), design.m, design.dim
-        self.x = np.array(x0, dtype=float)
-        self.yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
-        self.yh_next = np.empty_like(self.yh)
-        self.ui = np.zeros((b, m, m, n))
-        self.U = np.zeros((b, m, n))
-        self.u = np.zeros((b, m, n))
-        self.meas = np.zeros((b, m, n))
-        self.track = np.ones((b, m, m), dtype=np.bool_)
-        self.sent = np.ones((b, m, m), dtype=np.bool_)
-        self.sent_pending = np.full((b, m * m, 2), -1, dtype=np.int64)
-        self.out = np.zeros((b, m), dtype=np.bool_)
-        self.pid = np.zeros((b, m), dtype=np.int64)
-        self.steady = np.broadcast_to(design.plan().steady, (b, m, m)).copy()
-        self.hold = np.zeros((b, m, m))
-        self.hold_until = np.zeros((b, m), dtype=np.int64)
-        self.suspect = np.zeros((b, m, m), dtype=np.bool_)
-        self.cond_prev = np.zeros((b, m, m), dtype=np.bool_)
-        self.resize_at = np.full((b, m, m), -1, dtype=np.int64)
-        self.decide_at = np.full((b, m, m), -1, dtype=np.int64)
+        self.plant = PlantState(np.array(x0, dtype=float))
+        yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
+        self.obs = Observers(yh, np.empty_like(yh), np.zeros((b, m, m, n)),
+                             np.zeros((b, m, n)), np.zeros((b, m, n)), np.zeros((b, m, n)),
+                             np.zeros((b, m, m)))
+        self.ros = Rosters(np.ones((b, m, m), dtype=np.bool_), np.ones((b, m, m), dtype=np.bool_),
+                           np.full((b, m * m, 2), -1, dtype=np.int64),
+                           np.zeros((b, m), dtype=np.bool_), np.zeros((b, m), dtype=np.int64),
+                           np.broadcast_to(design.plan().steady, (b, m, m)).copy(),
+                           np.zeros((b, m, m)), np.zeros((b, m), dtype=np.int64))
+        self.fdi = new_schedule((b, m, m))
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
+
+    @property
+    def x(self) -> np.ndarray:
+        """(B, m, n) m: the positions the loops integrate (and measure)."""
+        return self.plant.x
 
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
-        return (self.resize_at == steps[:, None, None]).any(axis=(1, 2))
+        return (self.fdi.resize_at == steps[:, None, None]).any(axis=(1, 2))
 
     def trial(self, b: int) -> TrialView:
         """Trial b's roster state (views)."""
-        return TrialView(self.resize_at[b], self.track[b], self.hold[b], self.steady[b],
-                         self.pid[b], self.hold_until[b], self.sent_pending[b])
+        return TrialView(take(self.ros, b), self.fdi.resize_at[b])
 
 
 class PlanTable:
-    """The rosters in use (shared by every trial of a batch), stacked for the compiled loop:
-    formation offsets (P, m, n) and decaying thresholds (P, S, m, m), by plan id."""
+    """The rosters in use (shared by every trial of a batch), stacked for the compiled loop
+    as :class:`~swarmftc.core.records.Plans` by plan id."""
 
     def __init__(self, design: TeamDesign):
         self.design = design
@@ -244,31 +251,21 @@ class PlanTable:
     def _stack(self) -> None:
         d = self.design
         plans = [d.plan(k) for k in self.keys]
-        self.off = np.stack([p.offsets for p in plans])
-        self.decay = np.zeros((len(plans), max(len(p.decay) for p in plans), d.m, d.m))
+        decay = np.zeros((len(plans), max(len(p.decay) for p in plans), d.m, d.m))
         for v, p in enumerate(plans):
-            self.decay[v, : len(p.decay)] = p.decay
+            decay[v, : len(p.decay)] = p.decay
+        self.tables = Plans(np.stack([p.offsets for p in plans]), decay)
 
 
-def _run_batch(steps, s_end, first, x, yh, yh_next, ui, U, u, meas, track, sent, sent_pending,
-               out, pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss,
-               lossy, link_seed, heard, noise, gain, bias, cen, cen_rate, ko, kc, dt, suspect,
-               cond_prev, resize_at, next_resize, delay_steps, decide_at, next_decide,
-               grace_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
-               rec_xh, rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc,
-               cnt):  # pragma: no cover - compiled
-    """:func:`_run_team` for each trial b (arrays batch first), trials spread over threads."""
+def _run_batch(steps, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
+               scr):  # pragma: no cover - compiled
+    """:func:`_run_team` for each trial b (records batch first), trials over threads.
+    (No variable here may be called ``sched``: numba's parallel loops use that name.)"""
     for b in prange(steps.shape[0]):
         if steps[b] < s_end:
-            steps[b] = run_team(
-                steps[b], s_end, first, x[b], yh[b], yh_next[b], ui[b], U[b], u[b], meas[b],
-                track[b], sent[b], sent_pending[b], out[b], pid[b], hold[b], hold_until[b],
-                off_tab, steady[b], decay_tab, ptr, idx, edge_loss, lossy, link_seed[b],
-                heard[b], noise[b], gain[b], bias[b], cen,
-                cen_rate, ko, kc, dt, suspect[b], cond_prev[b], resize_at[b], next_resize[b],
-                delay_steps, decide_at[b], next_decide[b], grace_steps, ev[b], n_ev[b], every,
-                last, rec_x[b], rec_u[b], rec_rn[b], rec_mu[b], rec_est[b], rec_xh[b], rn[b],
-                mu_buf[b], n_iso[b], out_l[b], xd_tab[b], xd_dot[b], acc[b], cnt[b])
+            steps[b] = run_team(steps[b], s_end, take(plant, b), take(obs, b), take(ros, b),
+                                take(fdi, b), plans, team, take(inputs, b), take(rec, b),
+                                take(events, b), take(scr, b))
 
 
 run_batch = njit(cache=True, parallel=True)(_run_batch)
@@ -280,19 +277,26 @@ class BatchRunner:
     Trials share the design (graph, gains, thresholds, ``Delta_d_max``); each has its own
     :class:`~swarmftc.sim.plant.PlantInputs`. One trial runs the per-trial loop directly
     (threads over observer rows for large teams); several run it in threads over trials.
-    A trial of a batch gives the same numbers as the same trial run alone.
+    A trial of a batch gives the same numbers as the same trial run alone. ``plant``: the
+    robot model (:func:`~swarmftc.plants.plant_factory`); one that is not compiled inline
+    steps every trial from Python after each period.
     """
 
     def __init__(self, design: TeamDesign, inputs: list[PlantInputs], *,
                  record_every: int | None = None, residuals: bool = True,
-                 estimates: bool | None = None, lanes: bool | None = None):
+                 estimates: bool | None = None, lanes: bool | None = None, plant=None):
         """lanes: run the trials as SIMD lanes (:mod:`swarmftc.sim.lanes`); default for
-        two or more trials of a team under ``PARALLEL_FROM`` robots."""
+        two or more trials of a team under ``PARALLEL_FROM`` robots with a compiled plant."""
         sc = design.scenario
         m, n = design.m, design.dim
         self.design = design
         self.n_trials = len(inputs)
-        self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM) if lanes is None else lanes
+        compiled = is_compiled(plant)
+        if lanes and not compiled:
+            raise ValueError("lanes need a plant the loops integrate inline (the single "
+                             "integrator); a Python plant runs the trials in per-trial loops")
+        self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and compiled) if lanes is None \
+            else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
             self.lane_count = lanes_for(len(inputs), get_num_threads())
             inputs = list(inputs) + [inputs[-1]] * (-len(inputs) % self.lane_count)
@@ -300,42 +304,36 @@ class BatchRunner:
         self.inputs = inputs
         self.plans = PlanTable(design)
         x0 = np.stack([p.x0 for p in inputs])
+        self.plant = None if compiled else make_plant(design, x0, plant)
         self.state = (LaneState(design, x0, self.lane_count) if self.lanes
                       else BatchState(design, x0))
+        self.team = team_record(design, integrate=compiled)
         self.total = design.n_steps + 1
         every = sc.sim.record_every if record_every is None else record_every
         estimates = sc.sim.record_estimates if estimates is None else estimates
         self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals)
                     for _ in range(trials)]
-        self._rec_arrays = tuple(np.stack([getattr(r, f) for r in self.rec])
-                                 for f in ("x", "u", "r_norm", "mu", "est_err", "xh"))
+        arrays = [np.stack([getattr(r, f) for r in self.rec])
+                  for f in ("x", "u", "r_norm", "mu", "est_err", "xh")]
         for b, r in enumerate(self.rec):  # each trial's recorder views the stacked arrays
-            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh = (a[b] for a in self._rec_arrays)
+            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh = (a[b] for a in arrays)
+        self.recording = Recording(every, design.n_steps, *arrays)
         threaded = trials == 1 and m >= PARALLEL_FROM
         self.loop = run_team_parallel if threaded else run_batch
-        threads = get_num_threads() if threaded else 1
-        degree = int(np.diff(design.nbr_ptr).max(initial=1))
+        self.threads = get_num_threads() if threaded else 1
+        self.events_rec = Events(np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64),
+                                 np.zeros((trials, 1), dtype=np.int64))
         if self.lanes:
             self._block_steps = np.zeros(trials // self.lane_count, dtype=np.int64)
             self._fpos = _fault_positions(inputs)
             self._egrp, self._erep = _effect_groups(inputs)
-        else:
-            self._scratch = (np.empty((trials, threads, m)),
-                             np.zeros((trials, m), dtype=np.int64),
-                             np.empty((trials, m, m), dtype=np.int64))
-            self._rows = (np.empty((trials, m, n)), np.empty((trials, threads, m, n)),
-                          np.empty((trials, threads, m)))
-            self._rn = np.zeros((trials, m, m))
-            self._heard = np.zeros((trials, threads, degree), dtype=np.int64)
-        self._ev = np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64)
-        self._n_ev = np.zeros((trials, 1), dtype=np.int64)
-        self._lossy = bool(np.any(design.edge_loss > 0))
-        self._link_seed = np.array([p.seed for p in inputs], dtype=np.int64)
+        self._seeds = np.array([p.seed for p in inputs], dtype=np.int64)
         self.events: list[list[tuple[int, ...]]] = [[] for _ in range(trials)]
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
         self._chunk = None
         self._buffers = None
+        self._scr: Scratch | None = None
         # steps per chunk: CHUNK, or fewer so that a batch's inputs stay under CHUNK_VALUES
         rows, width = (len(self._erep), self._fpos.shape[1] * n) if self.lanes else (trials,
                                                                                     m * n)
@@ -351,7 +349,17 @@ class BatchRunner:
         until = self.total if until is None else min(until, self.total)
         while self.step < until:
             first, count, noise, gain, bias = self._current_chunk()
-            self._advance(min(first + count, until), first, noise, gain, bias)
+            end = min(first + count, until)
+            if self.lanes:
+                self._advance_lanes(end, first, gain, bias)
+            elif self.plant is None:
+                self._advance(end, Inputs(first, noise, gain, bias, self._seeds))
+            else:  # a plant outside the loop: one period, then the plant's step
+                for s in range(self.step, end):
+                    self._advance(s + 1, Inputs(first, noise, gain, bias, self._seeds))
+                    j = s - first
+                    self.plant.step(self.state.obs.u, gain[:, j], bias[:, j])
+                    self.state.x[...] = self.plant.positions
             if progress is not None:
                 progress(self.step, self.total)
 
@@ -389,65 +397,54 @@ class BatchRunner:
             self._chunk = (first, count, noise, gain, bias)
         return self._chunk
 
-    def _advance(self, end: int, first: int, noise, gain, bias) -> None:
-        if self.lanes:
-            self._advance_lanes(end, first, gain, bias)
-            return
-        d, st, plans = self.design, self.state, self.plans
-        mu_buf, n_iso, out_l = self._scratch
-        xd_dot, acc, cnt = self._rows
-        rx, ru, rrn, rmu, rest, rxh = self._rec_arrays
+    def _schedule_due(self, steps: np.ndarray, resize_at, decide_at, axes) -> None:
+        """Each trial's next resize and grace decision into ``state.fdi.due``."""
+        due = self.state.fdi.due
+        due[..., 0] = np.where(resize_at >= 0, resize_at, NO_STEP).min(axis=axes)
+        ahead = decide_at >= steps
+        due[..., 1] = np.where(ahead, decide_at, NO_STEP).min(axis=axes)
+
+    def _advance(self, end: int, inputs: Inputs) -> None:
+        st, plans = self.state, self.plans
         while np.any(self.steps < end):
-            next_resize = np.where(st.resize_at >= 0, st.resize_at, NO_STEP).min(axis=(1, 2))
-            ahead = st.decide_at >= self.steps[:, None, None]
-            next_decide = np.where(ahead, st.decide_at, NO_DECISION).min(axis=(1, 2))
-            xd_tab = np.empty((len(self.steps), len(plans.keys), d.m, d.dim))
-            args = (st.x, st.yh, st.yh_next, st.ui, st.U, st.u, st.meas, st.track, st.sent,
-                    st.sent_pending, st.out, st.pid, st.hold, st.hold_until, plans.off,
-                    st.steady, plans.decay, d.nbr_ptr, d.nbr_idx, d.edge_loss, self._lossy,
-                    self._link_seed, self._heard, noise, gain, bias,
-                    d.centroid, d.centroid_rate, d.ko, d.kc, d.dt, st.suspect, st.cond_prev,
-                    st.resize_at, next_resize, d.delay_steps, st.decide_at, next_decide,
-                    d.grace_steps, self._ev, self._n_ev, self.rec[0].every, d.n_steps, rx, ru,
-                    rrn, rmu, rest, rxh, self._rn, mu_buf, n_iso, out_l, xd_tab, xd_dot, acc,
-                    cnt)
+            sc = st.fdi
+            self._schedule_due(self.steps[:, None, None], sc.resize_at, sc.decide_at, (1, 2))
+            if self._scr is None or self._scr.xd.shape[1] != len(plans.keys):
+                self._scr = new_scratch(self.design, len(plans.keys), self.threads,
+                                        (len(self.steps),))
+            scr = self._scr
+            records = (st.plant, st.obs, st.ros, st.fdi, plans.tables, self.team, inputs,
+                       self.recording, self.events_rec, scr)
             if self.loop is run_team_parallel:  # one large team: threads over observers
-                shared = {id(a) for a in (plans.off, plans.decay, d.nbr_ptr, d.nbr_idx,
-                                          d.edge_loss, d.centroid, d.centroid_rate)}
-                one = [a[0] if isinstance(a, np.ndarray) and id(a) not in shared else a
-                       for a in args]
-                self.steps[0] = self.loop(int(self.steps[0]), end, first, *one)
+                one = [r if r is plans.tables or r is self.team else take(r, 0)
+                       for r in records]
+                self.steps[0] = self.loop(int(self.steps[0]), end, *one)
             else:
-                run_batch(self.steps, end, first, *args)
-            for b in np.flatnonzero(self._n_ev[:, 0]):
-                self.events[b].extend(map(tuple, self._ev[b, : self._n_ev[b, 0]].tolist()))
-                self._n_ev[b, 0] = 0
-            for b in np.flatnonzero(st.resizing(self.steps)):
-                self._apply_resizes(b)
+                run_batch(self.steps, end, *records)
+            self._collect()
 
     def _advance_lanes(self, end: int, first: int, gain, bias) -> None:
-        d, st, plans, L = self.design, self.state, self.plans, self.lane_count
-        rx, ru, rrn, rmu, rest, rxh = self._rec_arrays
-        n_ev = self._n_ev.reshape(-1)
+        st, L = self.state, self.lane_count
+        effects = Effects(first, self.design.scenario.noise.std, gain, bias)
+        inputs = st.lane_inputs(self._seeds, self._fpos, self._egrp)
         while np.any(self._block_steps < end):
-            next_resize = np.where(st.resize_at >= 0, st.resize_at, NO_STEP).min(axis=(1, 2))
-            ahead = st.decide_at >= self._block_steps[:, None, None, None]
-            next_decide = np.where(ahead, st.decide_at, NO_DECISION).min(axis=(1, 2))
-            run_blocks(self._block_steps, end, first, st.x, st.yh, st.yh_next, st.ui, st.U,
-                       st.u, st.track, st.sent, st.sent_pending, st.out, st.pid, st.hold,
-                       st.hold_until, plans.off, st.steady, plans.decay, d.nbr_ptr, d.nbr_idx,
-                       d.edge_loss, self._lossy, self._link_seed, d.scenario.noise.std,
-                       self._fpos, self._egrp, gain, bias, d.centroid, d.centroid_rate, d.ko,
-                       d.kc, d.dt, st.suspect, st.cond_prev, st.resize_at, next_resize.reshape(-1),
-                       d.delay_steps, st.decide_at, next_decide.reshape(-1), d.grace_steps,
-                       self._ev, n_ev, self.rec[0].every, d.n_steps, rx, ru, rrn, rmu, rest,
-                       rxh)
+            sc = st.fdi
+            self._schedule_due(self._block_steps[:, None, None, None], sc.resize_at,
+                               sc.decide_at, (1, 2))
+            run_blocks(self._block_steps, end, st.plant, st.obs, st.ros, sc, self.plans.tables,
+                       self.team, inputs, effects, st.lane_view(self.recording),
+                       st.lane_view(self.events_rec))
             self.steps[:] = np.repeat(self._block_steps, L)
-            for b in np.flatnonzero(n_ev):
-                self.events[b].extend(map(tuple, self._ev[b, : n_ev[b]].tolist()))
-                n_ev[b] = 0
-            for b in np.flatnonzero(st.resizing(self.steps)):
-                self._apply_resizes(b)
+            self._collect()
+
+    def _collect(self) -> None:
+        """Events the loops wrote, and the resizes due now (applied here, in Python)."""
+        n_ev = self.events_rec.count[:, 0]
+        for b in np.flatnonzero(n_ev):
+            self.events[b].extend(map(tuple, self.events_rec.rows[b, : n_ev[b]].tolist()))
+            n_ev[b] = 0
+        for b in np.flatnonzero(self.state.resizing(self.steps)):
+            self._apply_resizes(b)
 
     def _apply_resizes(self, b: int) -> None:
         st, s, d = self.state, int(self.steps[b]), self.design
@@ -456,18 +453,19 @@ class BatchRunner:
         if not len(rows):
             return
         rows, cols = rows.tolist(), cols.tolist()
+        ros = v.rosters
         for i in sorted(set(rows)):  # thresholds held through the transition
             old = d.plan(st.excluded[b][i])
             key = st.excluded[b][i].union(c for r, c in zip(rows, cols) if r == i)
             new = d.plan(key)
-            v.hold[i] = _finite(old.thresholds_at(s, i))
-            v.hold_until[i] = s + new.hold_steps
+            ros.hold[i] = _finite(old.thresholds_at(s, i))
+            ros.hold_until[i] = s + new.hold_steps
             st.excluded[b][i] = key
-            v.pid[i] = self.plans.id(key)
-            v.steady[i] = new.steady[i]
+            ros.pid[i] = self.plans.id(key)
+            ros.steady[i] = new.steady[i]
         for q, (i, l) in enumerate(zip(rows, cols)):
-            v.track[i, l] = False
-            v.sent_pending[q] = (i, l)
+            ros.track[i, l] = False
+            ros.pending[q] = (i, l)
             v.resize_at[i, l] = -1
             self.resizes[b].append((s, i, l))
 
@@ -475,6 +473,13 @@ class BatchRunner:
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults)
+
+
+class TrialView(NamedTuple):
+    """One trial's roster state and resize schedule (views into its batch's arrays)."""
+
+    rosters: Rosters
+    resize_at: np.ndarray
 
 
 _FMAX = np.finfo(float).max
@@ -512,9 +517,10 @@ def _effect_groups(inputs: list[PlantInputs]) -> tuple[np.ndarray, list[int]]:
 
 
 def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | None = None,
-                  inputs: PlantInputs | None = None) -> Result:
-    """Run the scenario of ``design`` with the vectorised simulator."""
-    runner = TeamRunner(design, inputs)
+                  inputs: PlantInputs | None = None, plant=None) -> Result:
+    """Run the scenario of ``design`` with the vectorised simulator (``plant``: the robot
+    model, :func:`~swarmftc.plants.plant_factory`)."""
+    runner = TeamRunner(design, inputs, plant=plant)
     runner.run(progress=progress)
     return runner.result()
 
@@ -522,6 +528,6 @@ def simulate_team(design: TeamDesign, progress: Callable[[int, int], None] | Non
 class TeamRunner(BatchRunner):
     """One run of a scenario: a batch of one trial (its seed and faults are the scenario's)."""
 
-    def __init__(self, design: TeamDesign, inputs: PlantInputs | None = None, **record):
+    def __init__(self, design: TeamDesign, inputs: PlantInputs | None = None, **options):
         super().__init__(design, [inputs if inputs is not None else PlantInputs(design)],
-                         **record)
+                         **options)

@@ -15,14 +15,24 @@ the few robots a trial's faults touch. Every block of lanes is at one step; a bl
 when one of its lanes has a resize due (applied in Python, as for single trials) or a
 full event buffer.
 
-Layout of a block (lane last): x, U, u (m, n, L); yh, yh_next, ui (m, m, n, L); track,
-sent, suspect, cond_prev, resize_at, decide_at (m, m, L) as [observer, robot]; steady and
-hold (m, m, L); out, pid, hold_until (m, L).
+Layout of a block: the records of :mod:`swarmftc.core.records` with the lane axis last
+for the per-robot state, x, U, u, meas (m, n, L); yh, yh_next, ui (m, m, n, L); rn, track,
+sent, steady, hold, suspect, cond_prev, resize_at, decide_at (m, m, L) as [observer,
+robot]; out, pid, hold_until (m, L); and lane first for each trial's own rows,
+``Rosters.pending`` (L, P, 2), ``Schedule.due`` (L, 2), the recording (L, R, ...) and the
+events (L, E, 4), (L, 1). A batch holds G blocks, block first.
+
+Why a second copy of the period: the per-trial loop runs one observer at a time over a
+trial's arrays, which cannot be vectorised across trials; here every arithmetic loop runs
+innermost over the lanes (about 10x the trials per second of the per-trial loop for the
+paper's 5 robots). ``tests/test_batch.py`` and ``tests/test_golden.py`` hold the two equal,
+bit for bit.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -30,6 +40,7 @@ from numba import njit, prange
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
+from ..core.records import Observers, PlantState, Rosters, new_schedule, take
 from .events import (
     CLEARED,
     ISOLATED,
@@ -49,36 +60,56 @@ def lanes_for(trials: int, threads: int) -> int:
     return 8 * -(-trials // (8 * blocks))
 
 
+class LaneInputs(NamedTuple):
+    """Each lane's own inputs, (G, L, ...) blocks first: seeds (G, L) (noise, lost
+    messages); fpos (G, L, F) roster positions with faults (-1: none); egrp (G, L): the
+    lane's row of :class:`Effects`."""
+
+    seeds: np.ndarray
+    fpos: np.ndarray
+    egrp: np.ndarray
+
+
+class Effects(NamedTuple):
+    """Inputs the lanes share for the chunk from step ``first``: the noise ``std`` (m) and
+    the fault effects of each set of faults, gain (E, K, F) and bias (E, K, F, n) m/s
+    (trials with the same faults share a row)."""
+
+    first: int
+    std: float
+    gain: np.ndarray
+    bias: np.ndarray
+
+
 @njit(cache=True)
-def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pending, out,
-               pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss, lossy,
-               seeds, std, fpos, egrp, fgain, fbias, cen, cen_rate, ko, kc, dt, suspect,
-               cond_prev,
-               resize_at, next_resize, delay_steps, decide_at, next_decide, grace_steps, ev,
-               n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
-               rec_xh):  # pragma: no cover - compiled
+def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec,
+               events):  # pragma: no cover - compiled
     """Advance one block of lanes from step ``s`` until ``s_end``, a due resize of any lane
     or a full event buffer; returns the next step to run.
 
-    Block arrays as in the module docstring (updated in place; ``yh_next`` is scratch).
-    seeds (L,): each lane's trial seed (noise, lost messages); fpos (L, F): robot positions
-    with faults (-1: none); egrp (L,): the lane's row of fault effects, gain (E, K, F) and
-    bias (E, K, F, n) from step ``first`` (trials with the same faults share a row);
-    sent_pending (L, P, 2), next_resize, next_decide (L,), ev (L, E, 4), n_ev (L,) and the
-    recordings (L, R, ...) are per lane, trial first. Shared: the plan tables off_tab
-    (P, m, n) and decay_tab (P, S, m, m), the CSR in-neighbours (ptr, idx) with their
-    ``edge_loss``, the centroid ``cen``/``cen_rate`` (steps, n). Scratch is allocated here,
-    one set per block (so per thread: no false sharing between blocks).
+    Records of one block as in the module docstring (updated in place; ``obs.yh_next`` is
+    scratch); ``plans`` and ``team`` are shared, ``inputs`` the block's lanes'
+    (:class:`LaneInputs`), ``effects`` the chunk's (:class:`Effects`). Scratch is allocated
+    here, one set per block (so per thread: no false sharing between blocks). The period is
+    :func:`~swarmftc.core.period.observer_period`'s, lane by lane, written out over the
+    lane axis (see the module docstring).
     """
+    x = plant.x
     m = x.shape[0]
     n = x.shape[1]
     L = x.shape[2]  # not a constant: a constant 8 or 32 is unrolled before vectorising
+    ptr, idx, cen, cen_rate = team.ptr, team.idx, team.centroid, team.centroid_rate
+    kc, dt, decay_tab = team.kc, team.dt, plans.decay
+    track, sent, out, pid = ros.track, ros.sent, ros.out, ros.pid
+    steady, hold, hold_until = ros.steady, ros.hold, ros.hold_until
+    suspect, cond_prev, due = fdi.suspect, fdi.cond_prev, fdi.due
+    ui, U, u, meas, rn = obs.ui, obs.U, obs.u, obs.meas, obs.rn
+    seeds, ev, n_ev = inputs.seeds, events.rows, events.count
     S = decay_tab.shape[1]
-    dtko = dt * ko
-    cur = yh
-    nxt = yh_next
+    dtko = dt * team.ko
+    cur = obs.yh
+    nxt = obs.yh_next
     swapped = False
-    meas = np.empty((m, n, L))  # measurements
     keys = np.empty(L, dtype=np.uint64)  # the step's hash keys, and scratch of the draws
     words = np.empty(L, dtype=np.uint64)
     outside = np.empty(L, dtype=np.bool_)
@@ -99,9 +130,8 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
             same_plan[i] &= pid[i, l] == pid[i, 0]
             for k in range(m):
                 for a in range(n):
-                    offsets[i, k, a, l] = off_tab[pid[i, l], k, a]
-    rn = np.empty((m, m, L))  # residual norms and thresholds, [observer, robot]
-    mu = np.empty((m, m, L))
+                    offsets[i, k, a, l] = plans.offsets[pid[i, l], k, a]
+    mu = np.empty((m, m, L))  # thresholds, [observer, robot]
     gain = np.ones((m, L))  # fault effects of the step
     bias = np.zeros((m, n, L))
     n_iso = np.zeros((m, L), dtype=np.int64)  # isolations of the step
@@ -111,31 +141,31 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
     while s < s_end:
         stop = False
         for l in range(L):
-            if s == next_resize[l] or n_ev[l] + 2 * m * m > ev.shape[1]:
+            if s == due[l, 0] or n_ev[l, 0] + 2 * m * m > ev.shape[1]:
                 stop = True
         if stop:
             break
-        j = s - first
+        j = s - effects.first
         for l in range(L):  # measurements: the plant's noise draws (PlantInputs order)
             keys[l] = step_key(seeds[l], s)
-        fill_lane_normals(keys, std, noise, words, outside)
+        fill_lane_normals(keys, effects.std, noise, words, outside)
         for i in range(m):
             for a in range(n):
                 for l in range(L):
                     meas[i, a, l] = x[i, a, l] + noise[i * n + a, l]
-        r = sample_row(s, every, last, rec_x.shape[1])
+        r = sample_row(s, rec.every, rec.last, rec.x.shape[1])
         if r >= 0:
-            _record_lanes(r, cur, ui, x, track, rec_x, rec_est, rec_xh)
+            _record_lanes(r, cur, ui, x, track, rec)
         for i in range(m):
             # in-neighbours heard this period (on the roster; not lost on the link)
             deg = ptr[i + 1] - ptr[i]
             for jj in range(deg):
                 jn = idx[ptr[i] + jj]
-                if lossy:
+                if team.lossy:
                     for l in range(L):
                         h = track[i, jn, l]
                         if h:
-                            h = delivered(seeds[l], jn, i, s, edge_loss[ptr[i] + jj])
+                            h = delivered(seeds[l], jn, i, s, team.edge_loss[ptr[i] + jj])
                         heard[jj, l] = h
                 else:
                     for l in range(L):
@@ -222,67 +252,68 @@ def _run_block(s, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pend
                                                    out_l[i, :, l])
             if r >= 0:
                 for l in range(L):
-                    if rec_rn.shape[1] > 0:
+                    if rec.rn.shape[1] > 0:
                         for k in range(m):
-                            rec_mu[l, r, i, k] = mu[i, k, l]
-                            rec_rn[l, r, i, k] = rn[i, k, l]
+                            rec.mu[l, r, i, k] = mu[i, k, l]
+                            rec.rn[l, r, i, k] = rn[i, k, l]
                     for a in range(n):
-                        rec_u[l, r, i, a] = u[i, a, l]
+                        rec.u[l, r, i, a] = u[i, a, l]
         for l in range(L):
             for i in range(m):
                 for c in range(n_iso[i, l]):
                     lk = out_l[i, c, l]
-                    n_ev[l] = record_event(ev[l], n_ev[l], s, i, lk, ISOLATED)
-                    due = register_isolation(i, lk, s, suspect[i, :, l], resize_at[i, :, l],
-                                             delay_steps, decide_at[i, :, l], grace_steps)
-                    if due >= 0 and due < next_resize[l]:
-                        next_resize[l] = due
-                    if due < 0 and grace_steps >= 0 and decide_at[i, lk, l] >= 0:
-                        next_decide[l] = min(next_decide[l], decide_at[i, lk, l])
+                    n_ev[l, 0] = record_event(ev[l], n_ev[l, 0], s, i, lk, ISOLATED)
+                    d = register_isolation(i, lk, s, suspect[i, :, l], fdi.resize_at[i, :, l],
+                                           team.delay_steps, fdi.decide_at[i, :, l],
+                                           team.grace_steps)
+                    if d >= 0 and d < due[l, 0]:
+                        due[l, 0] = d
+                    if d < 0 and team.grace_steps >= 0 and fdi.decide_at[i, lk, l] >= 0:
+                        due[l, 1] = min(due[l, 1], fdi.decide_at[i, lk, l])
         for l in range(L):
-            if s == next_decide[l]:  # end of grace times (rare): decide, find the next one
+            if s == due[l, 1]:  # end of grace times (rare): decide, find the next one
                 for i in range(m):
-                    _grace_lane(s, i, l, rn, mu, suspect, decide_at, resize_at, delay_steps,
-                                next_resize, ev, n_ev, out_l)
-                next_decide[l] = next_decision(decide_at[:, :, l], s)
-        # the plant (eq. 1): x += dt (gain u + bias), fault effects of this step
+                    _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l)
+                due[l, 1] = next_decision(fdi.decide_at[:, :, l], s)
+        # the plant (eq. 1, :func:`~swarmftc.plants.integrate` lane last): x += dt (gain u +
+        # bias), fault effects of this step
         for l in range(L):
-            for f in range(fpos.shape[1]):
-                p = fpos[l, f]
+            for f in range(inputs.fpos.shape[1]):
+                p = inputs.fpos[l, f]
                 if p >= 0:
-                    gain[p, l] = fgain[egrp[l], j, f]
+                    gain[p, l] = effects.gain[inputs.egrp[l], j, f]
                     for a in range(n):
-                        bias[p, a, l] = fbias[egrp[l], j, f, a]
+                        bias[p, a, l] = effects.bias[inputs.egrp[l], j, f, a]
         for i in range(m):
             for a in range(n):
                 for l in range(L):
                     x[i, a, l] += dt * (gain[i, l] * u[i, a, l] + bias[i, a, l])
         for l in range(L):
-            release_rosters(sent_pending[l], sent[:, :, l])
+            release_rosters(ros.pending[l], sent[:, :, l])
         cur, nxt = nxt, cur
         swapped = not swapped
         s += 1
     if swapped:
-        yh[:] = cur
+        obs.yh[:] = cur
     return s
 
 
 @njit(cache=True)
-def _grace_lane(s, i, l, rn, mu, suspect, decide_at, resize_at, delay_steps, next_resize, ev,
-                n_ev, out_l):  # pragma: no cover - compiled
+def _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l):  # pragma: no cover - compiled
     """Observer ``i``'s grace decisions in lane ``l`` at step ``s``
-    (:func:`~swarmftc.core.fdi.grace_decisions`; events of kind 1 are clearances)."""
-    cleared, due = grace_decisions(s, rn[i, :, l], mu[i, :, l], suspect[i, :, l],
-                                   decide_at[i, :, l], resize_at[i, :, l], delay_steps,
-                                   out_l[i, :, l])
+    (:func:`~swarmftc.core.fdi.grace_decisions`), their events and the next resize."""
+    cleared, due = grace_decisions(s, rn[i, :, l], mu[i, :, l], fdi.suspect[i, :, l],
+                                   fdi.decide_at[i, :, l], fdi.resize_at[i, :, l],
+                                   team.delay_steps, out_l[i, :, l])
     for c in range(cleared):
-        n_ev[l] = record_event(ev[l], n_ev[l], s, i, out_l[i, c, l], CLEARED)
-    if due >= 0 and due < next_resize[l]:
-        next_resize[l] = due
+        events.count[l, 0] = record_event(events.rows[l], events.count[l, 0], s, i,
+                                          out_l[i, c, l], CLEARED)
+    if due >= 0 and due < fdi.due[l, 0]:
+        fdi.due[l, 0] = due
 
 
 @njit(cache=True)
-def _record_lanes(r, yh, ui, x, track, rec_x, rec_est, rec_xh):  # pragma: no cover
+def _record_lanes(r, yh, ui, x, track, rec):  # pragma: no cover - compiled
     """:func:`~swarmftc.sim.engine._record_estimates` of every lane at sample ``r``."""
     m, n, L = x.shape
     for l in range(L):
@@ -290,98 +321,92 @@ def _record_lanes(r, yh, ui, x, track, rec_x, rec_est, rec_xh):  # pragma: no co
             worst = 0.0
             for k in range(m):
                 if not track[i, k, l]:
-                    if rec_xh.shape[1] > 0:
+                    if rec.xh.shape[1] > 0:
                         for a in range(n):
-                            rec_xh[l, r, i, k, a] = np.nan
+                            rec.xh[l, r, i, k, a] = np.nan
                     continue
                 sq = 0.0
                 for a in range(n):
                     e = yh[i, k, a, l] + ui[i, k, a, l] - x[k, a, l]
                     sq += e * e
-                    if rec_xh.shape[1] > 0:
-                        rec_xh[l, r, i, k, a] = yh[i, k, a, l] + ui[i, k, a, l]
+                    if rec.xh.shape[1] > 0:
+                        rec.xh[l, r, i, k, a] = yh[i, k, a, l] + ui[i, k, a, l]
                 worst = max(worst, np.sqrt(sq))
-            rec_est[l, r, i] = worst
+            rec.est[l, r, i] = worst
             for a in range(n):
-                rec_x[l, r, i, a] = x[i, a, l]
+                rec.x[l, r, i, a] = x[i, a, l]
 
 
 @njit(cache=True, parallel=True)
-def run_blocks(steps, s_end, first, x, yh, yh_next, ui, U, u, track, sent, sent_pending,
-               out, pid, hold, hold_until, off_tab, steady, decay_tab, ptr, idx, edge_loss,
-               lossy, seeds, std, fpos, egrp, fgain, fbias, cen, cen_rate, ko, kc, dt, suspect,
-               cond_prev, resize_at, next_resize, delay_steps, decide_at, next_decide,
-               grace_steps, ev, n_ev, every, last, rec_x, rec_u, rec_rn, rec_mu, rec_est,
-               rec_xh):  # pragma: no cover - compiled
-    """:func:`_run_block` for every block g (arrays block first; per-lane arrays
-    (G * L, ...) trial first), blocks spread over threads; ``steps`` (G,) is updated."""
-    L = x.shape[-1]
+def run_blocks(steps, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec,
+               events):  # pragma: no cover - compiled
+    """:func:`_run_block` for every block g (records block first), blocks spread over
+    threads; ``steps`` (G,) is updated."""
     for g in prange(steps.shape[0]):
         if steps[g] < s_end:
-            t = slice(g * L, (g + 1) * L)
-            steps[g] = _run_block(
-                steps[g], s_end, first, x[g], yh[g], yh_next[g], ui[g], U[g], u[g], track[g],
-                sent[g], sent_pending[t], out[g], pid[g], hold[g], hold_until[g], off_tab,
-                steady[g], decay_tab, ptr, idx, edge_loss, lossy, seeds[t], std, fpos[t],
-                egrp[t], fgain, fbias, cen, cen_rate, ko, kc, dt, suspect[g], cond_prev[g],
-                resize_at[g], next_resize[t], delay_steps, decide_at[g], next_decide[t],
-                grace_steps, ev[t], n_ev[t], every, last, rec_x[t], rec_u[t], rec_rn[t],
-                rec_mu[t], rec_est[t], rec_xh[t])
+            steps[g] = _run_block(steps[g], s_end, take(plant, g), take(obs, g), take(ros, g),
+                                  take(fdi, g), plans, team, take(inputs, g), effects,
+                                  take(rec, g), take(events, g))
 
 
 class LaneState:
-    """Mutable state of B trials of one team in blocks of ``lanes`` (block first, lane
-    last; see the module docstring). ``trial(b)`` gives trial b's arrays as views laid out
-    as :class:`~swarmftc.sim.engine.BatchState` has them, for the resizes done in Python.
+    """Mutable state of B trials of one team in blocks of ``lanes`` as records (block
+    first, lane last; see the module docstring): ``plant``, ``obs``, ``ros``, ``fdi``.
+    ``trial(b)`` gives trial b's roster state as views laid out as
+    :class:`~swarmftc.sim.engine.BatchState` has them, for the resizes done in Python.
     B must be a multiple of ``lanes``."""
 
     def __init__(self, design, x0: np.ndarray, lanes: int):
         b, m, n, L = len(x0), design.m, design.dim, lanes
         g = b // L
         self.lanes = L
-        self.x = np.ascontiguousarray(np.asarray(x0, float).reshape(g, L, m, n)
-                                      .transpose(0, 2, 3, 1))
+        x = np.ascontiguousarray(np.asarray(x0, float).reshape(g, L, m, n).transpose(0, 2, 3, 1))
+        self.plant = PlantState(x)
         row = design.initial_estimate_row()  # (m, n)
-        self.yh = np.ascontiguousarray(np.broadcast_to(row[None, :, :, None], (g, m, m, n, L)))
-        self.yh_next = np.empty_like(self.yh)
-        self.ui = np.zeros((g, m, m, n, L))
-        self.U = np.zeros((g, m, n, L))
-        self.u = np.zeros((g, m, n, L))
-        self.track = np.ones((g, m, m, L), dtype=np.bool_)
-        self.sent = np.ones((g, m, m, L), dtype=np.bool_)
-        self.sent_pending = np.full((b, m * m, 2), -1, dtype=np.int64)
-        self.out = np.zeros((g, m, L), dtype=np.bool_)
-        self.pid = np.zeros((g, m, L), dtype=np.int64)
+        yh = np.ascontiguousarray(np.broadcast_to(row[None, :, :, None], (g, m, m, n, L)))
+        self.obs = Observers(yh, np.empty_like(yh), np.zeros((g, m, m, n, L)),
+                             np.zeros((g, m, n, L)), np.zeros((g, m, n, L)),
+                             np.zeros((g, m, n, L)), np.zeros((g, m, m, L)))
         steady = design.plan().steady  # (m, m)
-        self.steady = np.ascontiguousarray(np.broadcast_to(steady[None, :, :, None],
-                                                           (g, m, m, L)))
-        self.hold = np.zeros((g, m, m, L))
-        self.hold_until = np.zeros((g, m, L), dtype=np.int64)
-        self.suspect = np.zeros((g, m, m, L), dtype=np.bool_)
-        self.cond_prev = np.zeros((g, m, m, L), dtype=np.bool_)
-        self.resize_at = np.full((g, m, m, L), -1, dtype=np.int64)
-        self.decide_at = np.full((g, m, m, L), -1, dtype=np.int64)
+        self.ros = Rosters(np.ones((g, m, m, L), dtype=np.bool_),
+                           np.ones((g, m, m, L), dtype=np.bool_),
+                           np.full((g, L, m * m, 2), -1, dtype=np.int64),
+                           np.zeros((g, m, L), dtype=np.bool_), np.zeros((g, m, L), dtype=np.int64),
+                           np.ascontiguousarray(np.broadcast_to(steady[None, :, :, None],
+                                                                (g, m, m, L))),
+                           np.zeros((g, m, m, L)), np.zeros((g, m, L), dtype=np.int64))
+        self.fdi = new_schedule((g, m, m, L), (g, L))
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
+
+    @property
+    def x(self) -> np.ndarray:
+        """(G, m, n, L) m: the positions the lanes integrate (and measure)."""
+        return self.plant.x
+
+    def lane_view(self, record):
+        """A trial-first batch record (B, ...) as blocks of lanes (G, L, ...) (views)."""
+        g = len(self.plant.x)
+        return type(record)(*(f.reshape((g, self.lanes, *f.shape[1:]))
+                              if isinstance(f, np.ndarray) else f for f in record))
+
+    def lane_inputs(self, seeds: np.ndarray, fpos: np.ndarray, egrp: np.ndarray) -> LaneInputs:
+        """Each trial's seed (B,), fault positions (B, F) and effect row (B,) by block."""
+        return self.lane_view(LaneInputs(seeds, fpos, egrp))
 
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
-        at = steps.reshape(len(self.resize_at), self.lanes)  # each block is at one step
-        return (self.resize_at == at[:, None, None, :]).any(axis=(1, 2)).reshape(-1)
+        resize_at = self.fdi.resize_at
+        at = steps.reshape(len(resize_at), self.lanes)  # each block is at one step
+        return (resize_at == at[:, None, None, :]).any(axis=(1, 2)).reshape(-1)
 
     def trial(self, b: int):
-        """Trial b's roster state as views: resize_at, track (m, m), hold (m, m), steady
-        (m, m), pid, hold_until (m,), sent_pending (m*m, 2)."""
+        """Trial b's roster state and resize schedule as views
+        (:class:`~swarmftc.sim.engine.TrialView`)."""
+        from .engine import TrialView
+
         g, l = divmod(b, self.lanes)
-        return TrialView(self.resize_at[g, ..., l], self.track[g, ..., l],
-                         self.hold[g, ..., l], self.steady[g, ..., l], self.pid[g, :, l],
-                         self.hold_until[g, :, l], self.sent_pending[b])
-
-
-class TrialView:
-    """One trial's roster state (views into its batch's arrays)."""
-
-    __slots__ = ("hold", "hold_until", "pid", "resize_at", "sent_pending", "steady", "track")
-
-    def __init__(self, resize_at, track, hold, steady, pid, hold_until, sent_pending):
-        self.resize_at, self.track, self.hold, self.steady = resize_at, track, hold, steady
-        self.pid, self.hold_until, self.sent_pending = pid, hold_until, sent_pending
+        ros = self.ros
+        return TrialView(Rosters(ros.track[g, ..., l], ros.sent[g, ..., l], ros.pending[g, l],
+                                 ros.out[g, :, l], ros.pid[g, :, l], ros.steady[g, ..., l],
+                                 ros.hold[g, ..., l], ros.hold_until[g, :, l]),
+                         self.fdi.resize_at[g, ..., l])

@@ -13,8 +13,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..core.links import delivered
-from ..core.observer import apply_input
 from ..design import TeamDesign
+from ..plants import make_plant
 from ..robot import RobotNode
 from .plant import CHUNK, PlantInputs
 from .recorder import Recorder
@@ -22,12 +22,15 @@ from .result import Result
 
 
 def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | None = None,
-                   inputs: PlantInputs | None = None) -> Result:
+                   inputs: PlantInputs | None = None, plant=None) -> Result:
+    """Run the scenario of ``design`` as one :class:`RobotNode` per robot (``plant``: the
+    robot model, :func:`~swarmftc.plants.plant_factory`)."""
     sc = design.scenario
     m, n = design.m, design.dim
     inputs = inputs if inputs is not None else PlantInputs(design)
     nodes = [RobotNode(design, rid) for rid in design.ids]
-    x = inputs.x0.copy()
+    bodies = make_plant(design, inputs.x0, plant)
+    x = bodies.positions[0]
     outbox = {node.id: node.message(-1) for node in nodes}
     rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates)
     row_of = {int(s): r for r, s in enumerate(rec.steps)}
@@ -60,7 +63,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
                 rec.est_err[r, p] = np.nanmax(err)
                 if len(rec.xh):
                     rec.xh[r, p] = out.estimate
-        apply_input(x, u, gain, bias, design.dt)
+        bodies.step(u[None], gain[None], bias[None])
+        x = bodies.positions[0]
         outbox = {out.message.sender: out.message for out in outs}
         if progress is not None and (s % CHUNK == 0 or s == total - 1):
             progress(s + 1, total)

@@ -1,4 +1,6 @@
-"""The robots' physics as the simulators see it: start positions, noise and fault effects.
+"""What the plant is given from outside: start positions, measurement noise, fault effects.
+
+(The plant itself, the robots' dynamics, is :mod:`swarmftc.plants`.)
 
 Start offsets come from a ``numpy.random.Generator`` seeded by ``sim.seed``. Measurement
 noise and lost messages are hashes of the same seed and the step

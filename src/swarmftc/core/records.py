@@ -1,0 +1,255 @@
+"""Named state records of the compiled loops (namedtuples of arrays, compiled by numba).
+
+One trial of a team of ``m`` robots in ``n`` axes, with roster positions as indices. The
+batch loops hold the same records with a leading trial axis ``(B, ...)``; the SIMD lanes
+(:mod:`swarmftc.sim.lanes`) hold the per-robot state with a trailing lane axis
+``(..., L)`` and the per-trial outputs as ``(L, ...)``, blocks first. :func:`take` gives
+one trial's (or block's) record from a batch's. A :class:`~swarmftc.robot.RobotNode` holds
+its own observer row as a team of one slot (leading axis of length 1).
+
+Records change only in their arrays' contents: the tuples themselves are immutable, so a
+scalar that a loop updates lives in a small array (``Schedule.due``, ``Events.count``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba.core import types
+from numba.extending import overload
+
+
+class PlantState(NamedTuple):
+    """The robots' physical state as the compiled single-integrator plant holds it.
+
+    x (m, n) m: each robot's (control point's) true position.
+    """
+
+    x: np.ndarray
+
+
+class Observers(NamedTuple):
+    """The observers' state (MATH.md's coordinates), by observer slot.
+
+    yh (m, m, n) m: estimates ``yh[i, k]`` of ``y_k = x_k - int u_k`` as [observer, robot,
+        axis]; yh_next (m, m, n): the next period's (the loops swap the two).
+    ui (m, m, n) m: integral of each observer's estimate of each robot's input.
+    U (m, n) m: integral of each robot's applied input. u (m, n) m/s: the command applied
+        this period. meas (m, n) m: this period's position measurements.
+    rn (m, m) m: this period's residual norms ``||r[i, k]||`` (NaN off the roster).
+    """
+
+    yh: np.ndarray
+    yh_next: np.ndarray
+    ui: np.ndarray
+    U: np.ndarray
+    u: np.ndarray
+    meas: np.ndarray
+    rn: np.ndarray
+
+
+class Inbox(NamedTuple):
+    """The estimate rows one observer reads in a period.
+
+    yh (P, m, n) m: estimate rows (its own is row ``own``; in-neighbour messages are rows
+    ``rows`` (d,)); sends (P, m) bool: which components each row carries; cols (d,): the
+    roster position of each in-neighbour (heard only while the observer tracks it).
+    """
+
+    yh: np.ndarray
+    sends: np.ndarray
+    own: int
+    rows: np.ndarray
+    cols: np.ndarray
+
+
+class Rosters(NamedTuple):
+    """Who tracks whom, what the messages carry, and each observer's thresholds in use.
+
+    track (m, m) bool: observer i still tracks robot k. sent (m, m) bool: the rosters the
+        messages of the previous period carried, as [sender, robot].
+    pending (P, 2) int64: (observer, robot) resizes that reach the messages after this
+        period (-1: unused row). out (m,) bool: excluded by the team (applies no input).
+    pid (m,) int64: each observer's roster plan (row of :class:`Plans`).
+    steady (m, m) m: each observer's own row of steady thresholds.
+    hold (m, m) m, hold_until (m,) step: thresholds an observer keeps after a resize where
+        they are larger, until that step.
+    """
+
+    track: np.ndarray
+    sent: np.ndarray
+    pending: np.ndarray
+    out: np.ndarray
+    pid: np.ndarray
+    steady: np.ndarray
+    hold: np.ndarray
+    hold_until: np.ndarray
+
+
+class Schedule(NamedTuple):
+    """The FDI schedule (eq. 25, 29 and the grace strategy), as [observer, robot].
+
+    suspect (m, m) bool: isolated, not cleared. cond_prev (m, m) bool: eq. 25's condition
+        at the previous period. resize_at, decide_at (m, m) int64: step of the scheduled
+        resize and grace decision (-1: none).
+    due (2,) int64: the trial's next resize step and next grace decision step (largest
+        int64: none); a loop stops at a due resize, which Python applies.
+    """
+
+    suspect: np.ndarray
+    cond_prev: np.ndarray
+    resize_at: np.ndarray
+    decide_at: np.ndarray
+    due: np.ndarray
+
+
+class Plans(NamedTuple):
+    """The roster plans in use, stacked by plan id (shared by every trial of a batch).
+
+    offsets (P, m, n) m: formation offsets, ``xd_k = sigma_1d + offsets[k]``.
+    decay (P, S, m, m) m: decaying threshold terms of the first S steps, [observer, robot].
+    """
+
+    offsets: np.ndarray
+    decay: np.ndarray
+
+
+class Team(NamedTuple):
+    """What every robot shares and nothing changes: graph, links, mission, gains, delays.
+
+    ptr (m + 1,), idx (E,) int64: in-neighbours as CSR (robot i hears idx[ptr[i]:ptr[i+1]]).
+    edge_loss (E,): each in-link's message-loss probability; lossy: any of them > 0.
+    centroid, centroid_rate (T, n): desired centroid (m) and its rate (m/s) per step.
+    ko, kc (1/s): observer and control gains; dt (s): control period.
+    delay_steps: ``Delta_d_max`` in steps; grace_steps: grace time in steps (-1: exclude).
+    integrate: the loop applies the single-integrator plant inline (False: a plant outside
+        the loop steps the robots between periods).
+    """
+
+    ptr: np.ndarray
+    idx: np.ndarray
+    edge_loss: np.ndarray
+    lossy: bool
+    centroid: np.ndarray
+    centroid_rate: np.ndarray
+    ko: float
+    kc: float
+    dt: float
+    delay_steps: int
+    grace_steps: int
+    integrate: bool
+
+
+class Inputs(NamedTuple):
+    """One trial's exogenous inputs of a chunk of steps from ``first``.
+
+    noise (K, m, n) m: measurement noise; gain (K, m) and bias (K, m, n) m/s: fault
+    effects on the applied input; seed: the trial's seed (lost messages).
+    """
+
+    first: int
+    noise: np.ndarray
+    gain: np.ndarray
+    bias: np.ndarray
+    seed: int
+
+
+class Recording(NamedTuple):
+    """Recorder buffers (:class:`~swarmftc.sim.recorder.Recorder`), sampled at steps
+    ``0, every, 2 every, ...`` and ``last``.
+
+    x, u (R, m, n): positions (m) and commands (m/s); rn, mu (R or 0, m, m) m: residual
+    norms and thresholds; est (R, m) m: each observer's worst estimation error; xh
+    (R or 0, m, m, n) m: estimates.
+    """
+
+    every: int
+    last: int
+    x: np.ndarray
+    u: np.ndarray
+    rn: np.ndarray
+    mu: np.ndarray
+    est: np.ndarray
+    xh: np.ndarray
+
+
+class Events(NamedTuple):
+    """FDI events: rows (E, 4) int64 of (step, observer, robot, kind) by roster position
+    (kind: ``ISOLATED`` or ``CLEARED``); count (1,): rows written."""
+
+    rows: np.ndarray
+    count: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """Per-period working arrays; rows by thread where observers run in parallel.
+
+    mu (threads, m) m: one observer's thresholds. acc (threads, m, n), cnt (threads, m):
+    neighbour sums and counts (eq. 14). heard (threads, degree) int64: in-neighbours heard.
+    xd (P, m, n) m: desired positions of each plan's roster; xd_dot (m, n) m/s: their rate.
+    n_iso, n_clr (m,) int64 and iso, clr (m, m) int64: each observer's isolated and
+    cleared robots this period; due (m,) int64: the earliest resize step each observer
+    scheduled this period (-1: none).
+    """
+
+    mu: np.ndarray
+    acc: np.ndarray
+    cnt: np.ndarray
+    heard: np.ndarray
+    xd: np.ndarray
+    xd_dot: np.ndarray
+    n_iso: np.ndarray
+    n_clr: np.ndarray
+    iso: np.ndarray
+    clr: np.ndarray
+    due: np.ndarray
+
+
+def take(record, b):
+    """Trial (or block) ``b`` of a batch record: every array field indexed by ``b``,
+    scalars as they are (compiled code; this Python version does the same)."""
+    return type(record)(*(f[b] if isinstance(f, np.ndarray) else f for f in record))
+
+
+@overload(take, inline="always")
+def _take(record, b):  # pragma: no cover - compiled
+    cls = record.instance_class
+    parts = [f"record.{f}[b]" if isinstance(t, types.Array) else f"record.{f}"
+             for f, t in zip(record.fields, record.types)]
+    scope = {"cls": cls}
+    exec(f"def impl(record, b):\n    return cls({', '.join(parts)})", scope)
+    return scope["impl"]
+
+
+NO_STEP = np.iinfo(np.int64).max  # no resize or decision due
+
+
+def new_schedule(shape: tuple[int, ...], due_shape: tuple[int, ...] | None = None) -> Schedule:
+    """An empty FDI schedule with [observer, robot] arrays of ``shape`` (nothing suspected
+    or scheduled); ``due`` (..., 2) per trial, of ``due_shape`` (default: shape[:-2])."""
+    due = (shape[:-2] if due_shape is None else due_shape) + (2,)
+    return Schedule(np.zeros(shape, dtype=np.bool_), np.zeros(shape, dtype=np.bool_),
+                    np.full(shape, -1, dtype=np.int64), np.full(shape, -1, dtype=np.int64),
+                    np.full(due, NO_STEP, dtype=np.int64))
+
+
+def team_record(design, integrate: bool = True) -> Team:
+    """The :class:`~swarmftc.core.records.Team` constants of a design."""
+    d = design
+    return Team(d.nbr_ptr, d.nbr_idx, d.edge_loss, bool(np.any(d.edge_loss > 0)), d.centroid,
+                d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate)
+
+
+def new_scratch(design, plans: int, threads: int = 1,
+                trials: tuple[int, ...] = ()) -> Scratch:
+    """Scratch of ``trials`` (shape of the leading axes) trials for ``plans`` roster plans
+    and ``threads`` threads per trial."""
+    m, n, b = design.m, design.dim, trials
+    degree = int(np.diff(design.nbr_ptr).max(initial=1))
+    return Scratch(np.empty((*b, threads, m)), np.empty((*b, threads, m, n)),
+                   np.empty((*b, threads, m)), np.zeros((*b, threads, degree), dtype=np.int64),
+                   np.empty((*b, plans, m, n)), np.empty((*b, m, n)),
+                   np.zeros((*b, m), dtype=np.int64), np.zeros((*b, m), dtype=np.int64),
+                   np.zeros((*b, m, m), dtype=np.int64), np.zeros((*b, m, m), dtype=np.int64),
+                   np.full((*b, m), -1, dtype=np.int64))

@@ -1,0 +1,174 @@
+"""What ``swarmftc check`` prints and the summary's notes: the analysis of a design.
+
+Nothing here is needed at run time (:mod:`swarmftc.design` holds what every robot uses:
+rosters, plans, thresholds and ``Delta_d_max``); this module reads a
+:class:`~swarmftc.design.TeamDesign` and reports on it in numbers and in words.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .core import thresholds as th
+from .errors import ScenarioError
+from .faults import magnitude, start_step
+from .validation import stability_limits
+
+
+def design_report(design) -> dict:
+    """The analysis ``swarmftc check`` prints (no simulation)."""
+    sc = design.scenario
+    fdi = sc.fdi
+    exact, gersh = stability_limits(design.topology, design.ko, [f.robot for f in sc.faults])
+    splitting = set(design.topology.splitting_exclusions())
+    thr = design.threshold_set()
+    own = np.diag(thr.steady)
+    others = thr.steady[~np.eye(design.m, dtype=bool)]
+    lam = design.paper_lambda
+    rep: dict = {
+        "scenario": sc.name,
+        "robots": list(design.ids),
+        "dim": design.dim,
+        "graph": {
+            "kind": sc.graph.kind,
+            "edges": len(sc.edges),
+            "strongly_connected": True,
+            "in_degrees": dict(zip(design.ids, map(int, design.topology.in_degrees()))),
+            "exclusion_keeps_team_connected": {r: r not in splitting for r in design.ids},
+        },
+        "stability": {"dt": design.dt, "max_stable_dt": exact, "gershgorin_dt": gersh},
+        "decay_rate": lam,
+        "thresholds": {
+            "mode": fdi.thresholds,
+            "own_residual": [float(own.min()), float(own.max())],
+            "other_residuals": [float(others.min()), float(others.max())],
+            "settle_time": _settle_time(design, thr),
+        },
+        "initial_error_bound": design.initial_error_bound,
+    }
+    notes: list[str] = []
+    if "variance" in design.analysis():
+        var = design.analysis()["variance"]
+        rate = th.expected_exceedances(thr, var, design.dt, design.dim)
+        rep["thresholds"]["expected_false_alarms_per_robot_hour"] = float(rate.max())
+        rep["residual_std"] = {
+            "own": [float(np.sqrt(np.diag(var)).min()), float(np.sqrt(np.diag(var)).max())],
+            "other": [float(np.sqrt(var[~np.eye(design.m, dtype=bool)]).min()),
+                      float(np.sqrt(var[~np.eye(design.m, dtype=bool)]).max())],
+        }
+        if fdi.thresholds == "statistical":
+            rep["thresholds"]["design_false_alarms_per_robot_hour"] = fdi.false_alarm_rate
+    try:
+        delay, source = design.max_detection_delay
+        rep["max_detection_delay"] = {"used": delay, "source": source}
+    except ScenarioError as exc:
+        rep["max_detection_delay"] = {"used": None, "source": str(exc)}
+    rep["max_detection_delay"]["eq36"] = _nan_none(th.paper_eq36(
+        design.m, design.ko, lam, fdi.noise_bound, design.initial_error_bound,
+        design.design_fault_size or float("nan")))
+    rep["min_detectable_fault"] = {"eq37": design.paper_eq37,
+                                   "thresholds_in_use": design.min_detectable_fault}
+    rep["faults"] = [_fault_report(design, f) for f in sc.faults]
+    notes += _notes(design, rep)
+    rep["notes"] = notes
+    return rep
+
+def _settle_time(design, thr: th.ThresholdSet) -> float:
+    """First time (s) after which the decaying term is under 10 % of the steady one."""
+    if len(thr.decay) == 0:
+        return 0.0
+    big = np.any(np.abs(thr.decay) > 0.1 * thr.steady, axis=(1, 2))
+    idx = np.flatnonzero(big)
+    return float((idx[-1] + 1) * design.dt) if len(idx) else 0.0
+
+def _fault_report(design, fault) -> dict:
+    if fault.kind != "constant":
+        return {"robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": None,
+                "steady_signature": None, "guaranteed_isolation_delay": None}
+    size = magnitude(fault)
+    p = design.topology.position(fault.robot)
+    steps = design.delay_bound_steps(size, start_step(fault.start, design.dt))[:, p]
+    others = np.delete(steps, p)
+    worst = float(np.max(others))
+    return {
+        "robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": size,
+        "steady_signature": size / design.ko,
+        "guaranteed_isolation_delay": None if math.isinf(worst) else worst * design.dt,
+    }
+
+def _notes(design, rep: dict) -> list[str]:
+    sc, fdi = design.scenario, design.scenario.fdi
+    notes = []
+    t = rep["thresholds"]
+    if fdi.thresholds == "paper":
+        eta_true = 3.0 * sc.noise.std * math.sqrt(design.dim)
+        honest = th.paper(design.analysis()["lap"], design.ko, design.dt, max(eta_true, 1e-12),
+                          design.initial_error_bound)
+        notes.append(
+            f"eq. 22 with noise_bound = {fdi.noise_bound:g} m puts the own-residual floor "
+            f"at {t['own_residual'][0]:.3g}-{t['own_residual'][1]:.3g} m and the others at "
+            f"{t['other_residuals'][0]:.3g}-{t['other_residuals'][1]:.3g} m.")
+        if sc.noise.std > 0:
+            notes.append(
+                f"That bound does not hold for Gaussian noise of std {sc.noise.std:g} m: a "
+                f"bound that does (3 std sqrt(n) = {eta_true:.3g} m) gives floors of "
+                f"{honest.steady.min():.3g}-{honest.steady.max():.3g} m, above any fault "
+                f"signature phi/k_o here, so eq. 22 read honestly detects nothing.")
+            rate = t.get("expected_false_alarms_per_robot_hour")
+            if rate is not None:
+                notes.append(
+                    f"With noise_bound = {fdi.noise_bound:g} m each robot's residuals "
+                    f"exceed their thresholds about {rate:.3g} times per robot-hour in "
+                    "fault-free operation (mostly its own residual, which carries the raw "
+                    "measurement noise): expect false alarms.")
+    elif fdi.thresholds == "statistical":
+        notes.append(
+            f"Statistical thresholds for {fdi.false_alarm_rate:g} false alarms per "
+            "robot-hour (chi-square on the exact residual covariance), plus a decaying "
+            f"initial-error term that settles by t = {t['settle_time']:.3g} s.")
+        notes.append(
+            "The own residual carries the raw measurement noise: its threshold is "
+            f"{t['own_residual'][0] / max(t['other_residuals'][1], 1e-300):.3g}x the "
+            "others', so a robot mostly learns of its own fault from its teammates.")
+    mdf = design.min_detectable_fault
+    for f in rep["faults"]:
+        delay = f["guaranteed_isolation_delay"]
+        if f["kind"] != "constant":
+            what = {"ramp": "once rate (t - t_f) exceeds",
+                    "intermittent": "during its on-phases if their value exceeds",
+                    "runaway": "once its growing bias exceeds",
+                    "stuck": "while the held value differs from the command by more than",
+                    "loss_of_effectiveness": "while loss * |u| exceeds",
+                    "dead": "while the robot's command exceeds"}[f["kind"]]
+            notes.append(
+                f"The {f['kind']} fault on robot {f['robot']} at t = {f['start']:g} s is "
+                f"guaranteed to be isolated only {what} {mdf:.3g} m/s (long enough for the "
+                "residual to settle); no closed-form delay bound for this kind.")
+            continue
+        if delay is None:
+            notes.append(
+                f"The fault on robot {f['robot']} ({f['size']:.3g} m/s, signature "
+                f"{f['steady_signature']:.3g} m) is not guaranteed to be isolated by "
+                f"every teammate (needs {design.min_detectable_fault:.3g} m/s).")
+        else:
+            notes.append(
+                f"The fault on robot {f['robot']} at t = {f['start']:g} s is guaranteed "
+                f"isolated by every teammate within {delay:.3g} s.")
+    delay = rep["max_detection_delay"]["used"]
+    if delay is not None:
+        notes.append(f"Delta_d_max = {delay:.3g} s ({rep['max_detection_delay']['source']}).")
+        for f in rep["faults"]:
+            need = f["guaranteed_isolation_delay"]
+            if need is not None and need > delay:
+                notes.append(
+                    f"WARNING: Delta_d_max = {delay:.3g} s is shorter than the guaranteed "
+                    f"isolation delay ({need:.3g} s) of the fault on robot {f['robot']}: "
+                    "robots may resize before every teammate has isolated it, and the "
+                    "others then see a changed graph (false alarms are likely).")
+    return notes
+
+
+def _nan_none(x: float) -> float | None:
+    return None if (x is None or math.isnan(x)) else float(x)

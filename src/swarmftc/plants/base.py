@@ -1,0 +1,45 @@
+"""The plant interface: what the simulators and the plant process need of a robot model."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+
+class Plant(ABC):
+    """The robots' physics for B trials of one team (B = 1 for one run or the plant process).
+
+    A plant owns the robots' physical state. Each control period the loops hand it the
+    commands the robots apply, ``u`` (B, m, n) m/s, and the fault effects on them, ``gain``
+    (B, m) and ``bias`` (B, m, n) m/s (eq. 1 with a fault: ``gain u + bias`` is what the
+    actuators deliver), and it advances by one period ``design.dt`` (in as many sub-steps
+    as it likes). :attr:`positions` (B, m, n) m are the controlled points' true positions:
+    the scheme measures them (plus the scenario's noise) and runs on them.
+
+    ``compiled = True`` marks the single integrator, which the compiled loops integrate
+    inline (:func:`~swarmftc.plants.single_integrator.integrate`): the simulators then keep
+    its state in their own arrays and create no plant object. Every other plant runs from
+    Python between periods: the simulators stop after each period and call :meth:`step`.
+
+    Subclasses are built as ``Plant(design, x0)`` with x0 (B, m, n) the start positions.
+    """
+
+    compiled: ClassVar[bool] = False
+
+    def __init__(self, design, x0: np.ndarray):
+        self.design = design
+        self.dt = design.dt
+
+    @property
+    @abstractmethod
+    def positions(self) -> np.ndarray:
+        """(B, m, n) m: the controlled points' true positions now."""
+
+    @abstractmethod
+    def step(self, u: np.ndarray, gain: np.ndarray, bias: np.ndarray,
+             active: np.ndarray | None = None) -> None:
+        """Advance one period: u (B, m, n) m/s, gain (B, m), bias (B, m, n) m/s. ``active``
+        (B, m) bool, if given: only those robots advance (the realtime plant process steps
+        each robot with its own commands as they arrive); the others keep their state."""
