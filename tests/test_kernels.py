@@ -6,14 +6,7 @@ import numpy as np
 
 from swarmftc.core.fdi import grace_decisions, isolation_events, register_isolation
 from swarmftc.core.observer import robot_step
-from swarmftc.core.records import Inbox, Observers, Team
-
-
-def _observers(yh, ui, U, meas, i):
-    """Observer i's row of the team state as a one-slot record (robot_step's view)."""
-    m, n = yh.shape[1], yh.shape[2]
-    return Observers(yh[i:i + 1], np.empty((1, m, n)), ui[i:i + 1], U[None], np.empty((1, n)),
-                     meas[None], np.empty((1, m)))
+from swarmftc.core.records import Heard, Observers, Team
 
 
 def test_robot_step_is_eqs_14_12_6(rng):
@@ -36,10 +29,13 @@ def test_robot_step_is_eqs_14_12_6(rng):
     xd_dot = np.broadcast_to(cd, (m, n)).copy()
     team = Team(np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0), False,
                 np.zeros((1, n)), np.zeros((1, n)), ko, kc, dt, 1, -1, True)
-    obs = _observers(yh, ui, U, meas, i)
-    inbox = Inbox(yh, sends, i, nbrs, nbrs)
-    robot_step(inbox, 0, i, track, True, obs, c + off, xd_dot, team, acc, cnt)
-    yh_out, rn, u = obs.yh_next[0], obs.rn[0], obs.u[0]
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    ptr[i + 1:] = len(nbrs)                  # observer i's in-neighbours: rows nbrs
+    heard = Heard(yh, sends, ptr, nbrs, nbrs)
+    obs = Observers(yh, np.empty((m, m, n)), ui, np.broadcast_to(U, (m, n)).copy(),
+                    np.empty((m, n)), np.broadcast_to(meas, (m, n)).copy(), np.empty((m, m)))
+    robot_step(heard, i, i, track, True, obs, c + off, xd_dot, team, acc, cnt)
+    yh_out, rn, u = obs.yh_next[i], obs.rn[i], obs.u[i]
     for k in range(m):
         if not track[k]:
             assert np.isnan(rn[k])
@@ -53,10 +49,10 @@ def test_robot_step_is_eqs_14_12_6(rng):
         np.testing.assert_allclose(ui[i, k], ui0[k] + dt * uh, rtol=1e-13)
         if k == i:
             np.testing.assert_allclose(u, uh, rtol=1e-13)
-    np.testing.assert_allclose(obs.U[0], U0 + dt * u)
+    np.testing.assert_allclose(obs.U[i], U0 + dt * u)
     # an excluded robot computes but applies no input
-    robot_step(inbox, 0, i, track, False, obs, c + off, xd_dot, team, acc, cnt)
-    np.testing.assert_array_equal(obs.u[0], 0.0)
+    robot_step(heard, i, i, track, False, obs, c + off, xd_dot, team, acc, cnt)
+    np.testing.assert_array_equal(obs.u[i], 0.0)
 
 
 def test_isolation_is_eq_25():

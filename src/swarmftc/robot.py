@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .core.period import desired_positions, observer_period
+from .core.period import desired_positions, observer_period, observer_schedule
 from .core.records import (
-    Inbox,
+    Heard,
     Observers,
     Plans,
     Rosters,
@@ -27,13 +27,14 @@ from .design import TeamDesign
 
 
 @njit(cache=True)
-def _node_period(s, col, inbox, obs, ros, fdi, plans, team, scr,
+def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
                  decide):  # pragma: no cover - compiled
     """One robot's period: its roster's desired positions, then
     :func:`~swarmftc.core.period.observer_period` on its own row (slot 0 of records that
     hold one observer), exactly as the team simulator runs it for every row."""
     desired_positions(s, team, plans, scr)
-    observer_period(s, 0, col, inbox, obs, ros, fdi, plans, team, scr, 0, decide)
+    if observer_period(s, 0, col, heard, obs, ros, fdi, plans, team, scr, 0, decide):
+        observer_schedule(s, 0, col, obs, fdi, scr, team, 0, decide)
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,7 @@ class RobotNode:
         self._sends = np.zeros((degree + 1, m), dtype=np.bool_)
         self._nbr_rows = np.arange(1, degree + 1, dtype=np.int64)
         self._nbr_cols = np.zeros(degree, dtype=np.int64)
+        self._ptr = np.zeros(2, dtype=np.int64)   # its in-neighbour rows 1..q, as CSR
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
 
@@ -210,7 +212,8 @@ class RobotNode:
         meas = np.ascontiguousarray(measurement, dtype=np.float64).reshape(1, d.dim)
         obs = Observers(self.yh[None], yh_out, self._ui, self._U, u, meas, r_norm)
         self._fdi.due[1] = step  # a grace decision may be due in any period
-        _node_period(step, self.col, Inbox(stack, sends, 0, nbr_rows, nbr_cols), obs,
+        self._ptr[1] = len(nbr_rows)
+        _node_period(step, self.col, Heard(stack, sends, self._ptr, nbr_rows, nbr_cols), obs,
                      self._ros, self._fdi, self._plans, self._team, self._scr, decide)
         scr = self._scr
         isolated = [d.ids[l] for l in scr.iso[0, : scr.n_iso[0]]]

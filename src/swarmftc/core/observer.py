@@ -20,12 +20,12 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def robot_step(inbox, slot, col, track, active, obs, xd, xd_dot, team, acc,
+def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
                cnt):  # pragma: no cover - compiled
     """Advance one observer by one period ``team.dt``: eq. 14, eq. 12 and eq. 6.
 
-    inbox: the rows it reads (:class:`~swarmftc.core.records.Inbox`). slot: its row in the
-    observer state ``obs`` (:class:`~swarmftc.core.records.Observers`: reads
+    heard: the rows it reads (:class:`~swarmftc.core.records.Heard`). slot: its row there
+    and in the observer state ``obs`` (:class:`~swarmftc.core.records.Observers`: reads
     ``meas[slot]``; updates ``U[slot]``, ``ui[slot]``; writes ``yh_next[slot]``,
     ``rn[slot]`` and ``u[slot]``, the command ``u_hat[slot, col]``, zero if not
     ``active``). col: its roster position. track (m,)
@@ -33,8 +33,10 @@ def robot_step(inbox, slot, col, track, active, obs, xd, xd_dot, team, acc,
     (m) and their rates (m/s). team: gains ``ko``, ``kc`` and period ``dt``. acc (m, n) and
     cnt (m,) are scratch. Components off the roster are computed but unused.
     """
-    yh, sends, nbr_rows, nbr_cols = inbox.yh, inbox.sends, inbox.rows, inbox.cols
-    row = inbox.own
+    # record fields first, before any branch (see observer_period on reference counts)
+    yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
+    lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
+    row = slot
     ko, kc, dt = team.ko, team.kc, team.dt
     meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
     yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
@@ -42,7 +44,7 @@ def robot_step(inbox, slot, col, track, active, obs, xd, xd_dot, team, acc,
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
     first = True
-    for jj in range(nbr_rows.shape[0]):
+    for jj in range(lo, hi):
         if not track[nbr_cols[jj]]:
             continue
         j = nbr_rows[jj]
@@ -91,11 +93,12 @@ def robot_step(inbox, slot, col, track, active, obs, xd, xd_dot, team, acc,
 
 
 @njit(cache=True, inline="always")
-def excluded_by_neighbours(inbox, track, self_col):  # pragma: no cover - compiled
-    """True if a heard in-neighbour's message (:class:`~swarmftc.core.records.Inbox`) no
+def excluded_by_neighbours(heard, slot, track, self_col):  # pragma: no cover - compiled
+    """True if a heard in-neighbour's message (:class:`~swarmftc.core.records.Heard`) no
     longer carries this robot: the team has excluded it (it then leaves: no input, its
     fault alone moves it)."""
-    for jj in range(inbox.rows.shape[0]):
-        if track[inbox.cols[jj]] and not inbox.sends[inbox.rows[jj], self_col]:
+    rows, cols, sends = heard.rows, heard.cols, heard.sends
+    for jj in range(heard.ptr[slot], heard.ptr[slot + 1]):
+        if track[cols[jj]] and not sends[rows[jj], self_col]:
             return True
     return False

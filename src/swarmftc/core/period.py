@@ -22,62 +22,82 @@ from .observer import excluded_by_neighbours, robot_step
 def desired_positions(s, team, plans, scr):  # pragma: no cover - compiled
     """Desired positions ``xd = J^-1 sigma_d`` of every plan's roster at step ``s`` into
     ``scr.xd`` (P, m, n) and their rate into ``scr.xd_dot`` (m, n) (eq. 10-12)."""
-    off = plans.offsets
+    off, xd, xd_dot = plans.offsets, scr.xd, scr.xd_dot  # fields first (observer_period)
+    cen, rate = team.centroid, team.centroid_rate
     for v in range(off.shape[0]):
         for k in range(off.shape[1]):
             for a in range(off.shape[2]):
-                scr.xd[v, k, a] = team.centroid[s, a] + off[v, k, a]
+                xd[v, k, a] = cen[s, a] + off[v, k, a]
     for k in range(off.shape[1]):
         for a in range(off.shape[2]):
-            scr.xd_dot[k, a] = team.centroid_rate[s, a]
+            xd_dot[k, a] = rate[s, a]
 
 
 @njit(cache=True, inline="always")
-def observer_period(s, slot, col, inbox, obs, ros, fdi, plans, team, scr, t,
+def observer_period(s, slot, col, heard, obs, ros, fdi, plans, team, scr, t,
                     decide):  # pragma: no cover - compiled
-    """Observer ``slot`` (roster position ``col``) runs period ``s`` on what it heard.
+    """Observer ``slot`` (roster position ``col``) runs period ``s`` on what it heard;
+    returns True if its FDI schedule has something to do this period, which the caller
+    then does at once with :func:`observer_schedule` (the same arguments less ``heard``).
 
     Records as in :mod:`swarmftc.core.records`, each observer's rows at ``slot``; ``t``:
     the scratch row of this thread. In order: a heard roster without this robot means the
     team has excluded it (``ros.out``); eq. 14, 12 and 6 (:func:`robot_step`); thresholds
-    into ``scr.mu[t]``; and, if ``decide``, the isolation test (eq. 25) and its schedule
-    (eq. 29, grace). Grace decisions run when one may be due (``fdi.due[1] == s``, or an
-    isolation this period); a period that does not decide postpones a due one by a period.
-    Outputs for the caller's bookkeeping: ``scr.n_iso[slot]`` isolated robots in
-    ``scr.iso[slot]``, ``scr.n_clr[slot]`` cleared ones in ``scr.clr[slot]``, and
-    ``scr.due[slot]``, the earliest resize this period scheduled (-1: none).
+    into ``scr.mu[t]``; and, if ``decide``, the isolation test (eq. 25): ``scr.n_iso[slot]``
+    isolated robots in ``scr.iso[slot]``. There is a schedule to change after an isolation,
+    when a grace decision may be due (``fdi.due[1] == s``) or in a period that does not
+    decide.
     """
-    track = ros.track[slot]
-    if not ros.out[slot] and excluded_by_neighbours(inbox, track, col):
-        ros.out[slot] = True
-    pid = ros.pid[slot]
-    robot_step(inbox, slot, col, track, not ros.out[slot], obs, scr.xd[pid], scr.xd_dot, team,
+    # Every record field is read here, before the first branch: numba counts references to
+    # each array of a record passed into an inlined function, and cancels those counts only
+    # within one straight block (read after a branch, they cost two atomic operations per
+    # array and call: about 0.5 us per observer and period). The rare schedule work is
+    # therefore the caller's second call, not a branch here.
+    track, out, pid = ros.track[slot], ros.out, ros.pid[slot]
+    steady, hold, hold_until = ros.steady[slot], ros.hold[slot], ros.hold_until[slot]
+    suspect, cond_prev = fdi.suspect[slot], fdi.cond_prev[slot]
+    grace_due = fdi.due[1] == s
+    decay, rn, mu = plans.decay[pid], obs.rn[slot], scr.mu[t]
+    iso, n_iso, n_clr, due_out = scr.iso[slot], scr.n_iso, scr.n_clr, scr.due
+    gone = out[slot] | excluded_by_neighbours(heard, slot, track, col)
+    out[slot] = gone
+    robot_step(heard, slot, col, track, not gone, obs, scr.xd[pid], scr.xd_dot, team,
                scr.acc[t], scr.cnt[t])
-    mu = scr.mu[t]
-    threshold_row(ros.steady[slot], plans.decay[pid], s, col, ros.hold[slot],
-                  ros.hold_until[slot], mu)
-    suspect, resize_at, decide_at = fdi.suspect[slot], fdi.resize_at[slot], \
-        fdi.decide_at[slot]
+    threshold_row(steady, decay, s, col, hold, hold_until, mu)
     count = 0
-    if decide and not ros.out[slot]:  # a robot that has left the team makes no decisions
-        count = isolation_events(obs.rn[slot], mu, track, suspect, fdi.cond_prev[slot],
-                                 scr.iso[slot])
+    if decide and not gone:  # a robot that has left the team makes no decisions
+        count = isolation_events(rn, mu, track, suspect, cond_prev, iso)
+    n_iso[slot] = count
+    n_clr[slot] = 0
+    due_out[slot] = -1
+    return count > 0 or grace_due or not decide
+
+
+@njit(cache=True)
+def observer_schedule(s, slot, col, obs, fdi, scr, team, t,
+                      decide):  # pragma: no cover - compiled
+    """The rest of :func:`observer_period` when it returned True: register this period's
+    isolations (eq. 29: a resize ``Delta_d_max`` later, or first a grace time), take the
+    grace decisions due (Section 4) or, in a period that does not decide, postpone them by
+    a period. Writes ``scr.n_clr[slot]`` cleared robots in ``scr.clr[slot]`` and
+    ``scr.due[slot]``, the earliest resize scheduled (-1: none)."""
+    suspect, resize_at, decide_at = fdi.suspect[slot], fdi.resize_at[slot], fdi.decide_at[slot]
+    rn, mu, iso, clr = obs.rn[slot], scr.mu[t], scr.iso[slot], scr.clr[slot]
+    delay_steps, grace_steps = team.delay_steps, team.grace_steps
     earliest = -1
-    for c in range(count):
-        due = register_isolation(col, scr.iso[slot, c], s, suspect, resize_at,
-                                 team.delay_steps, decide_at, team.grace_steps)
+    for c in range(scr.n_iso[slot]):
+        due = register_isolation(col, iso[c], s, suspect, resize_at, delay_steps, decide_at,
+                                 grace_steps)
         if due >= 0 and (earliest < 0 or due < earliest):
             earliest = due
-    cleared = 0
     if not decide:
         for k in range(decide_at.shape[0]):
             if decide_at[k] == s:
                 decide_at[k] = s + 1
-    elif team.grace_steps >= 0 and (count > 0 or fdi.due[1] == s):
-        cleared, due = grace_decisions(s, obs.rn[slot], mu, suspect, decide_at, resize_at,
-                                       team.delay_steps, scr.clr[slot])
+    elif grace_steps >= 0:
+        cleared, due = grace_decisions(s, rn, mu, suspect, decide_at, resize_at, delay_steps,
+                                       clr)
+        scr.n_clr[slot] = cleared
         if due >= 0 and (earliest < 0 or due < earliest):
             earliest = due
-    scr.n_iso[slot] = count
-    scr.n_clr[slot] = cleared
     scr.due[slot] = earliest

@@ -49,17 +49,19 @@ class Observers(NamedTuple):
     rn: np.ndarray
 
 
-class Inbox(NamedTuple):
-    """The estimate rows one observer reads in a period.
+class Heard(NamedTuple):
+    """The estimate rows the observers read in a period, by observer slot.
 
-    yh (P, m, n) m: estimate rows (its own is row ``own``; in-neighbour messages are rows
-    ``rows`` (d,)); sends (P, m) bool: which components each row carries; cols (d,): the
-    roster position of each in-neighbour (heard only while the observer tracks it).
+    yh (P, m, n) m: estimate rows; slot ``i`` reads its own row ``yh[i]`` and its
+    in-neighbours' messages, the rows ``rows[ptr[i]:ptr[i + 1]]``, whose roster positions
+    are ``cols[ptr[i]:ptr[i + 1]]`` (an in-neighbour is heard only while the observer
+    tracks it). sends (P, m) bool: which components each row carries. ptr (slots + 1,),
+    rows, cols (E,) int64: CSR, the links that delivered this period.
     """
 
     yh: np.ndarray
     sends: np.ndarray
-    own: int
+    ptr: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
 
@@ -186,7 +188,8 @@ class Scratch(NamedTuple):
     """Per-period working arrays; rows by thread where observers run in parallel.
 
     mu (threads, m) m: one observer's thresholds. acc (threads, m, n), cnt (threads, m):
-    neighbour sums and counts (eq. 14). heard (threads, degree) int64: in-neighbours heard.
+    neighbour sums and counts (eq. 14). heard (E,) and heard_ptr (m + 1,) int64: the
+    in-links whose messages arrived this period, as CSR (lossy links).
     xd (P, m, n) m: desired positions of each plan's roster; xd_dot (m, n) m/s: their rate.
     n_iso, n_clr (m,) int64 and iso, clr (m, m) int64: each observer's isolated and
     cleared robots this period; due (m,) int64: the earliest resize step each observer
@@ -197,6 +200,7 @@ class Scratch(NamedTuple):
     acc: np.ndarray
     cnt: np.ndarray
     heard: np.ndarray
+    heard_ptr: np.ndarray
     xd: np.ndarray
     xd_dot: np.ndarray
     n_iso: np.ndarray
@@ -246,9 +250,10 @@ def new_scratch(design, plans: int, threads: int = 1,
     """Scratch of ``trials`` (shape of the leading axes) trials for ``plans`` roster plans
     and ``threads`` threads per trial."""
     m, n, b = design.m, design.dim, trials
-    degree = int(np.diff(design.nbr_ptr).max(initial=1))
+    links = len(design.nbr_idx)
     return Scratch(np.empty((*b, threads, m)), np.empty((*b, threads, m, n)),
-                   np.empty((*b, threads, m)), np.zeros((*b, threads, degree), dtype=np.int64),
+                   np.empty((*b, threads, m)), np.zeros((*b, links), dtype=np.int64),
+                   np.zeros((*b, m + 1), dtype=np.int64),
                    np.empty((*b, plans, m, n)), np.empty((*b, m, n)),
                    np.zeros((*b, m), dtype=np.int64), np.zeros((*b, m), dtype=np.int64),
                    np.zeros((*b, m, m), dtype=np.int64), np.zeros((*b, m, m), dtype=np.int64),

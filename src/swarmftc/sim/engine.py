@@ -20,11 +20,11 @@ import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
 
 from ..core.links import delivered
-from ..core.period import desired_positions, observer_period
+from ..core.period import desired_positions, observer_period, observer_schedule
 from ..core.records import (
     NO_STEP,
     Events,
-    Inbox,
+    Heard,
     Inputs,
     Observers,
     Plans,
@@ -65,38 +65,47 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     the plant (inline single integrator, if ``team.integrate``), rosters reaching the
     messages. Inputs (noise, fault effects) start at step ``inputs.first``.
     """
+    # record fields once, here (see core.period.observer_period on reference counts)
     x = plant.x
     m, n = x.shape
-    ptr, idx = team.ptr, team.idx
-    ev, n_ev = events.rows, events.count
+    ptr, idx, lossy, integrating = team.ptr, team.idx, team.lossy, team.integrate
+    ev, n_ev, due = events.rows, events.count, fdi.due
+    ui, U, u, meas, rn = obs.ui, obs.U, obs.u, obs.meas, obs.rn
+    track, sent, pending = ros.track, ros.sent, ros.pending
+    first, noise, gain, bias, seed = inputs.first, inputs.noise, inputs.gain, inputs.bias, \
+        inputs.seed
+    every, last, samples = rec.every, rec.last, rec.x.shape[0]
+    heard, heard_ptr, mu, dt = scr.heard, scr.heard_ptr, scr.mu, team.dt
+    heard[:] = idx  # every in-link delivers (lossy links: redrawn each period)
+    heard_ptr[:] = ptr
     cur = obs.yh
     nxt = obs.yh_next
     swapped = False
     while s < s_end:
-        if s == fdi.due[0] or n_ev[0] + 2 * m * m > ev.shape[0]:
+        if s == due[0] or n_ev[0] + 2 * m * m > ev.shape[0]:
             break
-        j = s - inputs.first
-        now = Observers(cur, nxt, obs.ui, obs.U, obs.u, obs.meas, obs.rn)
+        j = s - first
+        now = Observers(cur, nxt, ui, U, u, meas, rn)
         for i in range(m):
             for a in range(n):
-                obs.meas[i, a] = x[i, a] + inputs.noise[j, i, a]
+                meas[i, a] = x[i, a] + noise[j, i, a]
         desired_positions(s, team, plans, scr)
-        r = sample_row(s, rec.every, rec.last, rec.x.shape[0])
+        r = sample_row(s, every, last, samples)
         if r >= 0:
-            _record_estimates(r, now, x, ros.track, rec)
+            _record_estimates(r, now, x, track, rec)
+        if lossy:  # this period's messages that arrived
+            _delivered_links(s, team, seed, heard, heard_ptr)
+        links = Heard(cur, sent, heard_ptr, heard, heard)
         for i in prange(m):
             t = thread_id()
-            nb = idx[ptr[i]:ptr[i + 1]]
-            if team.lossy:  # this period's messages that arrived
-                nb = _heard(s, i, team, inputs.seed, scr.heard[t])
-            observer_period(s, i, i, Inbox(cur, ros.sent, i, nb, nb), now, ros, fdi, plans,
-                            team, scr, t, True)
+            if observer_period(s, i, i, links, now, ros, fdi, plans, team, scr, t, True):
+                observer_schedule(s, i, i, now, fdi, scr, team, t, True)
             if r >= 0:
-                _record_observer(r, i, obs, scr.mu[t], rec)
+                _record_observer(r, i, now, mu[t], rec)
         _bookkeeping(s, fdi, scr, events)
-        if team.integrate:
-            integrate(x, obs.u, inputs.gain[j], inputs.bias[j], team.dt)
-        release_rosters(ros.pending, ros.sent)
+        if integrating:
+            integrate(x, u, gain[j], bias[j], dt)
+        release_rosters(pending, sent)
         cur, nxt = nxt, cur
         swapped = not swapped
         s += 1
@@ -105,38 +114,41 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bookkeeping(s, fdi, scr, events):  # pragma: no cover - compiled
     """After every observer's period: its events in order (isolations, then clearances)
     and the trial's next resize and grace decision (``fdi.due``)."""
-    due, ev, n_ev = fdi.due, events.rows, events.count
-    m = scr.n_iso.shape[0]
+    due, decide_at, ev, n_ev = fdi.due, fdi.decide_at, events.rows, events.count
+    n_iso, iso, n_clr, clr, scheduled = scr.n_iso, scr.iso, scr.n_clr, scr.clr, scr.due
+    m = n_iso.shape[0]
     grace_due = s == due[1]
     for i in range(m):
-        for c in range(scr.n_iso[i]):
-            l = scr.iso[i, c]
+        for c in range(n_iso[i]):
+            l = iso[i, c]
             n_ev[0] = record_event(ev, n_ev[0], s, i, l, ISOLATED)
-            if fdi.decide_at[i, l] >= 0:
-                due[1] = min(due[1], fdi.decide_at[i, l])
-        if scr.due[i] >= 0 and scr.due[i] < due[0]:
-            due[0] = scr.due[i]
+            if decide_at[i, l] >= 0:
+                due[1] = min(due[1], decide_at[i, l])
+        if scheduled[i] >= 0 and scheduled[i] < due[0]:
+            due[0] = scheduled[i]
     for i in range(m):
-        for c in range(scr.n_clr[i]):
-            n_ev[0] = record_event(ev, n_ev[0], s, i, scr.clr[i, c], CLEARED)
+        for c in range(n_clr[i]):
+            n_ev[0] = record_event(ev, n_ev[0], s, i, clr[i, c], CLEARED)
     if grace_due:  # decided: find the next one
-        due[1] = next_decision(fdi.decide_at, s)
+        due[1] = next_decision(decide_at, s)
 
 
 @njit(cache=True)
-def _heard(s, i, team, seed, out):  # pragma: no cover - compiled
-    """The in-neighbours of observer i whose messages of period s arrived (a view of
-    ``out``, written here: :func:`~swarmftc.core.links.delivered`)."""
+def _delivered_links(s, team, seed, idx, ptr):  # pragma: no cover - compiled
+    """The in-links whose messages of period ``s`` arrived
+    (:func:`~swarmftc.core.links.delivered`), as CSR into ``idx`` (E,) and ``ptr`` (m + 1,)."""
     c = 0
-    for e in range(team.ptr[i], team.ptr[i + 1]):
-        if delivered(seed, team.idx[e], i, s, team.edge_loss[e]):
-            out[c] = team.idx[e]
-            c += 1
-    return out[:c]
+    ptr[0] = 0
+    for i in range(team.ptr.shape[0] - 1):
+        for e in range(team.ptr[i], team.ptr[i + 1]):
+            if delivered(seed, team.idx[e], i, s, team.edge_loss[e]):
+                idx[c] = team.idx[e]
+                c += 1
+        ptr[i + 1] = c
 
 
 @njit(cache=True)
@@ -188,7 +200,7 @@ def thread_id():  # pragma: no cover - compiled
 # (it would collide).
 run_team = njit(cache=True)(_run_team)
 _CALLED = {name: njit(cache=False)(fn.py_func) for name, fn in [
-    ("observer_period", observer_period), ("delivered", delivered)]}
+    ("observer_period", observer_period)]}
 run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
     _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
     "_run_team_parallel"))
