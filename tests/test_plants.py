@@ -21,8 +21,8 @@ from swarmftc.plants import Plant, SingleIntegrator, integrate, is_compiled, mak
 class SteppedSingleIntegrator(Plant):
     """eq. 1 in numpy: ``x += dt (gain u + bias)`` for B trials."""
 
-    def __init__(self, design, x0):
-        super().__init__(design, x0)
+    def __init__(self, design, x0, seeds=None):
+        super().__init__(design, x0, seeds)
         self.x = np.array(x0, dtype=float)
         self.calls = 0
 

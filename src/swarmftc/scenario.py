@@ -9,6 +9,7 @@ stability of ``dt``, bounds) run in :func:`validate_scenario` once the shape is 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -18,6 +19,7 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -247,6 +249,33 @@ class Runtime(_Model):
     silence_timeout: Positive = 1.0   # s of hearing nothing from an in-neighbour -> excluded
 
 
+class Robot(_Model):
+    """The robots' model, the same for every robot (``[robot]``).
+
+    ``single_integrator``: ideal points, ``x' = u`` (the paper). ``unicycle``: differential
+    drive robots; the scheme runs on the control point ``control_offset`` ahead of the wheel
+    axle (MATH.md), each wheel's speed is clipped at ``max_wheel_speed`` on its own.
+    """
+
+    model: Literal["single_integrator", "unicycle"] = "single_integrator"
+    plant: Literal["kinematic"] = "kinematic"
+    control_offset: Positive = 0.05     # m, control point ahead of the axle
+    wheel_radius: Positive = 0.016      # m
+    wheel_base: Positive = 0.11         # m, between the wheels
+    max_wheel_speed: Positive = 12.5    # rad/s, per wheel
+    heading: Any = 0.0   # rad, every robot's start heading, or "random"
+
+    @field_validator("heading", mode="before")
+    @classmethod
+    def _heading(cls, value: Any) -> float | str:
+        if value == "random":
+            return value
+        if isinstance(value, (int, float)) and not isinstance(value, bool) \
+                and math.isfinite(value):
+            return float(value)
+        raise ValueError("a start heading in rad (a finite number) or 'random'")
+
+
 class Sim(_Model):
     duration: Positive
     dt: Positive
@@ -270,6 +299,7 @@ class Scenario(_Model):
     recovery: Recovery = Recovery()
     links: Links = Links()
     runtime: Runtime = Runtime()
+    robot: Robot = Robot()
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)
     _edges: tuple[tuple[int, int], ...] = PrivateAttr(default=())

@@ -16,6 +16,14 @@ from .faults import magnitude
 EXACT_EIGEN_LIMIT = 200  # larger teams use the Gershgorin bound for dt
 
 
+def _check_robot(sc, dim: int) -> None:
+    """A unicycle drives in the plane."""
+    if sc.robot.model == "unicycle" and dim != 2:
+        raise ScenarioError(sc.source, "robot.model", sc.robot.model,
+                            "'single_integrator' for team.dim = 3 (a unicycle drives in the "
+                            "plane: team.dim = 2)")
+
+
 def validate_scenario(sc) -> None:
     src = sc.source
     ids = list(sc.team.ids)
@@ -38,6 +46,7 @@ def validate_scenario(sc) -> None:
                             "a strongly connected directed graph (every robot reaches every "
                             "other along edges [j, i])", pairs)
     _check_links(sc, set(edges))
+    _check_robot(sc, dim)
     _check_mission(sc, dim)
     check_faults(sc, topo, dim)
     check_fault_union(sc, topo)

@@ -14,18 +14,21 @@ import numpy as np
 
 from .base import Plant
 from .single_integrator import SingleIntegrator, integrate
+from .unicycle import Unicycle, clipping_free_speed
 
 PlantFactory = Callable[..., Plant]
 
-PLANTS: dict[str, PlantFactory] = {"single_integrator": SingleIntegrator}
+PLANTS: dict[str, PlantFactory] = {"single_integrator": SingleIntegrator,
+                                   "unicycle": Unicycle}
 DEFAULT = "single_integrator"
 
 
-def plant_factory(plant: str | PlantFactory | None = None) -> PlantFactory:
+def plant_factory(plant: str | PlantFactory | None = None, design=None) -> PlantFactory:
     """The factory of ``plant``: a name in :data:`PLANTS`, a :class:`Plant` subclass (or
-    any ``(design, x0) -> Plant``), or None for the default (the single integrator)."""
+    any ``(design, x0, seeds) -> Plant``), or None for the scenario's ``[robot] model``
+    (that of ``design``; the single integrator without one)."""
     if plant is None:
-        return PLANTS[DEFAULT]
+        return PLANTS[DEFAULT if design is None else design.scenario.robot.model]
     if isinstance(plant, str):
         if plant not in PLANTS:
             from ..errors import ScenarioError
@@ -35,16 +38,18 @@ def plant_factory(plant: str | PlantFactory | None = None) -> PlantFactory:
     return plant
 
 
-def is_compiled(plant: str | PlantFactory | None) -> bool:
+def is_compiled(plant: str | PlantFactory | None, design=None) -> bool:
     """True if the loops integrate this plant inline (no plant object, no Python per step)."""
-    return bool(getattr(plant_factory(plant), "compiled", False))
+    return bool(getattr(plant_factory(plant, design), "compiled", False))
 
 
-def make_plant(design, x0: np.ndarray, plant: str | PlantFactory | None = None) -> Plant:
-    """A plant for start positions x0 (B, m, n) (or (m, n): one trial, B = 1)."""
+def make_plant(design, x0: np.ndarray, plant: str | PlantFactory | None = None,
+               seeds=None) -> Plant:
+    """A plant for start positions x0 (B, m, n) (or (m, n): one trial, B = 1) and the
+    trials' seeds (B,) (default: the scenario's)."""
     x0 = np.asarray(x0, dtype=float)
-    return plant_factory(plant)(design, x0[None] if x0.ndim == 2 else x0)
+    return plant_factory(plant, design)(design, x0[None] if x0.ndim == 2 else x0, seeds)
 
 
-__all__ = ["PLANTS", "Plant", "PlantFactory", "SingleIntegrator", "integrate",
-           "is_compiled", "make_plant", "plant_factory"]
+__all__ = ["PLANTS", "Plant", "PlantFactory", "SingleIntegrator", "Unicycle",
+           "clipping_free_speed", "integrate", "is_compiled", "make_plant", "plant_factory"]

@@ -23,12 +23,14 @@ class Plant(ABC):
     its state in their own arrays and create no plant object. Every other plant runs from
     Python between periods: the simulators stop after each period and call :meth:`step`.
 
-    Subclasses are built as ``Plant(design, x0)`` with x0 (B, m, n) the start positions.
+    Subclasses are built as ``Plant(design, x0, seeds)`` with x0 (B, m, n) the start
+    positions and seeds (B,) each trial's seed (for a plant's own random start state; None:
+    the scenario's ``sim.seed``).
     """
 
     compiled: ClassVar[bool] = False
 
-    def __init__(self, design, x0: np.ndarray):
+    def __init__(self, design, x0: np.ndarray, seeds=None):
         self.design = design
         self.dt = design.dt
 

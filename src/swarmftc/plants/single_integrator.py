@@ -25,8 +25,8 @@ class SingleIntegrator(Plant):
 
     compiled = True
 
-    def __init__(self, design, x0: np.ndarray):
-        super().__init__(design, x0)
+    def __init__(self, design, x0: np.ndarray, seeds=None):
+        super().__init__(design, x0, seeds)
         self.x = np.array(x0, dtype=float)
 
     @property

@@ -104,7 +104,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
-        bodies = make_plant(d, inputs.x0, plant)
+        bodies = make_plant(d, inputs.x0, plant, [inputs.seed])
         xs, us, stats = run(d, inputs, bodies, publish, cond, read, cmds, timeout, t0)
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
                  cpu=time.process_time() - cpu0,

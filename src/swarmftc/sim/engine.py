@@ -303,7 +303,7 @@ class BatchRunner:
         m, n = design.m, design.dim
         self.design = design
         self.n_trials = len(inputs)
-        compiled = is_compiled(plant)
+        compiled = is_compiled(plant, design)
         if lanes and not compiled:
             raise ValueError("lanes need a plant the loops integrate inline (the single "
                              "integrator); a Python plant runs the trials in per-trial loops")
@@ -316,7 +316,8 @@ class BatchRunner:
         self.inputs = inputs
         self.plans = PlanTable(design)
         x0 = np.stack([p.x0 for p in inputs])
-        self.plant = None if compiled else make_plant(design, x0, plant)
+        self.plant = None if compiled else make_plant(design, x0, plant,
+                                                      [p.seed for p in inputs])
         self.state = (LaneState(design, x0, self.lane_count) if self.lanes
                       else BatchState(design, x0))
         self.team = team_record(design, integrate=compiled)
@@ -482,9 +483,11 @@ class BatchRunner:
             self.resizes[b].append((s, i, l))
 
     def result(self, trial: int = 0) -> Result:
+        clipped = getattr(self.plant, "clipped", None)
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
-                               faults=self.inputs[trial].faults)
+                               faults=self.inputs[trial].faults,
+                               clipped=None if clipped is None else clipped[trial])
 
 
 class TrialView(NamedTuple):

@@ -29,7 +29,7 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     m, n = design.m, design.dim
     inputs = inputs if inputs is not None else PlantInputs(design)
     nodes = [RobotNode(design, rid) for rid in design.ids]
-    bodies = make_plant(design, inputs.x0, plant)
+    bodies = make_plant(design, inputs.x0, plant, [inputs.seed])
     x = bodies.positions[0]
     outbox = {node.id: node.message(-1) for node in nodes}
     rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates)
@@ -68,4 +68,6 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
         outbox = {out.message.sender: out.message for out in outs}
         if progress is not None and (s % CHUNK == 0 or s == total - 1):
             progress(s + 1, total)
-    return Result.from_run(design, rec, isolations, resizes, backend="nodes")
+    clipped = getattr(bodies, "clipped", None)
+    return Result.from_run(design, rec, isolations, resizes, backend="nodes",
+                           clipped=None if clipped is None else clipped[0])

@@ -38,17 +38,21 @@ class Result:
     backend: str
     recoveries: list[tuple[int, int, int]] = field(default_factory=list)
     trial_faults: list | None = None  # this run's faults, if not the scenario's
+    clipped: np.ndarray | None = None  # (m,) periods each robot's wheels were clipped
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
-    def from_run(cls, design, rec, events, resizes, backend: str, faults=None) -> Result:
+    def from_run(cls, design, rec, events, resizes, backend: str, faults=None,
+                 clipped=None) -> Result:
         """``events`` are (step, observer, robot, kind): kind 0 an isolation, 1 a robot
-        cleared at the end of its grace time."""
+        cleared at the end of its grace time; ``clipped`` (m,): periods in which each
+        robot's wheels were clipped (plants with wheels)."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
                    iso, [tuple(map(int, e)) for e in resizes], backend, rec_,
-                   None if faults is None else list(faults))
+                   None if faults is None else list(faults),
+                   None if clipped is None else np.asarray(clipped))
 
     @property
     def faults(self) -> list:
@@ -185,7 +189,20 @@ class Result:
             "backend": self.backend,
             "warnings": list(self.design.warnings),
             "notes": self.design.notes(),
+            **self._robot_summary(),
         }
+
+    def _robot_summary(self) -> dict[str, Any]:
+        """``robot``: the model and, for wheeled robots, the periods with a wheel clipped
+        (each robot's and the total); nothing for the single integrator (the paper's)."""
+        robot = self.design.scenario.robot
+        if robot.model == "single_integrator":
+            return {}
+        out: dict[str, Any] = {"model": robot.model, "plant": robot.plant}
+        if self.clipped is not None:
+            out["clipped_periods"] = int(self.clipped.sum())
+            out["clipped_periods_by_robot"] = dict(zip(self.ids, map(int, self.clipped)))
+        return {"robot": out}
 
     # ----------------------------------------------------------------- export
     def to_dataset(self):

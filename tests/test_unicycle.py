@@ -1,0 +1,113 @@
+"""Differential-drive robots through their control point (MATH.md, "Unicycles")."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import swarmftc
+from conftest import PAPER, base_dict
+from swarmftc.design import TeamDesign
+from swarmftc.errors import ScenarioError
+from swarmftc.plants import Unicycle, clipping_free_speed, make_plant
+from swarmftc.plants.unicycle import unicycle_step
+
+ROBOTARIUM = (0.05, 0.016, 0.11, 12.5)   # control offset, wheel radius, wheel base, w_max
+
+
+def _paper(**robot):
+    return swarmftc.load_scenario(PAPER).replace(robot={"model": "unicycle", **robot})
+
+
+def test_unclipped_control_points_follow_the_single_integrator_run():
+    """With wheels that never saturate, the control points are single integrators: the whole
+    paper run (fault, isolations, resize) follows the single-integrator run to 1e-9."""
+    uni = swarmftc.simulate(_paper(max_wheel_speed=1e6, heading="random"))
+    ref = swarmftc.simulate(swarmftc.load_scenario(PAPER))
+    for field in ("x", "u", "r_norm", "mu"):
+        np.testing.assert_allclose(getattr(uni, field), getattr(ref, field), rtol=0,
+                                   atol=1e-9, equal_nan=True, err_msg=field)
+    assert uni.isolations == ref.isolations and uni.resizes == ref.resizes
+    summary = uni.summary()
+    assert summary["robot"]["clipped_periods"] == 0
+    assert summary["final"]["team"] == [1, 3, 4, 5] and not summary["false_alarms"]
+
+
+def test_wheel_limits_are_counted_per_robot():
+    """With the Robotarium's wheels the start (0.5 m from the slots, k_c = 3: up to 2 m/s
+    asked) and the faulty robot's 0.7 m/s drift clip the wheels; the summary counts it."""
+    res = swarmftc.simulate(_paper(heading=0.3))
+    robot = res.summary()["robot"]
+    assert robot["model"] == "unicycle" and robot["clipped_periods"] > 0
+    assert robot["clipped_periods_by_robot"][2] > 0
+    assert sum(robot["clipped_periods_by_robot"].values()) == robot["clipped_periods"]
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))
+def test_one_period_is_exact_unclipped_and_within_the_wheel_limit_clipped(th, ux, uy):
+    p, heading = np.zeros((1, 1, 2)), np.full((1, 1), th)
+    u = np.array([[[ux, uy]]])
+    gain, bias, active = np.ones((1, 1)), np.zeros((1, 1, 2)), np.ones((1, 1), bool)
+    clipped = np.zeros((1, 1), np.int64)
+    free = (0.05, 0.016, 0.11, 1e9)
+    unicycle_step(p, heading, u, gain, bias, active, free, 0.01, clipped)
+    np.testing.assert_allclose(p[0, 0], 0.01 * u[0, 0], rtol=0, atol=1e-15)
+    assert clipped[0, 0] == 0
+    # clipped: the applied inputs are the clipped wheels' (each at most w_max)
+    p[:], heading[:] = 0.0, th
+    unicycle_step(p, heading, u, gain, bias, active, ROBOTARIUM, 0.01, clipped)
+    d, r, base, w_max = ROBOTARIUM
+    c, s = math.cos(th), math.sin(th)
+    v = (c * p[0, 0, 0] + s * p[0, 0, 1]) / 0.01       # p' = v e + d w e_perp
+    w = (-s * p[0, 0, 0] + c * p[0, 0, 1]) / (0.01 * d)
+    assert abs(heading[0, 0] - th - 0.01 * w) < 1e-12
+    for wheel in ((v - base / 2 * w) / r, (v + base / 2 * w) / r):
+        assert abs(wheel) <= w_max + 1e-9
+    asked = math.hypot(ux, uy) * math.sqrt(1 + (base / (2 * d)) ** 2) / r
+    if asked <= w_max:       # under the clipping-free bound: never clipped, at any heading
+        assert clipped[0, 0] == 0
+
+
+def test_clipping_free_speed_is_the_robotarium_figure_and_tight():
+    robot = _paper().robot
+    bound = clipping_free_speed(robot)
+    assert bound == pytest.approx(0.016 * 12.5 / math.sqrt(1 + 1.1**2), rel=1e-15)
+    assert round(bound, 3) == 0.135 and int(bound * 1000) == 134   # MATH.md: "0.134 m/s"
+    # tight: some heading clips a command just above the bound
+    d, r, base, w_max = ROBOTARIUM
+    a = math.atan(base / (2 * d))          # the worst angle between u and the heading
+    for speed, clips in ((bound * 0.999, False), (bound * 1.001, True)):
+        p, th = np.zeros((1, 1, 2)), np.full((1, 1), -a)
+        clipped = np.zeros((1, 1), np.int64)
+        unicycle_step(p, th, np.array([[[speed, 0.0]]]), np.ones((1, 1)), np.zeros((1, 1, 2)),
+                      np.ones((1, 1), bool), ROBOTARIUM, 0.01, clipped)
+        assert bool(clipped[0, 0]) is clips
+
+
+def test_random_headings_are_seeded_per_trial():
+    design = TeamDesign(_paper(heading="random"))
+    x0 = np.zeros((2, design.m, 2))
+    a = make_plant(design, x0, seeds=[3, 4]).heading
+    b = make_plant(design, x0, seeds=[3, 4]).heading
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[0], a[1]) and np.all(np.abs(a) <= math.pi)
+    assert isinstance(make_plant(design, x0), Unicycle)
+
+
+@pytest.mark.parametrize("robot, key, valid", [
+    ({"model": "unicycle"}, "robot.model", "team.dim = 2"),
+    ({"model": "unicycle", "control_offset": 0.0}, "robot.control_offset", "greater than 0"),
+    ({"model": "unicycle", "plant": "mujoco"}, "robot.plant", "kinematic"),
+    ({"model": "hexapod"}, "robot.model", "unicycle"),
+    ({"heading": "north"}, "robot.heading", "random"),
+])
+def test_robot_keys_are_validated(robot, key, valid):
+    dim = 3 if robot == {"model": "unicycle"} else 2
+    data = base_dict(dim=dim, robot=robot)
+    with pytest.raises(ScenarioError) as err:
+        swarmftc.scenario_from_dict(data)
+    assert key in str(err.value) and valid in str(err.value)
