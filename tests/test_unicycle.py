@@ -38,13 +38,33 @@ def test_unclipped_control_points_follow_the_single_integrator_run():
 
 
 def test_wheel_limits_are_counted_per_robot():
-    """With the Robotarium's wheels the start (0.5 m from the slots, k_c = 3: up to 2 m/s
-    asked) and the faulty robot's 0.7 m/s drift clip the wheels; the summary counts it."""
-    res = swarmftc.simulate(_paper(heading=0.3))
+    """Without the command limit, the Robotarium's wheels clip at the start (0.5 m from the
+    slots, k_c = 3: up to 2 m/s asked) and under the fault; the summary counts it, and the
+    observers read the difference as faults (the phantom faults the limit prevents)."""
+    res = swarmftc.simulate(_paper(heading=0.3, limit_commands=False))
     robot = res.summary()["robot"]
     assert robot["model"] == "unicycle" and robot["clipped_periods"] > 0
-    assert robot["clipped_periods_by_robot"][2] > 0
+    assert all(robot["clipped_periods_by_robot"][i] > 0 for i in (1, 2, 3, 4, 5))
     assert sum(robot["clipped_periods_by_robot"].values()) == robot["clipped_periods"]
+    assert res.summary()["false_alarms"]
+
+
+def test_paper_on_unicycles_with_the_command_limit():
+    """The paper's Section 5 on kinematic unicycles with the Robotarium's wheels: commands
+    limited to the clipping-free speed, no healthy robot ever clipped, no false alarm, every
+    teammate isolates robot 2 within 1 s and the four re-form (< 0.02 m)."""
+    sc = _paper(heading="random")
+    design = TeamDesign(sc)
+    res = swarmftc.simulate(sc)
+    s = res.summary()
+    assert not s["false_alarms"]
+    assert {d["observer"] for d in s["detections"]} == {1, 3, 4, 5}
+    assert all(60.0 < d["time"] <= 61.0 for d in s["detections"])
+    assert s["final"]["team"] == [1, 3, 4, 5] and s["final"]["formation_error"] < 0.02
+    assert [s["robot"]["clipped_periods_by_robot"][i] for i in (1, 3, 4, 5)] == [0, 0, 0, 0]
+    speeds = np.linalg.norm(res.u, axis=-1)
+    assert speeds.max() <= design.command_limit * (1 + 1e-12)
+    assert speeds.max() > 0.99 * design.command_limit        # the limit was reached
 
 
 @given(st.floats(-math.pi, math.pi), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))

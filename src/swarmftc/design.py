@@ -91,6 +91,20 @@ class TeamDesign:
         return loss
 
     @cached_property
+    def command_limit(self) -> float:
+        """``u_max`` (m/s): every command is limited to this norm, by every observer for
+        every robot (eq. 12 then saturates). For unicycles with ``robot.limit_commands``,
+        the clipping-free speed (MATH.md), so that no heading ever clips a wheel of a
+        healthy robot and the applied input is the ``u_hat`` the observers assume; inf
+        otherwise."""
+        robot = self.scenario.robot
+        if robot.model == "unicycle" and robot.limit_commands:
+            from .plants.unicycle import clipping_free_speed
+
+            return clipping_free_speed(robot)
+        return math.inf
+
+    @cached_property
     def link_loss(self) -> np.ndarray:
         """Loss probability of every link as (m, m) ``[receiver, sender]`` (0: no link)."""
         out = np.zeros((self.m, self.m))

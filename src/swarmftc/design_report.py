@@ -71,9 +71,42 @@ def design_report(design) -> dict:
     rep["min_detectable_fault"] = {"eq37": design.paper_eq37,
                                    "thresholds_in_use": design.min_detectable_fault}
     rep["faults"] = [_fault_report(design, f) for f in sc.faults]
+    notes += _robot_report(design, rep)
     notes += _notes(design, rep)
     rep["notes"] = notes
     return rep
+
+def _robot_report(design, rep: dict) -> list[str]:
+    """Wheeled robots: the geometry, the command limit and what it implies (in ``rep``),
+    and the notes that say so."""
+    robot = design.scenario.robot
+    if robot.model == "single_integrator":
+        return []
+    from .plants.unicycle import clipping_free_speed
+
+    free = clipping_free_speed(robot)
+    need = float(np.max(np.linalg.norm(design.centroid_rate, axis=1)))
+    rep["robot"] = {"model": robot.model, "plant": robot.plant,
+                    "control_offset": robot.control_offset, "wheel_radius": robot.wheel_radius,
+                    "wheel_base": robot.wheel_base, "max_wheel_speed": robot.max_wheel_speed,
+                    "clipping_free_speed": free, "command_limit": design.command_limit,
+                    "mission_speed": need}
+    notes = [f"Unicycles: no heading clips a wheel below {free:.4g} m/s "
+             "(r w_max / sqrt(1 + (l / 2d)^2)); the mission moves the slots at up to "
+             f"{need:.4g} m/s."]
+    if robot.limit_commands:
+        notes.append(f"Every command is limited to {free:.4g} m/s, by every observer for "
+                     "every robot, so a healthy robot's wheels never clip and its applied "
+                     "input is the one the observers assume.")
+    else:
+        notes.append("WARNING: commands are not limited (robot.limit_commands = false): "
+                     "clipped wheels make the applied input differ from the observers' "
+                     "u_hat, and the residuals read that as a fault (false alarms likely).")
+    if need > free:
+        notes.append(f"WARNING: the mission needs {need:.4g} m/s, more than the "
+                     f"{free:.4g} m/s the wheels allow at every heading: the team lags.")
+    return notes
+
 
 def _settle_time(design, thr: th.ThresholdSet) -> float:
     """First time (s) after which the decaying term is under 10 % of the steady one."""

@@ -264,6 +264,7 @@ class Robot(_Model):
     wheel_base: Positive = 0.11         # m, between the wheels
     max_wheel_speed: Positive = 12.5    # rad/s, per wheel
     heading: Any = 0.0   # rad, every robot's start heading, or "random"
+    limit_commands: bool = True   # limit ||u|| so that no heading clips a wheel (unicycle)
 
     @field_validator("heading", mode="before")
     @classmethod

@@ -30,14 +30,17 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
     ``rn[slot]`` and ``u[slot]``, the command ``u_hat[slot, col]``, zero if not
     ``active``). col: its roster position. track (m,)
     bool: its roster. xd, xd_dot (m, n): desired positions ``J^-1 sigma_d`` of its roster
-    (m) and their rates (m/s). team: gains ``ko``, ``kc`` and period ``dt``. acc (m, n) and
+    (m) and their rates (m/s). team: gains ``ko``, ``kc``, period ``dt`` and the command
+    limit ``u_max`` (m/s; every command, eq. 12, is scaled to at most that norm, the same
+    rule for every robot's estimate, so that ``u_hat`` stays exact). acc (m, n) and
     cnt (m,) are scratch. Components off the roster are computed but unused.
     """
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
     lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
     row = slot
-    ko, kc, dt = team.ko, team.kc, team.dt
+    ko, kc, dt, u_max = team.ko, team.kc, team.dt, team.u_max
+    limiting = u_max < np.inf   # a command limit every observer applies to every robot
     meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
     yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
     m = yh.shape[1]
@@ -68,10 +71,14 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
     self_col = col
     # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i])
     sq = 0.0
+    scale = _command_scale(yh[row, self_col], ui[self_col], xd[self_col], xd_dot[self_col],
+                           kc, u_max) if limiting else 1.0
     for a in range(n):
         own = yh[row, self_col, a]
         r = acc[self_col, a] - cnt[self_col] * own + (meas[a] - U[a] - own)
         uh = xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a]))
+        if limiting:
+            uh *= scale
         yh_out[self_col, a] = own + dtko * r
         ui[self_col, a] += dt * uh
         sq += r * r
@@ -82,14 +89,30 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
         if k == self_col:
             continue
         sq = 0.0
+        scale = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max) if limiting \
+            else 1.0
         for a in range(n):
             own = yh[row, k, a]
             r = acc[k, a] - cnt[k] * own                   # eq. 14: sum_j (yh[j,k] - yh[i,k])
             uh = xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a]))  # eq. 12
+            if limiting:
+                uh *= scale                                # ||u_hat|| <= u_max
             yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
             ui[k, a] += dt * uh
             sq += r * r
         r_norm[k] = math.sqrt(sq) if track[k] else np.nan
+
+
+@njit(cache=True, inline="always")
+def _command_scale(yh, ui, xd, xd_dot, kc, u_max):  # pragma: no cover - compiled
+    """The factor that brings one robot's eq. 12 command (n,) to norm ``u_max`` if it is
+    above (else 1): its estimate ``yh + ui`` (n,) and desired position and rate (n,)."""
+    sq = 0.0
+    for a in range(yh.shape[0]):
+        uh = xd_dot[a] + kc * (xd[a] - (yh[a] + ui[a]))
+        sq += uh * uh
+    norm = math.sqrt(sq)
+    return u_max / norm if norm > u_max else 1.0
 
 
 @njit(cache=True, inline="always")

@@ -127,6 +127,7 @@ class Team(NamedTuple):
     delay_steps: ``Delta_d_max`` in steps; grace_steps: grace time in steps (-1: exclude).
     integrate: the loop applies the single-integrator plant inline (False: a plant outside
         the loop steps the robots between periods).
+    u_max (m/s): the command limit, ``||u_hat|| <= u_max`` (inf: none).
     """
 
     ptr: np.ndarray
@@ -141,6 +142,7 @@ class Team(NamedTuple):
     delay_steps: int
     grace_steps: int
     integrate: bool
+    u_max: float
 
 
 class Inputs(NamedTuple):
@@ -242,7 +244,8 @@ def team_record(design, integrate: bool = True) -> Team:
     """The :class:`~swarmftc.core.records.Team` constants of a design."""
     d = design
     return Team(d.nbr_ptr, d.nbr_idx, d.edge_loss, bool(np.any(d.edge_loss > 0)), d.centroid,
-                d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate)
+                d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate,
+                d.command_limit)
 
 
 def new_scratch(design, plans: int, threads: int = 1,

@@ -10,6 +10,7 @@ compiled inline (:mod:`swarmftc.plants`), after every period for the plant's ste
 
 from __future__ import annotations
 
+import math
 import os
 import types
 from collections.abc import Callable
@@ -304,10 +305,12 @@ class BatchRunner:
         self.design = design
         self.n_trials = len(inputs)
         compiled = is_compiled(plant, design)
-        if lanes and not compiled:
+        plain = compiled and math.isinf(design.command_limit)  # what the lanes implement
+        if lanes and not plain:
             raise ValueError("lanes need a plant the loops integrate inline (the single "
-                             "integrator); a Python plant runs the trials in per-trial loops")
-        self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and compiled) if lanes is None \
+                             "integrator) and no command limit; other plants run the trials "
+                             "in per-trial loops")
+        self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and plain) if lanes is None \
             else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
             self.lane_count = lanes_for(len(inputs), get_num_threads())
