@@ -9,7 +9,7 @@ isolate a fault on any teammate, and a reconfiguration that excludes the faulty 
     >>> result.summary()["exclusions"]
 """
 
-from . import analysis
+from . import analysis, plants
 from .design import RosterPlan, TeamDesign
 from .errors import DesignError, ScenarioError, SwarmFTCError
 from .robot import EstimateMessage, NodeStep, RobotNode
@@ -38,6 +38,7 @@ __all__ = [
     "__version__",
     "analysis",
     "load_scenario",
+    "plants",
     "scenario_from_dict",
     "simulate",
     "simulate_batch",
