@@ -34,7 +34,8 @@ def test_robot_step_is_eqs_14_12_6(rng):
     heard = Heard(yh, sends, ptr, nbrs, nbrs)
     obs = Observers(yh, np.empty((m, m, n)), ui, np.broadcast_to(U, (m, n)).copy(),
                     np.empty((m, n)), np.broadcast_to(meas, (m, n)).copy(), np.empty((m, m)))
-    robot_step(heard, i, i, track, True, obs, c + off, xd_dot, team, acc, cnt)
+    robot_step(heard, i, i, track, True, obs, c + off, xd_dot, team, acc, cnt,
+               np.ones(m))
     yh_out, rn, u = obs.yh_next[i], obs.rn[i], obs.u[i]
     for k in range(m):
         if not track[k]:
@@ -51,7 +52,8 @@ def test_robot_step_is_eqs_14_12_6(rng):
             np.testing.assert_allclose(u, uh, rtol=1e-13)
     np.testing.assert_allclose(obs.U[i], U0 + dt * u)
     # an excluded robot computes but applies no input
-    robot_step(heard, i, i, track, False, obs, c + off, xd_dot, team, acc, cnt)
+    robot_step(heard, i, i, track, False, obs, c + off, xd_dot, team, acc, cnt,
+               np.ones(m))
     np.testing.assert_array_equal(obs.u[i], 0.0)
 
 

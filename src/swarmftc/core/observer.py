@@ -20,8 +20,8 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
-               cnt):  # pragma: no cover - compiled
+def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
+               scale):  # pragma: no cover - compiled
     """Advance one observer by one period ``team.dt``: eq. 14, eq. 12 and eq. 6.
 
     heard: the rows it reads (:class:`~swarmftc.core.records.Heard`). slot: its row there
@@ -33,7 +33,9 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
     (m) and their rates (m/s). team: gains ``ko``, ``kc``, period ``dt`` and the command
     limit ``u_max`` (m/s; every command, eq. 12, is scaled to at most that norm, the same
     rule for every robot's estimate, so that ``u_hat`` stays exact). acc (m, n) and
-    cnt (m,) are scratch. Components off the roster are computed but unused.
+    cnt (m,) are scratch; scale (m,): each command's factor, written here under a limit and
+    all ones without one (a factor of 1 changes no bit). Components off the roster are
+    computed but unused.
     """
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
@@ -71,14 +73,14 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
     self_col = col
     # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i])
     sq = 0.0
-    scale = _command_scale(yh[row, self_col], ui[self_col], xd[self_col], xd_dot[self_col],
-                           kc, u_max) if limiting else 1.0
+    if limiting:  # each robot's command factor (all ones, never written, without a limit)
+        for k in range(m):
+            scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
     for a in range(n):
         own = yh[row, self_col, a]
         r = acc[self_col, a] - cnt[self_col] * own + (meas[a] - U[a] - own)
-        uh = xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a]))
-        if limiting:
-            uh *= scale
+        uh = scale[self_col] * (xd_dot[self_col, a] + kc * (xd[self_col, a]
+                                                             - (own + ui[self_col, a])))
         yh_out[self_col, a] = own + dtko * r
         ui[self_col, a] += dt * uh
         sq += r * r
@@ -89,14 +91,10 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc,
         if k == self_col:
             continue
         sq = 0.0
-        scale = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max) if limiting \
-            else 1.0
         for a in range(n):
             own = yh[row, k, a]
             r = acc[k, a] - cnt[k] * own                   # eq. 14: sum_j (yh[j,k] - yh[i,k])
-            uh = xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a]))  # eq. 12
-            if limiting:
-                uh *= scale                                # ||u_hat|| <= u_max
+            uh = scale[k] * (xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a])))  # eq. 12
             yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
             ui[k, a] += dt * uh
             sq += r * r

@@ -62,7 +62,7 @@ def observer_period(s, slot, col, heard, obs, ros, fdi, plans, team, scr, t,
     gone = out[slot] | excluded_by_neighbours(heard, slot, track, col)
     out[slot] = gone
     robot_step(heard, slot, col, track, not gone, obs, scr.xd[pid], scr.xd_dot, team,
-               scr.acc[t], scr.cnt[t])
+               scr.acc[t], scr.cnt[t], scr.scale[t])
     threshold_row(steady, decay, s, col, hold, hold_until, mu)
     count = 0
     if decide and not gone:  # a robot that has left the team makes no decisions

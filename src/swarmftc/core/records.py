@@ -191,7 +191,8 @@ class Scratch(NamedTuple):
 
     mu (threads, m) m: one observer's thresholds. acc (threads, m, n), cnt (threads, m):
     neighbour sums and counts (eq. 14). heard (E,) and heard_ptr (m + 1,) int64: the
-    in-links whose messages arrived this period, as CSR (lossy links).
+    in-links whose messages arrived this period, as CSR (lossy links). scale (threads, m):
+    each command's factor under the command limit (ones without one).
     xd (P, m, n) m: desired positions of each plan's roster; xd_dot (m, n) m/s: their rate.
     n_iso, n_clr (m,) int64 and iso, clr (m, m) int64: each observer's isolated and
     cleared robots this period; due (m,) int64: the earliest resize step each observer
@@ -203,6 +204,7 @@ class Scratch(NamedTuple):
     cnt: np.ndarray
     heard: np.ndarray
     heard_ptr: np.ndarray
+    scale: np.ndarray
     xd: np.ndarray
     xd_dot: np.ndarray
     n_iso: np.ndarray
@@ -256,7 +258,7 @@ def new_scratch(design, plans: int, threads: int = 1,
     links = len(design.nbr_idx)
     return Scratch(np.empty((*b, threads, m)), np.empty((*b, threads, m, n)),
                    np.empty((*b, threads, m)), np.zeros((*b, links), dtype=np.int64),
-                   np.zeros((*b, m + 1), dtype=np.int64),
+                   np.zeros((*b, m + 1), dtype=np.int64), np.ones((*b, threads, m)),
                    np.empty((*b, plans, m, n)), np.empty((*b, m, n)),
                    np.zeros((*b, m), dtype=np.int64), np.zeros((*b, m), dtype=np.int64),
                    np.zeros((*b, m, m), dtype=np.int64), np.zeros((*b, m, m), dtype=np.int64),
