@@ -15,6 +15,7 @@ from numba import njit
 
 from .core.period import desired_positions, observer_period, observer_schedule
 from .core.records import (
+    NO_STEP,
     Heard,
     Observers,
     Plans,
@@ -32,6 +33,11 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
     """One robot's period: its roster's desired positions, then
     :func:`~swarmftc.core.period.observer_period` on its own row (slot 0 of records that
     hold one observer), exactly as the team simulator runs it for every row."""
+    due = fdi.due  # a grace decision is due this period if one falls on it
+    due[1] = NO_STEP
+    for k in range(fdi.decide_at.shape[1]):
+        if fdi.decide_at[0, k] == s:
+            due[1] = s
     desired_positions(s, team, plans, scr)
     if observer_period(s, 0, col, heard, obs, ros, fdi, plans, team, scr, 0, decide):
         observer_schedule(s, 0, col, obs, fdi, scr, team, 0, decide)
@@ -211,7 +217,6 @@ class RobotNode:
         u = np.zeros((1, d.dim))
         meas = np.ascontiguousarray(measurement, dtype=np.float64).reshape(1, d.dim)
         obs = Observers(self.yh[None], yh_out, self._ui, self._U, u, meas, r_norm)
-        self._fdi.due[1] = step  # a grace decision may be due in any period
         self._ptr[1] = len(nbr_rows)
         _node_period(step, self.col, Heard(stack, sends, self._ptr, nbr_rows, nbr_cols), obs,
                      self._ros, self._fdi, self._plans, self._team, self._scr, decide)
