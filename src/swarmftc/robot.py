@@ -16,6 +16,7 @@ from numba import njit
 from .core.period import desired_positions, observer_period, observer_schedule
 from .core.records import (
     NO_STEP,
+    CompiledEntry,
     Heard,
     Observers,
     Plans,
@@ -26,8 +27,11 @@ from .core.records import (
 )
 from .design import TeamDesign
 
+CHECK_ENTRY_TYPES = False  # tests: verify every period's argument types (slow)
 
-@njit(cache=True)
+
+# _nrt=False: no reference counting in the period (see sim.engine.run_team)
+@njit(cache=True, _nrt=False)
 def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
                  decide):  # pragma: no cover - compiled
     """One robot's period: its roster's desired positions, then
@@ -93,6 +97,7 @@ class RobotNode:
                             np.zeros(1, dtype=np.int64))
         self._fdi = new_schedule((1, m), ())
         self._scr = new_scratch(design, 1)
+        self._period: CompiledEntry | None = None   # _node_period for this node's records
         self._ui, self._U = np.zeros((1, m, n)), np.zeros((1, n))
         self.ui, self.U = self._ui[0], self._U[0]
         self.track = self._ros.track[0]
@@ -218,8 +223,11 @@ class RobotNode:
         meas = np.ascontiguousarray(measurement, dtype=np.float64).reshape(1, d.dim)
         obs = Observers(self.yh[None], yh_out, self._ui, self._U, u, meas, r_norm)
         self._ptr[1] = len(nbr_rows)
-        _node_period(step, self.col, Heard(stack, sends, self._ptr, nbr_rows, nbr_cols), obs,
-                     self._ros, self._fdi, self._plans, self._team, self._scr, decide)
+        args = (step, self.col, Heard(stack, sends, self._ptr, nbr_rows, nbr_cols), obs,
+                self._ros, self._fdi, self._plans, self._team, self._scr, bool(decide))
+        if self._period is None:
+            self._period = CompiledEntry(_node_period, args, check=CHECK_ENTRY_TYPES)
+        self._period(*args)
         scr = self._scr
         isolated = [d.ids[l] for l in scr.iso[0, : scr.n_iso[0]]]
         recovered = [d.ids[l] for l in scr.clr[0, : scr.n_clr[0]]]

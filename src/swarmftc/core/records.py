@@ -233,6 +233,31 @@ def _take(record, b):  # pragma: no cover - compiled
 NO_STEP = np.iinfo(np.int64).max  # no resize or decision due
 
 
+class CompiledEntry:
+    """A compiled function's machine-code entry for one fixed set of argument types,
+    called without the dispatcher's per-call type resolution (which costs about 2 us per
+    namedtuple record: a robot's period takes seven). Built from the first call's
+    arguments; every later call must pass arguments of exactly those types (the records a
+    :class:`~swarmftc.robot.RobotNode` builds the same way every period).
+    ``check=True`` verifies that on every call (for tests; slow)."""
+
+    def __init__(self, dispatcher, args: tuple, check: bool = False):
+        self.dispatcher = dispatcher
+        self.signature = self._types(args)
+        dispatcher.compile(self.signature)
+        self._entry = dispatcher.overloads[self.signature].entry_point
+        self.check = check
+
+    def _types(self, args: tuple) -> tuple:
+        return tuple(self.dispatcher.typeof_pyval(a) for a in args)
+
+    def __call__(self, *args):
+        if self.check and self._types(args) != self.signature:
+            raise TypeError(f"{self.dispatcher.__name__}: argument types changed from "
+                            f"{self.signature} to {self._types(args)}")
+        return self._entry(*args)
+
+
 def new_schedule(shape: tuple[int, ...], due_shape: tuple[int, ...] | None = None) -> Schedule:
     """An empty FDI schedule with [observer, robot] arrays of ``shape`` (nothing suspected
     or scheduled); ``due`` (..., 2) per trial, of ``due_shape`` (default: shape[:-2])."""

@@ -77,8 +77,10 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
         inputs.seed
     every, last, samples = rec.every, rec.last, rec.x.shape[0]
     heard, heard_ptr, mu, dt = scr.heard, scr.heard_ptr, scr.mu, team.dt
-    heard[:] = idx  # every in-link delivers (lossy links: redrawn each period)
-    heard_ptr[:] = ptr
+    for e in range(idx.shape[0]):  # every in-link delivers (lossy links: redrawn each period)
+        heard[e] = idx[e]
+    for e in range(ptr.shape[0]):
+        heard_ptr[e] = ptr[e]
     cur = obs.yh
     nxt = obs.yh_next
     swapped = False
@@ -111,8 +113,17 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
         swapped = not swapped
         s += 1
     if swapped:
-        obs.yh[:] = cur
+        _copy_into(obs.yh, cur)
     return s
+
+
+@njit(cache=True)
+def _copy_into(dst, src):  # pragma: no cover - compiled
+    """``dst[...] = src`` for (m, m, n) arrays that do not overlap (no temporary)."""
+    for i in range(dst.shape[0]):
+        for k in range(dst.shape[1]):
+            for a in range(dst.shape[2]):
+                dst[i, k, a] = src[i, k, a]
 
 
 @njit(cache=True, inline="always")
@@ -197,12 +208,19 @@ def thread_id():  # pragma: no cover - compiled
 
 # One code object, two compilations: serial (cached) for small teams, the period inlined;
 # threads over observer rows for large ones, with numba's thread id, the observer's period
-# called (inlined there the kernels ran about 40% slower at N = 1000) and no on-disk cache
-# (it would collide).
-run_team = njit(cache=True)(_run_team)
-_CALLED = {name: njit(cache=False)(fn.py_func) for name, fn in [
+# called (inlined there the kernels ran about 40% slower at N = 1000, and without reference
+# counts the lossy 256-robot golden case lost events) and no on-disk cache (it would
+# collide).
+#
+# _nrt=False: the loop allocates nothing, and every array it touches belongs to the records
+# its caller holds for the whole call, so it needs no reference counts. With them, numba
+# counts a reference for each record field and row view an inlined kernel takes (pairs its
+# pruning pass leaves in place across the kernels' branches): 73 counter calls per robot
+# and period at N = 5 (callgrind), almost half the period's time (1.75 -> 0.92 us).
+run_team = njit(cache=True, _nrt=False)(_run_team)
+_CALLED = {name: njit(cache=False, _nrt=False)(fn.py_func) for name, fn in [
     ("observer_period", observer_period)]}
-run_team_parallel = njit(cache=False, parallel=True)(types.FunctionType(
+run_team_parallel = njit(cache=False, parallel=True, _nrt=False)(types.FunctionType(
     _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
     "_run_team_parallel"))
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead

@@ -1,0 +1,46 @@
+"""``CompiledEntry``: a robot's period called at its machine-code entry, without numba's
+per-call type resolution. Every period of a node must pass arguments of the types the
+first period fixed; a run with the check on (lost messages, resizes, a grace clearance,
+partial rosters in messages) shows it for the node's records, with the same numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numba import njit
+
+import swarmftc
+import swarmftc.robot as robot
+from conftest import base_dict
+from swarmftc.core.records import CompiledEntry
+
+
+@njit(cache=False)
+def _scaled(x, k):  # pragma: no cover - compiled
+    return x * k
+
+
+def test_entry_is_the_dispatchers_result_and_refuses_other_types_when_checking():
+    x = np.arange(4.0)
+    entry = CompiledEntry(_scaled, (x, 3.0), check=True)
+    np.testing.assert_array_equal(entry(x, 3.0), _scaled(x, 3.0))
+    with pytest.raises(TypeError, match="argument types changed"):
+        entry(x.astype(np.int64), 3.0)
+    with pytest.raises(TypeError, match="argument types changed"):
+        entry(x.reshape(2, 2), 3.0)
+
+
+def test_node_period_types_stay_those_of_the_first_period(monkeypatch):
+    data = base_dict(6, sim={"duration": 20.0}, links={"loss": 0.1},
+                     recovery={"strategy": "grace", "grace": 0.5},
+                     faults=[{"robot": 2, "start": 6.0, "end": 6.3, "kind": "constant",
+                              "value": [0.5, 0.5]},
+                             {"robot": 4, "start": 11.0, "kind": "constant",
+                              "value": [-0.4, 0.3]}])
+    sc = swarmftc.scenario_from_dict(data)
+    unchecked = swarmftc.simulate(sc, backend="nodes").summary()
+    monkeypatch.setattr(robot, "CHECK_ENTRY_TYPES", True)
+    checked = swarmftc.simulate(sc, backend="nodes").summary()
+    assert checked == unchecked
+    assert checked["final"]["team"] == [1, 3, 5, 6]   # robots 2 and 4 excluded: resizes
+    assert checked["recoveries"]                      # and a grace clearance
