@@ -76,11 +76,11 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     if limiting:  # each robot's command factor (all ones, never written, without a limit)
         for k in range(m):
             scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
+    f = scale[self_col]  # a local: ui's stores below could alias scale for the compiler
     for a in range(n):
         own = yh[row, self_col, a]
         r = acc[self_col, a] - cnt[self_col] * own + (meas[a] - U[a] - own)
-        uh = scale[self_col] * (xd_dot[self_col, a] + kc * (xd[self_col, a]
-                                                             - (own + ui[self_col, a])))
+        uh = f * (xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a])))
         yh_out[self_col, a] = own + dtko * r
         ui[self_col, a] += dt * uh
         sq += r * r
@@ -91,10 +91,11 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
         if k == self_col:
             continue
         sq = 0.0
+        f, c = scale[k], cnt[k]
         for a in range(n):
             own = yh[row, k, a]
-            r = acc[k, a] - cnt[k] * own                   # eq. 14: sum_j (yh[j,k] - yh[i,k])
-            uh = scale[k] * (xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a])))  # eq. 12
+            r = acc[k, a] - c * own                        # eq. 14: sum_j (yh[j,k] - yh[i,k])
+            uh = f * (xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a])))  # eq. 12
             yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
             ui[k, a] += dt * uh
             sq += r * r
