@@ -24,6 +24,15 @@ def test_bench_sweep_runs():
         assert fragment in proc.stdout
 
 
+def test_bench_plants_runs():
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_plants.py"),
+                           "--quick"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for fragment in ["lanes (default)", "per-trial loops", "unicycle, inline",
+                     "stepped from Python", "trial-steps/s"]:
+        assert fragment in proc.stdout
+
+
 def test_bench_runtime_runs():
     import pytest
 

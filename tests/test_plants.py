@@ -106,9 +106,9 @@ def test_single_integrator_steps_only_the_active_robots(rng):
     np.testing.assert_allclose(plant.positions, reference.positions, rtol=0, atol=1e-15)
 
 
-def test_unknown_plant_is_a_clear_error_and_lanes_need_an_inline_plant():
+def test_unknown_plant_is_a_clear_error_and_lanes_need_the_inline_single_integrator():
     sc = _scenario()
     with pytest.raises(ScenarioError, match="single_integrator"):
         swarmftc.simulate(sc, plant="mujoco-typo")
-    with pytest.raises(ValueError, match="inline"):
+    with pytest.raises(ValueError, match="single integrator"):
         simulate_batch(sc, [Trial(1), Trial(2)], plant=SteppedSingleIntegrator, lanes=True)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarmftc
@@ -35,6 +35,34 @@ def test_unclipped_control_points_follow_the_single_integrator_run():
     summary = uni.summary()
     assert summary["robot"]["clipped_periods"] == 0
     assert summary["final"]["team"] == [1, 3, 4, 5] and not summary["false_alarms"]
+
+
+class SteppedUnicycle(Unicycle):
+    """The same kinematic unicycle stepped from Python after each period (the path of a
+    physics engine), not inline in the compiled loops."""
+
+    compiled = False
+
+
+def _same(a, b):
+    for field in ("x", "u", "r_norm", "mu"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    assert a.summary() == b.summary()
+
+
+def test_inline_unicycle_is_the_python_plant_bit_for_bit():
+    """The loops' inline unicycle (compiled into the period) and the Unicycle plant stepped
+    from Python give the same bits: wheels clipped (no command limit) and headings random."""
+    sc = _paper(heading="random", limit_commands=False).replace(sim={"duration": 70.0})
+    _same(swarmftc.simulate(sc), swarmftc.simulate(sc, plant=SteppedUnicycle))
+    assert swarmftc.simulate(sc).summary()["robot"]["clipped_periods"] > 0
+    trials = [swarmftc.Trial(seed) for seed in (1, 2, 3)]
+    inline = swarmftc.simulate_batch(sc, trials)
+    stepped = swarmftc.simulate_batch(sc, trials, plant=SteppedUnicycle)
+    for a, b in zip(inline, stepped):
+        _same(a, b)
+    with pytest.raises(ValueError, match="single integrator"):
+        swarmftc.simulate_batch(sc, trials, lanes=True)
 
 
 def test_wheel_limits_are_counted_per_robot():
@@ -67,6 +95,7 @@ def test_paper_on_unicycles_with_the_command_limit():
     assert speeds.max() > 0.99 * design.command_limit        # the limit was reached
 
 
+@settings(deadline=None)  # the first example compiles the kernel
 @given(st.floats(-math.pi, math.pi), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))
 def test_one_period_is_exact_unclipped_and_within_the_wheel_limit_clipped(th, ux, uy):
     p, heading = np.zeros((1, 1, 2)), np.full((1, 1), th)

@@ -21,12 +21,16 @@ from numba.extending import overload
 
 
 class PlantState(NamedTuple):
-    """The robots' physical state as the compiled single-integrator plant holds it.
+    """The robots' physical state as the loops' inline plants hold it (``Team.model``).
 
-    x (m, n) m: each robot's (control point's) true position.
+    x (m, n) m: each robot's (control point's) true position. heading (m,) rad: each
+    unicycle's heading (zeros for single integrators). clipped (m,) int64: periods in which
+    a unicycle's wheel was clipped.
     """
 
     x: np.ndarray
+    heading: np.ndarray
+    clipped: np.ndarray
 
 
 class Observers(NamedTuple):
@@ -125,8 +129,10 @@ class Team(NamedTuple):
     centroid, centroid_rate (T, n): desired centroid (m) and its rate (m/s) per step.
     ko, kc (1/s): observer and control gains; dt (s): control period.
     delay_steps: ``Delta_d_max`` in steps; grace_steps: grace time in steps (-1: exclude).
-    integrate: the loop applies the single-integrator plant inline (False: a plant outside
-        the loop steps the robots between periods).
+    integrate: the loop steps the plant inline (False: a plant outside the loop steps the
+        robots between periods). model: which inline plant (:mod:`swarmftc.plants.inline`:
+        0 single integrator, 1 unicycle); geometry (4,): a unicycle's control offset m,
+        wheel radius m, wheel base m and max wheel speed rad/s.
     u_max (m/s): the command limit, ``||u_hat|| <= u_max`` (inf: none).
     """
 
@@ -143,6 +149,8 @@ class Team(NamedTuple):
     grace_steps: int
     integrate: bool
     u_max: float
+    model: int
+    geometry: np.ndarray
 
 
 class Inputs(NamedTuple):
@@ -267,12 +275,15 @@ def new_schedule(shape: tuple[int, ...], due_shape: tuple[int, ...] | None = Non
                     np.full(due, NO_STEP, dtype=np.int64))
 
 
-def team_record(design, integrate: bool = True) -> Team:
-    """The :class:`~swarmftc.core.records.Team` constants of a design."""
-    d = design
+def team_record(design, integrate: bool = True, model: int = 0) -> Team:
+    """The :class:`~swarmftc.core.records.Team` constants of a design, for the inline
+    plant ``model`` (:mod:`swarmftc.plants.inline`)."""
+    d, r = design, design.scenario.robot
+    geometry = np.array([r.control_offset, r.wheel_radius, r.wheel_base, r.max_wheel_speed],
+                        dtype=float)
     return Team(d.nbr_ptr, d.nbr_idx, d.edge_loss, bool(np.any(d.edge_loss > 0)), d.centroid,
                 d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate,
-                d.command_limit)
+                d.command_limit, int(model), geometry)
 
 
 def new_scratch(design, plans: int, threads: int = 1,

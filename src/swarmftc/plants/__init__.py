@@ -43,6 +43,14 @@ def is_compiled(plant: str | PlantFactory | None, design=None) -> bool:
     return bool(getattr(plant_factory(plant, design), "compiled", False))
 
 
+def inline_model(plant: str | PlantFactory | None, design=None) -> int:
+    """The ``Team.model`` code of a plant the loops step inline
+    (:mod:`swarmftc.plants.inline`); -1 for one they do not."""
+    factory = plant_factory(plant, design)
+    return int(getattr(factory, "inline_model", -1)) if getattr(factory, "compiled",
+                                                                 False) else -1
+
+
 def make_plant(design, x0: np.ndarray, plant: str | PlantFactory | None = None,
                seeds=None) -> Plant:
     """A plant for start positions x0 (B, m, n) (or (m, n): one trial, B = 1) and the
@@ -52,4 +60,5 @@ def make_plant(design, x0: np.ndarray, plant: str | PlantFactory | None = None,
 
 
 __all__ = ["PLANTS", "Plant", "PlantFactory", "SingleIntegrator", "Unicycle",
-           "clipping_free_speed", "integrate", "is_compiled", "make_plant", "plant_factory"]
+           "clipping_free_speed", "inline_model", "integrate", "is_compiled", "make_plant",
+           "plant_factory"]

@@ -18,10 +18,11 @@ class Plant(ABC):
     as it likes). :attr:`positions` (B, m, n) m are the controlled points' true positions:
     the scheme measures them (plus the scenario's noise) and runs on them.
 
-    ``compiled = True`` marks the single integrator, which the compiled loops integrate
-    inline (:func:`~swarmftc.plants.single_integrator.integrate`): the simulators then keep
-    its state in their own arrays and create no plant object. Every other plant runs from
-    Python between periods: the simulators stop after each period and call :meth:`step`.
+    ``compiled = True`` marks the plants the compiled loops step inline, the single
+    integrator and the kinematic unicycle (:mod:`swarmftc.plants.inline`, by their
+    ``inline_model`` code): the simulators then keep their state in their own arrays and
+    create no plant object. Every other plant runs from Python between periods: the
+    simulators stop after each period and call :meth:`step`.
 
     Subclasses are built as ``Plant(design, x0, seeds)`` with x0 (B, m, n) the start
     positions and seeds (B,) each trial's seed (for a plant's own random start state; None:
@@ -29,6 +30,7 @@ class Plant(ABC):
     """
 
     compiled: ClassVar[bool] = False
+    inline_model: ClassVar[int] = -1
 
     def __init__(self, design, x0: np.ndarray, seeds=None):
         self.design = design

@@ -18,38 +18,69 @@ import math
 import numpy as np
 from numba import njit
 
+from ..core.records import team_record
 from .base import Plant
+
+
+@njit(cache=True, inline="always")
+def advance_unicycle(p, th, ux, uy, geometry, dt):  # pragma: no cover - compiled
+    """One period of one unicycle: control point p (2,) m and heading th (1,) rad are
+    updated for the control point's applied velocity (ux, uy) m/s; geometry: (control
+    offset d m, wheel radius r m, wheel base l m, max wheel speed rad/s). Returns True if a
+    wheel was clipped. The one implementation of the unicycle's equations (module
+    docstring): the compiled loops call it inline, :class:`Unicycle` through
+    :func:`unicycle_step`."""
+    d, r, base, w_max = geometry[0], geometry[1], geometry[2], geometry[3]
+    c, s = math.cos(th[0]), math.sin(th[0])
+    v = c * ux + s * uy
+    w = (-s * ux + c * uy) / d
+    left = (v - 0.5 * base * w) / r
+    right = (v + 0.5 * base * w) / r
+    clipped = abs(left) > w_max or abs(right) > w_max
+    if clipped:
+        left = min(max(left, -w_max), w_max)
+        right = min(max(right, -w_max), w_max)
+        v = 0.5 * r * (left + right)
+        w = r * (right - left) / base
+    p[0] += dt * (c * v - d * s * w)
+    p[1] += dt * (s * v + d * c * w)
+    th[0] += dt * w
+    return clipped
+
+
+@njit(cache=True, inline="always")
+def unicycle_period(p, th, u, gain, bias, geometry, dt, clipped):  # pragma: no cover
+    """One period of one trial's m unicycles: p (m, 2) m, th (m,) rad and clipped (m,)
+    int64 (periods with a wheel clipped) updated; u, bias (m, 2) m/s and gain (m,): the
+    control points' commands and their fault effects (applied: ``gain u + bias``)."""
+    for i in range(p.shape[0]):
+        if advance_unicycle(p[i], th[i:i + 1], gain[i] * u[i, 0] + bias[i, 0],
+                            gain[i] * u[i, 1] + bias[i, 1], geometry, dt):
+            clipped[i] += 1
 
 
 @njit(cache=True)
 def unicycle_step(p, th, u, gain, bias, active, geometry, dt, clipped):  # pragma: no cover
-    """One period of B x m unicycles. p (B, m, 2) m and th (B, m) rad are updated; u, bias
-    (B, m, 2) m/s and gain (B, m): the control point's velocity command and its fault
-    effects (applied: ``gain u + bias``); active (B, m) bool: the robots that advance;
-    geometry: (control offset d m, wheel radius r m, wheel base l m, max wheel speed rad/s).
-    clipped (B, m) int64 counts the periods where a wheel was clipped."""
-    d, r, base, w_max = geometry
-    half = 0.5 * base
+    """:func:`advance_unicycle` for B x m unicycles: p (B, m, 2), th (B, m), u, bias
+    (B, m, 2), gain (B, m); only the robots ``active`` (B, m) bool advance."""
     for b in range(p.shape[0]):
         for i in range(p.shape[1]):
-            if not active[b, i]:
-                continue
-            ux = gain[b, i] * u[b, i, 0] + bias[b, i, 0]
-            uy = gain[b, i] * u[b, i, 1] + bias[b, i, 1]
-            c, s = math.cos(th[b, i]), math.sin(th[b, i])
-            v = c * ux + s * uy
-            w = (-s * ux + c * uy) / d
-            left = (v - half * w) / r
-            right = (v + half * w) / r
-            if abs(left) > w_max or abs(right) > w_max:
+            if active[b, i] and advance_unicycle(
+                    p[b, i], th[b, i:i + 1], gain[b, i] * u[b, i, 0] + bias[b, i, 0],
+                    gain[b, i] * u[b, i, 1] + bias[b, i, 1], geometry, dt):
                 clipped[b, i] += 1
-                left = min(max(left, -w_max), w_max)
-                right = min(max(right, -w_max), w_max)
-                v = 0.5 * r * (left + right)
-                w = r * (right - left) / base
-            p[b, i, 0] += dt * (c * v - d * s * w)
-            p[b, i, 1] += dt * (s * v + d * c * w)
-            th[b, i] += dt * w
+
+
+def start_headings(design, trials: int, seeds=None) -> np.ndarray:
+    """(B, m) rad: each robot's start heading, ``robot.heading``, or with ``"random"``
+    uniform in [-pi, pi) from each trial's seed (a stream of its own: the start positions
+    and the noise are those of the same trial on single integrators)."""
+    robot, m = design.scenario.robot, design.m
+    if robot.heading == "random":
+        seeds = [design.scenario.sim.seed] * trials if seeds is None else list(seeds)
+        return np.stack([np.random.default_rng([int(q), 1]).uniform(-np.pi, np.pi, m)
+                         for q in seeds])
+    return np.full((trials, m), float(robot.heading))
 
 
 def clipping_free_speed(robot) -> float:
@@ -61,25 +92,20 @@ def clipping_free_speed(robot) -> float:
 
 class Unicycle(Plant):
     """Kinematic differential-drive robots, B trials: control points ``x`` (B, m, 2) m,
-    headings ``heading`` (B, m) rad, and ``clipped`` (B, m): periods with a wheel clipped.
+    headings ``heading`` (B, m) rad (:func:`start_headings`), and ``clipped`` (B, m):
+    periods with a wheel clipped. ``compiled``: the simulators' loops step it inline
+    (:func:`unicycle_period`, with their own state arrays); this object steps it from
+    Python (the plant process, the nodes backend)."""
 
-    Start headings are ``robot.heading`` for every robot, or with ``"random"`` uniform in
-    [-pi, pi), drawn from each trial's seed (a stream of its own: the start positions and
-    the noise are those of the same trial on single integrators)."""
+    compiled = True
+    inline_model = 1   # plants.inline.UNICYCLE
 
     def __init__(self, design, x0: np.ndarray, seeds=None):
         super().__init__(design, x0, seeds)
-        robot = design.scenario.robot
         self.x = np.array(x0, dtype=float)
         b, m = self.x.shape[:2]
-        if robot.heading == "random":
-            seeds = [design.scenario.sim.seed] * b if seeds is None else list(seeds)
-            self.heading = np.stack([np.random.default_rng([int(q), 1]).uniform(-np.pi, np.pi, m)
-                                     for q in seeds])
-        else:
-            self.heading = np.full((b, m), float(robot.heading))
-        self.geometry = (robot.control_offset, robot.wheel_radius, robot.wheel_base,
-                         robot.max_wheel_speed)
+        self.heading = start_headings(design, b, seeds)
+        self.geometry = team_record(design).geometry
         self.clipped = np.zeros((b, m), dtype=np.int64)
         self._all = np.ones((b, m), dtype=np.bool_)
 

@@ -39,7 +39,9 @@ from ..core.records import (
     team_record,
 )
 from ..design import TeamDesign
-from ..plants import integrate, is_compiled, make_plant
+from ..plants import inline_model, make_plant
+from ..plants.inline import SINGLE_INTEGRATOR, UNICYCLE, plant_period
+from ..plants.unicycle import start_headings
 from .events import (
     CLEARED,
     ISOLATED,
@@ -63,7 +65,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     (``obs.yh_next`` is the swap buffer). The period is :mod:`swarmftc.core.period`'s, over
     observer rows: measure, desired positions, each observer's period (its in-neighbours'
     messages of the previous period, less those the links lose), events and schedule,
-    the plant (inline single integrator, if ``team.integrate``), rosters reaching the
+    the plant (inline, if ``team.integrate``: :mod:`swarmftc.plants.inline`), rosters reaching the
     messages. Inputs (noise, fault effects) start at step ``inputs.first``.
     """
     # record fields once, here (see core.period.observer_period on reference counts)
@@ -107,7 +109,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
                 _record_observer(r, i, now, mu[t], rec)
         _bookkeeping(s, fdi, scr, events)
         if integrating:
-            integrate(x, u, gain[j], bias[j], dt)
+            plant_period(plant, u, gain[j], bias[j], team)
         release_rosters(pending, sent)
         cur, nxt = nxt, cur
         swapped = not swapped
@@ -232,9 +234,13 @@ class BatchState:
     """Mutable state of B trials of one team as records, batch first (positions by roster
     position): ``plant``, ``obs``, ``ros``, ``fdi`` (:mod:`swarmftc.core.records`)."""
 
-    def __init__(self, design: TeamDesign, x0: np.ndarray):
+    def __init__(self, design: TeamDesign, x0: np.ndarray, model: int = 0, seeds=None):
+        """model: the inline plant (:mod:`swarmftc.plants.inline`); seeds (B,): the trials'
+        seeds (a unicycle's random start headings)."""
         b, m, n = len(x0), design.m, design.dim
-        self.plant = PlantState(np.array(x0, dtype=float))
+        heading = start_headings(design, b, seeds) if model == UNICYCLE else np.zeros((b, m))
+        self.plant = PlantState(np.array(x0, dtype=float), heading,
+                                np.zeros((b, m), dtype=np.int64))
         yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
         self.obs = Observers(yh, np.empty_like(yh), np.zeros((b, m, m, n)),
                              np.zeros((b, m, n)), np.zeros((b, m, n)), np.zeros((b, m, n)),
@@ -322,12 +328,12 @@ class BatchRunner:
         m, n = design.m, design.dim
         self.design = design
         self.n_trials = len(inputs)
-        compiled = is_compiled(plant, design)
-        plain = compiled and math.isinf(design.command_limit)  # what the lanes implement
-        if lanes and not plain:
-            raise ValueError("lanes need a plant the loops integrate inline (the single "
-                             "integrator) and no command limit; other plants run the trials "
-                             "in per-trial loops")
+        self.model = inline_model(plant, design)   # -1: a plant outside the loops
+        compiled = self.model >= 0
+        plain = self.model == SINGLE_INTEGRATOR and math.isinf(design.command_limit)
+        if lanes and not plain:  # what the lanes implement
+            raise ValueError("lanes need the single integrator stepped inline and no command "
+                             "limit; other plants run the trials in per-trial loops")
         self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and plain) if lanes is None \
             else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
@@ -340,8 +346,8 @@ class BatchRunner:
         self.plant = None if compiled else make_plant(design, x0, plant,
                                                       [p.seed for p in inputs])
         self.state = (LaneState(design, x0, self.lane_count) if self.lanes
-                      else BatchState(design, x0))
-        self.team = team_record(design, integrate=compiled)
+                      else BatchState(design, x0, self.model, [p.seed for p in inputs]))
+        self.team = team_record(design, integrate=compiled, model=max(self.model, 0))
         self.total = design.n_steps + 1
         every = sc.sim.record_every if record_every is None else record_every
         estimates = sc.sim.record_estimates if estimates is None else estimates
@@ -504,7 +510,8 @@ class BatchRunner:
             self.resizes[b].append((s, i, l))
 
     def result(self, trial: int = 0) -> Result:
-        clipped = getattr(self.plant, "clipped", None)
+        clipped = (self.state.plant.clipped if self.model == UNICYCLE
+                   else getattr(self.plant, "clipped", None))
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults,
