@@ -32,7 +32,8 @@ class SteppedUnicycle(Unicycle):
 def main(quick: bool = False) -> None:
     trials, duration, repeat = (4, 2.0, 1) if quick else (64, 120.0, 3)
     paper = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml")
-    paper = paper.replace(sim={"duration": duration})
+    if quick:  # the fault at 60 s would be after the end
+        paper = paper.replace(sim={"duration": duration}, faults=[])
     uni = paper.replace(robot={"model": "unicycle", "heading": "random"})
     batch = [swarmftc.Trial(seed) for seed in range(trials)]
     steps = trials * (round(duration / paper.sim.dt) + 1)

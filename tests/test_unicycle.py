@@ -65,6 +65,79 @@ def test_inline_unicycle_is_the_python_plant_bit_for_bit():
         swarmftc.simulate_batch(sc, trials, lanes=True)
 
 
+def _circle(*faults, duration=90.0):
+    """Paper team on Robotarium unicycles, centroid on a circle at 0.1 m/s (radius 1 m)."""
+    return _paper(heading="random").replace(
+        mission={"centroid": {"kind": "circle", "center": [0.0, 0.0], "radius": 1.0,
+                              "period": 2 * math.pi * 1.0 / 0.1},
+                 "formation": {"kind": "polygon", "radius": 0.3}},
+        faults=list(faults), sim={"duration": duration})
+
+
+@pytest.mark.parametrize("fault", [
+    {"robot": 2, "start": 60.0, "kind": "wheel_loss", "wheel": "left", "loss": 1.0},
+    {"robot": 2, "start": 60.0, "kind": "wheel_stuck", "wheel": "right", "value": 6.0},
+])
+def test_wheel_faults_on_a_moving_robot_are_isolated_by_every_teammate(fault):
+    """A dead left motor, or a right wheel stuck at 6 rad/s, on robot 2 while the team
+    circles at 0.1 m/s: every teammate isolates robot 2 (within 10 s: the velocity the dead
+    wheel no longer gives is about half the robot's 0.1 m/s, near the smallest fault these
+    thresholds guarantee), no false alarm, the four others re-form; the same bits inline
+    and stepped from Python, and the same decisions from the nodes backend."""
+    sc = _circle(fault)
+    res = swarmftc.simulate(sc)
+    s = res.summary()
+    assert not s["false_alarms"], s["false_alarms"]
+    assert {d["observer"] for d in s["detections"]} == {1, 3, 4, 5}
+    assert all(60.0 < d["time"] <= 70.0 for d in s["detections"]), s["detections"]
+    assert s["final"]["team"] == [1, 3, 4, 5] and s["final"]["formation_error"] < 0.02
+    assert [s["robot"]["clipped_periods_by_robot"][i] for i in (1, 3, 4, 5)] == [0, 0, 0, 0]
+    _same(res, swarmftc.simulate(sc, plant=SteppedUnicycle))
+    nodes = swarmftc.simulate(sc, backend="nodes").summary()
+    assert nodes["detections"] == s["detections"] and nodes["final"] == s["final"]
+
+
+def test_a_dead_wheel_turns_the_robot_about_the_other_wheel():
+    """loss = 1 on the left wheel: the robot turns about its left wheel, at the right
+    wheel's (clipped) speed; a stuck wheel turns at its value whatever it is told."""
+    d, r, base, w_max = ROBOTARIUM
+    dt, th = 0.01, 0.4
+    p, heading = np.zeros((1, 1, 2)), np.full((1, 1), th)
+    u = np.array([[[0.1, 0.0]]])
+    ones, zeros = np.ones((1, 1)), np.zeros((1, 1, 2))
+    wheel_gain, wheel_bias = np.array([[[0.0, 1.0]]]), np.zeros((1, 1, 2))
+    clipped = np.zeros((1, 1), np.int64)
+    unicycle_step(p, heading, u, ones, zeros, wheel_gain, wheel_bias,
+                  np.ones((1, 1), bool), ROBOTARIUM, dt, clipped)
+    c, s_ = math.cos(th), math.sin(th)
+    v, w = c * 0.1, -s_ * 0.1 / d
+    right = (v + base / 2 * w) / r
+    v, w = r * right / 2, r * right / base
+    np.testing.assert_allclose(p[0, 0], dt * np.array([c * v - d * s_ * w, s_ * v + d * c * w]),
+                               rtol=1e-12, atol=1e-18)
+    assert heading[0, 0] == pytest.approx(th + dt * w, abs=1e-15)
+    # stuck at 3 rad/s, right wheel; the left one told zero
+    p[:], heading[:] = 0.0, th
+    stuck_gain, stuck_bias = np.array([[[1.0, 0.0]]]), np.array([[[0.0, 3.0]]])
+    unicycle_step(p, heading, np.zeros((1, 1, 2)), ones, zeros, stuck_gain, stuck_bias,
+                  np.ones((1, 1), bool), ROBOTARIUM, dt, clipped)
+    assert heading[0, 0] == pytest.approx(th + dt * r * 3.0 / base, abs=1e-15)
+    assert clipped[0, 0] == 0
+
+
+def test_wheel_faults_need_wheels():
+    data = base_dict(faults=[{"robot": 2, "start": 1.0, "kind": "wheel_loss",
+                              "wheel": "left", "loss": 1.0}])
+    with pytest.raises(ScenarioError) as err:
+        swarmftc.scenario_from_dict(data)
+    assert err.value.key == "faults[0].kind" and "unicycle" in str(err.value)
+    bad = _paper().model_dump()
+    bad["faults"] = [{"robot": 2, "start": 1.0, "kind": "wheel_loss", "wheel": "middle",
+                      "loss": 1.0}]
+    with pytest.raises(ScenarioError, match="wheel"):
+        swarmftc.scenario_from_dict(bad)
+
+
 def test_wheel_limits_are_counted_per_robot():
     """Without the command limit, the Robotarium's wheels clip at the start (0.5 m from the
     slots, k_c = 3: up to 2 m/s asked) and under the fault; the summary counts it, and the
@@ -103,12 +176,13 @@ def test_one_period_is_exact_unclipped_and_within_the_wheel_limit_clipped(th, ux
     gain, bias, active = np.ones((1, 1)), np.zeros((1, 1, 2)), np.ones((1, 1), bool)
     clipped = np.zeros((1, 1), np.int64)
     free = (0.05, 0.016, 0.11, 1e9)
-    unicycle_step(p, heading, u, gain, bias, active, free, 0.01, clipped)
+    healthy = (np.ones((1, 1, 2)), np.zeros((1, 1, 2)))
+    unicycle_step(p, heading, u, gain, bias, *healthy, active, free, 0.01, clipped)
     np.testing.assert_allclose(p[0, 0], 0.01 * u[0, 0], rtol=0, atol=1e-15)
     assert clipped[0, 0] == 0
     # clipped: the applied inputs are the clipped wheels' (each at most w_max)
     p[:], heading[:] = 0.0, th
-    unicycle_step(p, heading, u, gain, bias, active, ROBOTARIUM, 0.01, clipped)
+    unicycle_step(p, heading, u, gain, bias, *healthy, active, ROBOTARIUM, 0.01, clipped)
     d, r, base, w_max = ROBOTARIUM
     c, s = math.cos(th), math.sin(th)
     v = (c * p[0, 0, 0] + s * p[0, 0, 1]) / 0.01       # p' = v e + d w e_perp
@@ -133,7 +207,8 @@ def test_clipping_free_speed_is_the_robotarium_figure_and_tight():
         p, th = np.zeros((1, 1, 2)), np.full((1, 1), -a)
         clipped = np.zeros((1, 1), np.int64)
         unicycle_step(p, th, np.array([[[speed, 0.0]]]), np.ones((1, 1)), np.zeros((1, 1, 2)),
-                      np.ones((1, 1), bool), ROBOTARIUM, 0.01, clipped)
+                      np.ones((1, 1, 2)), np.zeros((1, 1, 2)), np.ones((1, 1), bool),
+                      ROBOTARIUM, 0.01, clipped)
         assert bool(clipped[0, 0]) is clips
 
 
@@ -160,3 +235,10 @@ def test_robot_keys_are_validated(robot, key, valid):
     with pytest.raises(ScenarioError) as err:
         swarmftc.scenario_from_dict(data)
     assert key in str(err.value) and valid in str(err.value)
+
+
+def test_dead_wheel_example_scenario_is_the_tested_one():
+    sc = swarmftc.load_scenario(PAPER.parent / "unicycle_dead_wheel.toml")
+    tested = _circle({"robot": 2, "start": 60.0, "kind": "wheel_loss", "wheel": "left",
+                      "loss": 1.0})
+    assert sc.model_dump(exclude={"name"}) == tested.model_dump(exclude={"name"})

@@ -174,7 +174,11 @@ def _notes(design, rep: dict) -> list[str]:
                     "runaway": "once its growing bias exceeds",
                     "stuck": "while the held value differs from the command by more than",
                     "loss_of_effectiveness": "while loss * |u| exceeds",
-                    "dead": "while the robot's command exceeds"}[f["kind"]]
+                    "dead": "while the robot's command exceeds",
+                    "wheel_loss": "while the control-point velocity its wheel no longer "
+                                  "delivers exceeds",
+                    "wheel_stuck": "while the control-point velocity error of the stuck "
+                                   "wheel exceeds"}[f["kind"]]
             notes.append(
                 f"The {f['kind']} fault on robot {f['robot']} at t = {f['start']:g} s is "
                 f"guaranteed to be isolated only {what} {mdf:.3g} m/s (long enough for the "

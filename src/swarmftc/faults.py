@@ -18,6 +18,10 @@ kind                        gain            bias (m/s)
 ==========================  ==============  ==============================================
 
 Several faults on one robot combine: gains multiply, biases add.
+
+A unicycle's wheel faults act on one wheel's speed the same affine way
+(:func:`wheel_effect`): ``wheel_loss`` has gain ``1 - loss``, ``wheel_stuck`` gain 0 and
+bias ``value`` (rad/s), applied after the wheel's command is clipped at its limit.
 """
 
 from __future__ import annotations
@@ -54,6 +58,8 @@ def fault_effect(
             continue
         age = (steps[on] - first) * dt  # s since the fault started
         kind = fault.kind
+        if kind in ("wheel_loss", "wheel_stuck"):
+            continue  # on the wheels: wheel_effect
         if kind in ("constant", "stuck"):
             bias[on, p] += np.asarray(fault.value, float)
         elif kind == "ramp":
@@ -70,6 +76,36 @@ def fault_effect(
         elif kind == "loss_of_effectiveness":
             gain[on, p] *= 1.0 - fault.loss
     return gain, bias
+
+
+WHEELS = {"left": 0, "right": 1}
+
+
+def wheel_effect(faults: Sequence, positions: Sequence[int], steps: np.ndarray, dt: float,
+                 m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gain (K, m, 2) and bias (K, m, 2) rad/s of each unicycle's wheel speeds (left,
+    right) at integer ``steps`` (K,): a wheel turns at ``gain * command + bias``."""
+    steps = np.asarray(steps, dtype=np.int64)
+    gain = np.ones((len(steps), m, 2))
+    bias = np.zeros((len(steps), m, 2))
+    for fault, p in zip(faults, positions):
+        if fault.kind not in ("wheel_loss", "wheel_stuck"):
+            continue
+        on = steps >= start_step(fault.start, dt)
+        if fault.end is not None:
+            on &= steps < start_step(fault.end, dt)
+        w = WHEELS[fault.wheel]
+        if fault.kind == "wheel_loss":
+            gain[on, p, w] *= 1.0 - fault.loss
+        else:
+            gain[on, p, w] = 0.0
+            bias[on, p, w] += fault.value
+    return gain, bias
+
+
+def has_wheel_faults(faults: Sequence) -> bool:
+    """True if any of ``faults`` acts on a wheel."""
+    return any(f.kind in ("wheel_loss", "wheel_stuck") for f in faults)
 
 
 def magnitude(fault) -> float:

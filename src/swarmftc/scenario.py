@@ -196,13 +196,31 @@ class DeadFault(_FaultBase):
     kind: Literal["dead"]
 
 
+class WheelLossFault(_FaultBase):
+    """A unicycle's ``wheel`` turns at ``(1 - loss)`` of its (clipped) command
+    (``loss = 1``: a dead motor)."""
+
+    kind: Literal["wheel_loss"]
+    wheel: Literal["left", "right"]
+    loss: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+
+
+class WheelStuckFault(_FaultBase):
+    """A unicycle's ``wheel`` turns at ``value`` (rad/s) whatever it is told."""
+
+    kind: Literal["wheel_stuck"]
+    wheel: Literal["left", "right"]
+    value: Annotated[float, Field(allow_inf_nan=False)]
+
+
 Fault = Annotated[
     Union[ConstantFault, RampFault, IntermittentFault, StuckFault, LossOfEffectivenessFault,
-          RunawayFault, DeadFault],
+          RunawayFault, DeadFault, WheelLossFault, WheelStuckFault],
     Field(discriminator="kind"),
 ]
 FAULT_KINDS = ("constant", "ramp", "intermittent", "stuck", "loss_of_effectiveness", "runaway",
-               "dead")
+               "dead", "wheel_loss", "wheel_stuck")
+WHEEL_FAULT_KINDS = ("wheel_loss", "wheel_stuck")  # act on a unicycle's wheels
 
 
 class FDI(_Model):

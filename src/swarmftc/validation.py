@@ -12,6 +12,7 @@ import numpy as np
 from .core import errordynamics as ed
 from .errors import ScenarioError
 from .faults import magnitude
+from .scenario import FAULT_KINDS, WHEEL_FAULT_KINDS
 
 EXACT_EIGEN_LIMIT = 200  # larger teams use the Gershgorin bound for dt
 
@@ -130,9 +131,17 @@ def check_faults(sc, topo, dim: int) -> None:
         if fault.end is not None and fault.end <= fault.start:
             raise ScenarioError(sc.source, f"{key}.end", fault.end,
                                 f"a time after the fault's start ({fault.start} s)")
-        for field in ("value", "rate"):
-            if hasattr(fault, field):
-                _vec(sc, f"{key}.{field}", getattr(fault, field), dim)
+        if fault.kind in WHEEL_FAULT_KINDS:
+            if sc.robot.model != "unicycle":
+                raise ScenarioError(sc.source, f"{key}.kind", fault.kind,
+                                    "a fault of the control point's velocity (one of "
+                                    f"{[k for k in FAULT_KINDS if k not in WHEEL_FAULT_KINDS]}"
+                                    "), or robot.model = \"unicycle\" for a wheel fault",
+                                    f"robot.model = \"{sc.robot.model}\" has no wheels")
+        else:
+            for field in ("value", "rate"):
+                if hasattr(fault, field):
+                    _vec(sc, f"{key}.{field}", getattr(fault, field), dim)
         live = np.ones(topo.size, bool)
         live[topo.position(fault.robot)] = False
         if not topo.is_strongly_connected(live):

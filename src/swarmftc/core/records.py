@@ -157,7 +157,9 @@ class Inputs(NamedTuple):
     """One trial's exogenous inputs of a chunk of steps from ``first``.
 
     noise (K, m, n) m: measurement noise; gain (K, m) and bias (K, m, n) m/s: fault
-    effects on the applied input; seed: the trial's seed (lost messages).
+    effects on the applied input; seed: the trial's seed (lost messages). wheel_gain,
+    wheel_bias (K, m, 2) (rad/s): a unicycle's wheel faults (left, right;
+    :func:`~swarmftc.faults.wheel_effect`), (0, m, 2) for plants without wheels.
     """
 
     first: int
@@ -165,6 +167,8 @@ class Inputs(NamedTuple):
     gain: np.ndarray
     bias: np.ndarray
     seed: int
+    wheel_gain: np.ndarray
+    wheel_bias: np.ndarray
 
 
 class Recording(NamedTuple):

@@ -46,4 +46,7 @@ class Plant(ABC):
              active: np.ndarray | None = None) -> None:
         """Advance one period: u (B, m, n) m/s, gain (B, m), bias (B, m, n) m/s. ``active``
         (B, m) bool, if given: only those robots advance (the realtime plant process steps
-        each robot with its own commands as they arrive); the others keep their state."""
+        each robot with its own commands as they arrive); the others keep their state.
+        A plant with wheels also takes ``wheels=(gain, bias)``, (B, m, 2) each: the wheel
+        faults' effects (:func:`~swarmftc.faults.wheel_effect`), passed only in runs that
+        have wheel faults."""

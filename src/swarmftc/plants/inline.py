@@ -14,12 +14,13 @@ UNICYCLE = 1
 
 
 @njit(cache=True, inline="always")
-def plant_period(plant, u, gain, bias, team):  # pragma: no cover - compiled
-    """One period of one trial's inline plant (records :class:`PlantState` and
-    :class:`Team` of :mod:`swarmftc.core.records`): commands u (m, n) m/s with their fault
-    effects gain (m,) and bias (m, n) m/s."""
+def plant_period(plant, u, inputs, j, team):  # pragma: no cover - compiled
+    """One period of one trial's inline plant (records :class:`PlantState`,
+    :class:`Inputs` and :class:`Team` of :mod:`swarmftc.core.records`): commands u (m, n)
+    m/s with the fault effects of the chunk's step ``j``."""
     if team.model == UNICYCLE:
-        unicycle_period(plant.x, plant.heading, u, gain, bias, team.geometry, team.dt,
+        unicycle_period(plant.x, plant.heading, u, inputs.gain[j], inputs.bias[j],
+                        inputs.wheel_gain[j], inputs.wheel_bias[j], team.geometry, team.dt,
                         plant.clipped)
     else:
-        integrate(plant.x, u, gain, bias, team.dt)
+        integrate(plant.x, u, inputs.gain[j], inputs.bias[j], team.dt)

@@ -8,7 +8,8 @@ right). Each wheel is clipped at ``max_wheel_speed`` on its own, which changes t
 of the applied velocity, not only its size. The state is ``(p, th)``, integrated by explicit
 Euler per period: ``p += dt (v [cos th, sin th] + d w [-sin th, cos th])``,
 ``th += dt w``. Unclipped, ``p' = u`` exactly, so the control point is a single integrator
-and the scheme runs on it unchanged.
+and the scheme runs on it unchanged. Wheel faults (:func:`~swarmftc.faults.wheel_effect`)
+change a wheel's speed after its clipping.
 """
 
 from __future__ import annotations
@@ -23,11 +24,14 @@ from .base import Plant
 
 
 @njit(cache=True, inline="always")
-def advance_unicycle(p, th, ux, uy, geometry, dt):  # pragma: no cover - compiled
+def advance_unicycle(p, th, ux, uy, wheel_gain, wheel_bias, geometry,
+                     dt):  # pragma: no cover - compiled
     """One period of one unicycle: control point p (2,) m and heading th (1,) rad are
-    updated for the control point's applied velocity (ux, uy) m/s; geometry: (control
-    offset d m, wheel radius r m, wheel base l m, max wheel speed rad/s). Returns True if a
-    wheel was clipped. The one implementation of the unicycle's equations (module
+    updated for the control point's applied velocity (ux, uy) m/s; wheel_gain and
+    wheel_bias (2,) (rad/s): the wheels' fault effects (left, right), each wheel turning at
+    ``gain * command + bias`` after its command is clipped; geometry: (control offset d m,
+    wheel radius r m, wheel base l m, max wheel speed rad/s). Returns True if a wheel's
+    command was clipped. The one implementation of the unicycle's equations (module
     docstring): the compiled loops call it inline, :class:`Unicycle` through
     :func:`unicycle_step`."""
     d, r, base, w_max = geometry[0], geometry[1], geometry[2], geometry[3]
@@ -37,9 +41,11 @@ def advance_unicycle(p, th, ux, uy, geometry, dt):  # pragma: no cover - compile
     left = (v - 0.5 * base * w) / r
     right = (v + 0.5 * base * w) / r
     clipped = abs(left) > w_max or abs(right) > w_max
-    if clipped:
-        left = min(max(left, -w_max), w_max)
-        right = min(max(right, -w_max), w_max)
+    faulty = (wheel_gain[0] != 1.0 or wheel_gain[1] != 1.0 or wheel_bias[0] != 0.0
+              or wheel_bias[1] != 0.0)
+    if clipped or faulty:  # the wheels' speeds, then the motion they give
+        left = min(max(left, -w_max), w_max) * wheel_gain[0] + wheel_bias[0]
+        right = min(max(right, -w_max), w_max) * wheel_gain[1] + wheel_bias[1]
         v = 0.5 * r * (left + right)
         w = r * (right - left) / base
     p[0] += dt * (c * v - d * s * w)
@@ -49,25 +55,31 @@ def advance_unicycle(p, th, ux, uy, geometry, dt):  # pragma: no cover - compile
 
 
 @njit(cache=True, inline="always")
-def unicycle_period(p, th, u, gain, bias, geometry, dt, clipped):  # pragma: no cover
+def unicycle_period(p, th, u, gain, bias, wheel_gain, wheel_bias, geometry, dt,
+                    clipped):  # pragma: no cover - compiled
     """One period of one trial's m unicycles: p (m, 2) m, th (m,) rad and clipped (m,)
     int64 (periods with a wheel clipped) updated; u, bias (m, 2) m/s and gain (m,): the
-    control points' commands and their fault effects (applied: ``gain u + bias``)."""
+    control points' commands and their fault effects (applied: ``gain u + bias``);
+    wheel_gain, wheel_bias (m, 2): the wheels' fault effects."""
     for i in range(p.shape[0]):
         if advance_unicycle(p[i], th[i:i + 1], gain[i] * u[i, 0] + bias[i, 0],
-                            gain[i] * u[i, 1] + bias[i, 1], geometry, dt):
+                            gain[i] * u[i, 1] + bias[i, 1], wheel_gain[i], wheel_bias[i],
+                            geometry, dt):
             clipped[i] += 1
 
 
 @njit(cache=True)
-def unicycle_step(p, th, u, gain, bias, active, geometry, dt, clipped):  # pragma: no cover
+def unicycle_step(p, th, u, gain, bias, wheel_gain, wheel_bias, active, geometry, dt,
+                  clipped):  # pragma: no cover - compiled
     """:func:`advance_unicycle` for B x m unicycles: p (B, m, 2), th (B, m), u, bias
-    (B, m, 2), gain (B, m); only the robots ``active`` (B, m) bool advance."""
+    (B, m, 2), gain (B, m), wheel_gain, wheel_bias (B, m, 2); only the robots ``active``
+    (B, m) bool advance."""
     for b in range(p.shape[0]):
         for i in range(p.shape[1]):
             if active[b, i] and advance_unicycle(
                     p[b, i], th[b, i:i + 1], gain[b, i] * u[b, i, 0] + bias[b, i, 0],
-                    gain[b, i] * u[b, i, 1] + bias[b, i, 1], geometry, dt):
+                    gain[b, i] * u[b, i, 1] + bias[b, i, 1], wheel_gain[b, i],
+                    wheel_bias[b, i], geometry, dt):
                 clipped[b, i] += 1
 
 
@@ -108,6 +120,7 @@ class Unicycle(Plant):
         self.geometry = team_record(design).geometry
         self.clipped = np.zeros((b, m), dtype=np.int64)
         self._all = np.ones((b, m), dtype=np.bool_)
+        self._healthy = (np.ones((b, m, 2)), np.zeros((b, m, 2)))
 
     @property
     def positions(self) -> np.ndarray:
@@ -119,9 +132,15 @@ class Unicycle(Plant):
         d = self.geometry[0]
         return self.x - d * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=-1)
 
-    def step(self, u, gain, bias, active=None) -> None:
+    def step(self, u, gain, bias, active=None, wheels=None) -> None:
+        """:meth:`Plant.step`; ``wheels``: the wheels' fault effects, gain and bias
+        (B, m, 2) each (:func:`~swarmftc.faults.wheel_effect`; None: healthy wheels)."""
+        if wheels is None:
+            wheels = self._healthy
         unicycle_step(self.x, self.heading, np.ascontiguousarray(u, dtype=float),
                       np.ascontiguousarray(gain, dtype=float),
                       np.ascontiguousarray(bias, dtype=float),
+                      np.ascontiguousarray(wheels[0], dtype=float),
+                      np.ascontiguousarray(wheels[1], dtype=float),
                       self._all if active is None else active, self.geometry, self.dt,
                       self.clipped)

@@ -144,7 +144,7 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
             else:
                 missing += 1   # a silent robot applies nothing
         xs[s], us[s] = x, u
-        bodies.step(u[None], gain[None], bias[None])
+        bodies.step(u[None], gain[None], bias[None], **inputs.wheels_at(s))
         x = bodies.positions[0]
     return xs, us, {"missing": missing, "missed": 0}
 
@@ -179,7 +179,8 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
                     _, gain, bias = tables.at(q)
                     xs[q, p], us[q, p] = x[p], u
                     one_u[0, p], one[0, p] = u, True
-                    bodies.step(one_u, gain[None], bias[None], active=one)
+                    bodies.step(one_u, gain[None], bias[None], active=one,
+                                **inputs.wheels_at(q))
                     one_u[0, p], one[0, p] = 0.0, False
                     x = bodies.positions[0]
                     k[p] += 1

@@ -39,6 +39,7 @@ from ..core.records import (
     team_record,
 )
 from ..design import TeamDesign
+from ..faults import has_wheel_faults
 from ..plants import inline_model, make_plant
 from ..plants.inline import SINGLE_INTEGRATOR, UNICYCLE, plant_period
 from ..plants.unicycle import start_headings
@@ -75,10 +76,9 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     ev, n_ev, due = events.rows, events.count, fdi.due
     ui, U, u, meas, rn = obs.ui, obs.U, obs.u, obs.meas, obs.rn
     track, sent, pending = ros.track, ros.sent, ros.pending
-    first, noise, gain, bias, seed = inputs.first, inputs.noise, inputs.gain, inputs.bias, \
-        inputs.seed
+    first, noise, seed = inputs.first, inputs.noise, inputs.seed
     every, last, samples = rec.every, rec.last, rec.x.shape[0]
-    heard, heard_ptr, mu, dt = scr.heard, scr.heard_ptr, scr.mu, team.dt
+    heard, heard_ptr, mu = scr.heard, scr.heard_ptr, scr.mu
     for e in range(idx.shape[0]):  # every in-link delivers (lossy links: redrawn each period)
         heard[e] = idx[e]
     for e in range(ptr.shape[0]):
@@ -109,7 +109,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
                 _record_observer(r, i, now, mu[t], rec)
         _bookkeeping(s, fdi, scr, events)
         if integrating:
-            plant_period(plant, u, gain[j], bias[j], team)
+            plant_period(plant, u, inputs, j, team)
         release_rosters(pending, sent)
         cur, nxt = nxt, cur
         swapped = not swapped
@@ -372,6 +372,8 @@ class BatchRunner:
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
         self._chunk = None
+        self._wheels = None
+        self._wheel_faults = any(has_wheel_faults(p.faults) for p in inputs)
         self._buffers = None
         self._scr: Scratch | None = None
         # steps per chunk: CHUNK, or fewer so that a batch's inputs stay under CHUNK_VALUES
@@ -389,16 +391,20 @@ class BatchRunner:
         until = self.total if until is None else min(until, self.total)
         while self.step < until:
             first, count, noise, gain, bias = self._current_chunk()
+            wheel_gain, wheel_bias = self._wheel_chunk(first, count)
             end = min(first + count, until)
+            chunk = Inputs(first, noise, gain, bias, self._seeds, wheel_gain, wheel_bias)
             if self.lanes:
                 self._advance_lanes(end, first, gain, bias)
             elif self.plant is None:
-                self._advance(end, Inputs(first, noise, gain, bias, self._seeds))
+                self._advance(end, chunk)
             else:  # a plant outside the loop: one period, then the plant's step
                 for s in range(self.step, end):
-                    self._advance(s + 1, Inputs(first, noise, gain, bias, self._seeds))
+                    self._advance(s + 1, chunk)
                     j = s - first
-                    self.plant.step(self.state.obs.u, gain[:, j], bias[:, j])
+                    wheels = ({"wheels": (wheel_gain[:, j], wheel_bias[:, j])}
+                              if self._wheel_faults else {})
+                    self.plant.step(self.state.obs.u, gain[:, j], bias[:, j], **wheels)
                     self.state.x[...] = self.plant.positions
             if progress is not None:
                 progress(self.step, self.total)
@@ -436,6 +442,20 @@ class BatchRunner:
                     list(pool.map(draw, range(len(self.inputs))))
             self._chunk = (first, count, noise, gain, bias)
         return self._chunk
+
+    def _wheel_chunk(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The wheels' fault effects (B, K, m, 2) of the chunk from ``first``: drawn for
+        trials with wheel faults, healthy (filled once) for unicycles without, and (B, 0,
+        m, 2) for plants without wheels."""
+        d, b = self.design, len(self.inputs)
+        if self._wheels is None:
+            k = self._chunk_len if self.model == UNICYCLE or self._wheel_faults else 0
+            self._wheels = (np.ones((b, k, d.m, 2)), np.zeros((b, k, d.m, 2)))
+        wheel_gain, wheel_bias = self._wheels
+        if self._wheel_faults:
+            for t, inp in enumerate(self.inputs):
+                inp.wheels_into(first, wheel_gain[t, :count], wheel_bias[t, :count])
+        return wheel_gain, wheel_bias
 
     def _schedule_due(self, steps: np.ndarray, resize_at, decide_at, axes) -> None:
         """Each trial's next resize and grace decision into ``state.fdi.due``."""

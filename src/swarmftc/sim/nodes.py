@@ -63,7 +63,7 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
                 rec.est_err[r, p] = np.nanmax(err)
                 if len(rec.xh):
                     rec.xh[r, p] = out.estimate
-        bodies.step(u[None], gain[None], bias[None])
+        bodies.step(u[None], gain[None], bias[None], **inputs.wheels_at(s))
         x = bodies.positions[0]
         outbox = {out.message.sender: out.message for out in outs}
         if progress is not None and (s % CHUNK == 0 or s == total - 1):

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core.normals import fill_normals
 from ..design import TeamDesign
-from ..faults import fault_effect
+from ..faults import fault_effect, has_wheel_faults, wheel_effect
 
 CHUNK = 2048
 
@@ -35,6 +35,7 @@ class PlantInputs:
         self.fault_positions = [design.topology.position(f.robot) for f in self.faults]
         self.x0 = design.initial_positions(self.rng)
         self.std = design.scenario.noise.std
+        self.wheel_faults = has_wheel_faults(self.faults)
 
     def steps(self):
         """Every step in order: ``(step, noise (m, n), gain (m,), bias (m, n))``."""
@@ -68,6 +69,22 @@ class PlantInputs:
         for f, p in enumerate(positions):
             gain[:, f] = g[:, p] if p >= 0 else 1.0
             bias[:, f] = b[:, p] if p >= 0 else 0.0
+
+    def wheels_into(self, first: int, gain: np.ndarray, bias: np.ndarray) -> None:
+        """A unicycle's wheel fault effects, gain (K, m, 2) and bias (K, m, 2) rad/s, of
+        ``len(gain)`` steps from ``first`` (:func:`~swarmftc.faults.wheel_effect`)."""
+        d = self.design
+        gain[...], bias[...] = wheel_effect(self.faults, self.fault_positions,
+                                            np.arange(first, first + len(gain)), d.dt, d.m)
+
+    def wheels_at(self, step: int) -> dict:
+        """``{"wheels": (gain (1, m, 2), bias (1, m, 2))}`` at ``step`` for a plant's
+        :meth:`~swarmftc.plants.Plant.step` if this trial has wheel faults, else ``{}``."""
+        if not self.wheel_faults:
+            return {}
+        d = self.design
+        gain, bias = wheel_effect(self.faults, self.fault_positions, [step], d.dt, d.m)
+        return {"wheels": (gain, bias)}
 
     def _effects(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         d = self.design
