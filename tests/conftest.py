@@ -75,3 +75,15 @@ from hypothesis import settings as _settings  # noqa: E402
 _settings.register_profile("ci", derandomize=True, max_examples=12, print_blob=True)
 _settings.register_profile("explore", max_examples=150, print_blob=True)
 _settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def lossy_grace_dict(duration: float = 30.0, first: float = 12.0,
+                     second: float = 18.0) -> dict:
+    """Six robots, 10 % message loss, grace recovery: robot 2's transient fault at ``first``
+    (0.3 s long) and robot 4's lasting one at ``second``."""
+    return base_dict(6, sim={"duration": duration}, links={"loss": 0.1},
+                     recovery={"strategy": "grace", "grace": 0.5},
+                     faults=[{"robot": 2, "start": first, "end": first + 0.3,
+                              "kind": "constant", "value": [0.5, 0.5]},
+                             {"robot": 4, "start": second, "kind": "constant",
+                              "value": [-0.4, 0.3]}])

@@ -11,7 +11,7 @@ from numba import njit
 
 import swarmftc
 import swarmftc.robot as robot
-from conftest import base_dict
+from conftest import lossy_grace_dict
 from swarmftc.core.records import CompiledEntry
 
 
@@ -31,13 +31,7 @@ def test_entry_is_the_dispatchers_result_and_refuses_other_types_when_checking()
 
 
 def test_node_period_types_stay_those_of_the_first_period(monkeypatch):
-    data = base_dict(6, sim={"duration": 20.0}, links={"loss": 0.1},
-                     recovery={"strategy": "grace", "grace": 0.5},
-                     faults=[{"robot": 2, "start": 6.0, "end": 6.3, "kind": "constant",
-                              "value": [0.5, 0.5]},
-                             {"robot": 4, "start": 11.0, "kind": "constant",
-                              "value": [-0.4, 0.3]}])
-    sc = swarmftc.scenario_from_dict(data)
+    sc = swarmftc.scenario_from_dict(lossy_grace_dict(20.0, 6.0, 11.0))
     unchecked = swarmftc.simulate(sc, backend="nodes").summary()
     monkeypatch.setattr(robot, "CHECK_ENTRY_TYPES", True)
     checked = swarmftc.simulate(sc, backend="nodes").summary()

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import swarmftc
-from conftest import PAPER, base_dict, ring_with_chords
+from conftest import PAPER, base_dict, lossy_grace_dict, ring_with_chords
 from swarmftc import Trial, simulate_batch
 
 
@@ -44,13 +44,7 @@ def digest(result: swarmftc.Result) -> str:
 
 
 def _lossy_grace() -> swarmftc.Scenario:
-    data = base_dict(6, sim={"duration": 30.0}, links={"loss": 0.1},
-                     recovery={"strategy": "grace", "grace": 0.5},
-                     faults=[{"robot": 2, "start": 12.0, "end": 12.3, "kind": "constant",
-                              "value": [0.5, 0.5]},
-                             {"robot": 4, "start": 18.0, "kind": "constant",
-                              "value": [-0.4, 0.3]}])
-    return swarmftc.scenario_from_dict(data)
+    return swarmftc.scenario_from_dict(lossy_grace_dict())
 
 
 def _large(**sections) -> swarmftc.Scenario:
