@@ -242,3 +242,19 @@ def test_dead_wheel_example_scenario_is_the_tested_one():
     tested = _circle({"robot": 2, "start": 60.0, "kind": "wheel_loss", "wheel": "left",
                       "loss": 1.0})
     assert sc.model_dump(exclude={"name"}) == tested.model_dump(exclude={"name"})
+
+
+def test_closest_approach_is_the_smallest_live_pair_distance():
+    """The summary's closest approach: the smallest distance between two robots still in
+    the team over the samples, here brute force over every sample and pair."""
+    res = swarmftc.simulate(_paper(heading="random"))
+    s = res.summary()["robot"]
+    gone = {e["position"]: e["step"] for e in res.exclusions_steps}
+    best = min((float(np.linalg.norm(res.x[r, i] - res.x[r, j])), int(step), i, j)
+               for r, step in enumerate(res.steps) for i in range(res.m)
+               for j in range(i + 1, res.m)
+               if step < gone.get(i, 1 << 62) and step < gone.get(j, 1 << 62))
+    assert s["closest_approach"] == best[0]
+    assert s["closest_approach_at"] == {"time": round(best[1] * 0.01, 10),
+                                        "robots": [res.ids[best[2]], res.ids[best[3]]]}
+    assert 0.0 < best[0] < 2 * 0.3 * math.sin(math.pi / 5) + 0.02  # at most a polygon side

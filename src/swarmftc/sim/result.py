@@ -202,7 +202,38 @@ class Result:
         if self.clipped is not None:
             out["clipped_periods"] = int(self.clipped.sum())
             out["clipped_periods_by_robot"] = dict(zip(self.ids, map(int, self.clipped)))
+        distance, step, pair = self.closest_approach()
+        out["closest_approach"] = distance
+        out["closest_approach_at"] = (None if pair is None else {
+            "time": round(step * self.design.dt, 10),
+            "robots": [self.ids[pair[0]], self.ids[pair[1]]]})
         return {"robot": out}
+
+    def closest_approach(self) -> tuple[float | None, int | None, tuple[int, int] | None]:
+        """The smallest distance (m) between the controlled points of two robots both
+        still in the team (not yet excluded), over the recorded samples (every
+        ``sim.record_every`` steps), with its step and the roster positions of the pair;
+        (None, None, None) for fewer than two robots."""
+        m = self.m
+        if m < 2 or not len(self.steps):
+            return None, None, None
+        gone = np.full(m, np.iinfo(np.int64).max)
+        for e in self.exclusions_steps:
+            gone[e["position"]] = e["step"]
+        upper = np.triu(np.ones((m, m), dtype=bool), 1)
+        best, at, pair = np.inf, None, None
+        chunk = max(1, 2**22 // (m * m))
+        for lo in range(0, len(self.steps), chunk):
+            x, steps = self.x[lo:lo + chunk], self.steps[lo:lo + chunk]
+            live = steps[:, None] < gone[None, :]                        # (K, m)
+            both = live[:, :, None] & live[:, None, :] & upper           # (K, m, m)
+            dist = np.linalg.norm(x[:, :, None, :] - x[:, None, :, :], axis=-1)
+            dist = np.where(both, dist, np.inf)
+            k = int(np.argmin(dist))
+            if dist.flat[k] < best:
+                r, i, j = np.unravel_index(k, dist.shape)
+                best, at, pair = float(dist.flat[k]), int(steps[r]), (int(i), int(j))
+        return (best, at, pair) if pair is not None else (None, None, None)
 
     # ----------------------------------------------------------------- export
     def to_dataset(self):
