@@ -45,7 +45,7 @@ class SteppedUnicycle(Unicycle):
 
 
 def _same(a, b):
-    for field in ("x", "u", "r_norm", "mu"):
+    for field in ("x", "u", "r_norm", "mu", "heading"):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
     assert a.summary() == b.summary()
 
@@ -258,3 +258,23 @@ def test_closest_approach_is_the_smallest_live_pair_distance():
     assert s["closest_approach_at"] == {"time": round(best[1] * 0.01, 10),
                                         "robots": [res.ids[best[2]], res.ids[best[3]]]}
     assert 0.0 < best[0] < 2 * 0.3 * math.sin(math.pi / 5) + 0.02  # at most a polygon side
+
+
+def test_headings_are_recorded_written_and_drawn(tmp_path):
+    """Every backend records each unicycle's heading per sample, from its start heading;
+    timeseries.nc carries it (single integrators have none) and the trajectories figure
+    draws it."""
+    from swarmftc.analysis.figures import save_figures
+    from swarmftc.plants.unicycle import start_headings
+
+    sc = _paper(heading="random").replace(sim={"duration": 8.0}, faults=[])
+    res = swarmftc.simulate(sc)
+    assert res.heading.shape == (len(res.steps), 5)
+    np.testing.assert_array_equal(res.heading[0], start_headings(TeamDesign(sc), 1)[0])
+    nodes = swarmftc.simulate(sc, backend="nodes")
+    np.testing.assert_allclose(nodes.heading, res.heading, rtol=0, atol=1e-9)
+    ds = res.to_dataset()
+    assert ds["heading"].dims == ("time", "robot")
+    assert "heading" not in swarmftc.simulate(swarmftc.load_scenario(PAPER).replace(
+        sim={"duration": 8.0}, faults=[])).to_dataset()
+    assert any(p.exists() for p in save_figures(res, tmp_path))

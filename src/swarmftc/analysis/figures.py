@@ -106,6 +106,12 @@ def plot_trajectories(result):
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+    if result.heading is not None:  # unicycles: headings at about 12 instants
+        rows = np.unique(np.linspace(0, len(result.time) - 1, 12).round().astype(int))
+        h = result.heading[rows]
+        ax.quiver(result.x[rows, :, 0], result.x[rows, :, 1], np.cos(h), np.sin(h),
+                  angles="xy", scale_units="inches", scale=4.0, width=0.003,
+                  color="0.3", label="heading")
     ax.set_title("Trajectories (squares: t_f, triangles: t_r)")
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()

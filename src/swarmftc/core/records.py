@@ -177,7 +177,7 @@ class Recording(NamedTuple):
 
     x, u (R, m, n): positions (m) and commands (m/s); rn, mu (R or 0, m, m) m: residual
     norms and thresholds; est (R, m) m: each observer's worst estimation error; xh
-    (R or 0, m, m, n) m: estimates.
+    (R or 0, m, m, n) m: estimates; heading (R or 0, m) rad: unicycles' headings.
     """
 
     every: int
@@ -188,6 +188,7 @@ class Recording(NamedTuple):
     mu: np.ndarray
     est: np.ndarray
     xh: np.ndarray
+    heading: np.ndarray
 
 
 class Events(NamedTuple):

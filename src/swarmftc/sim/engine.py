@@ -97,7 +97,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
         desired_positions(s, team, plans, scr)
         r = sample_row(s, every, last, samples)
         if r >= 0:
-            _record_estimates(r, now, x, track, rec)
+            _record_estimates(r, now, plant, track, rec)
         if lossy:  # this period's messages that arrived
             _delivered_links(s, team, seed, heard, heard_ptr)
         links = Heard(cur, sent, heard_ptr, heard, heard)
@@ -178,9 +178,14 @@ def _record_observer(r, i, obs, mu, rec):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _record_estimates(r, obs, x, track, rec):  # pragma: no cover - compiled
-    """Positions, estimates and each observer's worst estimation error at sample ``r``."""
+def _record_estimates(r, obs, plant, track, rec):  # pragma: no cover - compiled
+    """Positions (and headings), estimates and each observer's worst estimation error at
+    sample ``r``."""
+    x = plant.x
     m, n = x.shape
+    if rec.heading.shape[0] > 0:
+        for i in range(m):
+            rec.heading[r, i] = plant.heading[i]
     yh, ui = obs.yh, obs.ui
     for i in range(m):
         worst = 0.0
@@ -348,15 +353,18 @@ class BatchRunner:
         self.state = (LaneState(design, x0, self.lane_count) if self.lanes
                       else BatchState(design, x0, self.model, [p.seed for p in inputs]))
         self.team = team_record(design, integrate=compiled, model=max(self.model, 0))
+        if self.plant is not None:
+            self._plant_state()
         self.total = design.n_steps + 1
         every = sc.sim.record_every if record_every is None else record_every
         estimates = sc.sim.record_estimates if estimates is None else estimates
-        self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals)
+        headings = self.model == UNICYCLE or hasattr(self.plant, "heading")
+        self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals, headings)
                     for _ in range(trials)]
         arrays = [np.stack([getattr(r, f) for r in self.rec])
-                  for f in ("x", "u", "r_norm", "mu", "est_err", "xh")]
+                  for f in ("x", "u", "r_norm", "mu", "est_err", "xh", "heading")]
         for b, r in enumerate(self.rec):  # each trial's recorder views the stacked arrays
-            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh = (a[b] for a in arrays)
+            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh, r.heading = (a[b] for a in arrays)
         self.recording = Recording(every, design.n_steps, *arrays)
         threaded = trials == 1 and m >= PARALLEL_FROM
         self.loop = run_team_parallel if threaded else run_batch
@@ -405,9 +413,15 @@ class BatchRunner:
                     wheels = ({"wheels": (wheel_gain[:, j], wheel_bias[:, j])}
                               if self._wheel_faults else {})
                     self.plant.step(self.state.obs.u, gain[:, j], bias[:, j], **wheels)
-                    self.state.x[...] = self.plant.positions
+                    self._plant_state()
             if progress is not None:
                 progress(self.step, self.total)
+
+    def _plant_state(self) -> None:
+        """The Python plant's positions (and headings) into the loops' plant state."""
+        self.state.x[...] = self.plant.positions
+        if hasattr(self.plant, "heading"):
+            self.state.plant.heading[...] = self.plant.heading
 
     def _current_chunk(self):
         """Inputs of the chunk holding the slowest trial's step, drawn straight into the

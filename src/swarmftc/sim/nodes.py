@@ -32,7 +32,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     bodies = make_plant(design, inputs.x0, plant, [inputs.seed])
     x = bodies.positions[0]
     outbox = {node.id: node.message(-1) for node in nodes}
-    rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates)
+    rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates,
+                   headings=hasattr(bodies, "heading"))
     row_of = {int(s): r for r, s in enumerate(rec.steps)}
     isolations, resizes = [], []
     u = np.zeros((m, n))
@@ -55,6 +56,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
         r = row_of.get(s)
         if r is not None:
             rec.x[r] = x
+            if len(rec.heading):
+                rec.heading[r] = bodies.heading[0]
             rec.u[r] = u
             for p, out in enumerate(outs):
                 rec.r_norm[r, p] = out.residual_norm

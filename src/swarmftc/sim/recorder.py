@@ -10,13 +10,14 @@ class Recorder:
 
     x (R, m, n) positions; r_norm, mu (R, m, m) residual norms and thresholds as
     [observer, robot]; xh (R, m, m, n) estimates (empty if not recorded); est_err (R, m)
-    each observer's worst position-estimate error over its roster; u (R, m, n) commands.
+    each observer's worst position-estimate error over its roster; u (R, m, n) commands;
+    heading (R, m) rad: each unicycle's heading (empty for robots without one).
     Every entry is written by the backend (NaN where a quantity does not exist). Residuals
     and estimates can be left out (empty arrays), as batches of trials do.
     """
 
     def __init__(self, n_steps: int, every: int, m: int, n: int, estimates: bool,
-                 residuals: bool = True):
+                 residuals: bool = True, headings: bool = False):
         self.every = every
         steps = np.arange(0, n_steps + 1, every)
         if steps[-1] != n_steps:  # the last step is always recorded
@@ -29,3 +30,4 @@ class Recorder:
         self.mu = np.empty((count if residuals else 0, m, m))
         self.est_err = np.empty((count, m))
         self.xh = np.empty((count if estimates else 0, m, m, n))
+        self.heading = np.empty((count if headings else 0, m))

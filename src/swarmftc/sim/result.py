@@ -39,6 +39,7 @@ class Result:
     recoveries: list[tuple[int, int, int]] = field(default_factory=list)
     trial_faults: list | None = None  # this run's faults, if not the scenario's
     clipped: np.ndarray | None = None  # (m,) periods each robot's wheels were clipped
+    heading: np.ndarray | None = None  # (R, m) rad: each unicycle's heading per sample
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
@@ -49,10 +50,12 @@ class Result:
         robot's wheels were clipped (plants with wheels)."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
+        heading = getattr(rec, "heading", None)
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
                    iso, [tuple(map(int, e)) for e in resizes], backend, rec_,
                    None if faults is None else list(faults),
-                   None if clipped is None else np.asarray(clipped))
+                   None if clipped is None else np.asarray(clipped),
+                   heading=heading if heading is not None and len(heading) else None)
 
     @property
     def faults(self) -> list:
@@ -260,6 +263,8 @@ class Result:
         }
         if len(self.xh):
             data["estimate"] = (("time", "observer", "robot", "axis"), self.xh)
+        if self.heading is not None:
+            data["heading"] = (("time", "robot"), self.heading)
         ds = xr.Dataset(
             data,
             coords={"time": self.time, "observer": list(d.ids), "robot": list(d.ids),
