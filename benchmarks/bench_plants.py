@@ -30,7 +30,7 @@ class SteppedUnicycle(Unicycle):
 
 
 def main(quick: bool = False) -> None:
-    trials, duration, repeat = (4, 2.0, 1) if quick else (64, 120.0, 3)
+    trials, duration, repeat = (4, 2.0, 1) if quick else (64, 120.0, 7)
     paper = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml")
     if quick:  # the fault at 60 s would be after the end
         paper = paper.replace(sim={"duration": duration}, faults=[])

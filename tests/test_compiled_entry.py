@@ -38,3 +38,22 @@ def test_node_period_types_stay_those_of_the_first_period(monkeypatch):
     assert checked == unchecked
     assert checked["final"]["team"] == [1, 3, 5, 6]   # robots 2 and 4 excluded: resizes
     assert checked["recoveries"]                      # and a grace clearance
+
+
+def test_batch_loop_types_stay_those_of_the_first_call(monkeypatch):
+    """The per-trial loops (called at their entry by every period of a Python plant) over
+    chunks, plan changes (resizes) and grace clearances keep their argument types."""
+    import swarmftc.sim.engine as engine
+    from swarmftc import Trial, simulate_batch
+    from test_plants import SteppedSingleIntegrator
+
+    sc = swarmftc.scenario_from_dict(lossy_grace_dict(20.0, 6.0, 11.0))
+    trials = [Trial(1), Trial(2)]
+    unchecked = [r.summary() for r in simulate_batch(sc, trials, lanes=False)]
+    monkeypatch.setattr(engine, "CHECK_ENTRY_TYPES", True)
+    checked = [r.summary() for r in simulate_batch(sc, trials, lanes=False)]
+    stepped = [r.summary() for r in simulate_batch(sc, trials,
+                                                   plant=SteppedSingleIntegrator)]
+    assert checked == unchecked
+    assert [s["final"] for s in stepped] == [s["final"] for s in unchecked]
+    assert all(s["resizes"] for s in checked)

@@ -24,6 +24,7 @@ from ..core.links import delivered
 from ..core.period import desired_positions, observer_period, observer_schedule
 from ..core.records import (
     NO_STEP,
+    CompiledEntry,
     Events,
     Heard,
     Inputs,
@@ -264,8 +265,11 @@ class BatchState:
         return self.plant.x
 
     def resizing(self, steps: np.ndarray) -> np.ndarray:
-        """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
-        return (self.fdi.resize_at == steps[:, None, None]).any(axis=(1, 2))
+        """(B,) bool: the trials that may have a resize due at their step ``steps`` (B,),
+        those whose earliest scheduled resize (``fdi.due[:, 0]``, kept by the loops) is
+        now. (The loops stop at it, so no resize at ``steps`` is missed; one cancelled
+        since is found absent by ``_apply_resizes``.)"""
+        return self.fdi.due[:, 0] == steps
 
     def trial(self, b: int) -> TrialView:
         """Trial b's roster state (views)."""
@@ -311,6 +315,25 @@ def _run_batch(steps, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, eve
 
 
 run_batch = njit(cache=True, parallel=True)(_run_batch)
+CHECK_ENTRY_TYPES = False  # tests: verify the argument types of every run_batch call (slow)
+
+
+@njit(cache=True)
+def _due_steps(resize_at, decide_at, steps, due):  # pragma: no cover - compiled
+    """Each trial's next resize (``due[b, 0]``: the earliest ``resize_at[b] >= 0``) and
+    next grace decision (``due[b, 1]``: the earliest ``decide_at[b] >= steps[b]``),
+    NO_STEP if none; resize_at, decide_at (B, m, m) int64, steps (B,), due (B, 2)."""
+    for b in range(resize_at.shape[0]):
+        resize, decide = NO_STEP, NO_STEP
+        for i in range(resize_at.shape[1]):
+            for k in range(resize_at.shape[2]):
+                r, d = resize_at[b, i, k], decide_at[b, i, k]
+                if 0 <= r < resize:
+                    resize = r
+                if steps[b] <= d < decide:
+                    decide = d
+        due[b, 0] = resize
+        due[b, 1] = decide
 
 
 class BatchRunner:
@@ -380,6 +403,7 @@ class BatchRunner:
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
         self._chunk = None
+        self._batch_entry: CompiledEntry | None = None
         self._wheels = None
         self._wheel_faults = any(has_wheel_faults(p.faults) for p in inputs)
         self._buffers = None
@@ -482,7 +506,7 @@ class BatchRunner:
         st, plans = self.state, self.plans
         while np.any(self.steps < end):
             sc = st.fdi
-            self._schedule_due(self.steps[:, None, None], sc.resize_at, sc.decide_at, (1, 2))
+            _due_steps(sc.resize_at, sc.decide_at, self.steps, sc.due)
             if self._scr is None or self._scr.xd.shape[1] != len(plans.keys):
                 self._scr = new_scratch(self.design, len(plans.keys), self.threads,
                                         (len(self.steps),))
@@ -493,8 +517,11 @@ class BatchRunner:
                 one = [r if r is plans.tables or r is self.team else take(r, 0)
                        for r in records]
                 self.steps[0] = self.loop(int(self.steps[0]), end, *one)
-            else:
-                run_batch(self.steps, end, *records)
+            else:  # at the compiled entry: a Python plant calls this every period
+                args = (self.steps, end, *records)
+                if self._batch_entry is None:
+                    self._batch_entry = CompiledEntry(run_batch, args, check=CHECK_ENTRY_TYPES)
+                self._batch_entry(*args)
             self._collect()
 
     def _advance_lanes(self, end: int, first: int, gain, bias) -> None:
@@ -514,7 +541,7 @@ class BatchRunner:
     def _collect(self) -> None:
         """Events the loops wrote, and the resizes due now (applied here, in Python)."""
         n_ev = self.events_rec.count[:, 0]
-        for b in np.flatnonzero(n_ev):
+        for b in np.flatnonzero(n_ev) if n_ev.any() else ():
             self.events[b].extend(map(tuple, self.events_rec.rows[b, : n_ev[b]].tolist()))
             n_ev[b] = 0
         for b in np.flatnonzero(self.state.resizing(self.steps)):
