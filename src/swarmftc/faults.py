@@ -31,6 +31,7 @@ from collections.abc import Sequence
 import numpy as np
 
 RUNAWAY_EXPONENT_CAP = 50.0
+WHEEL_FAULT_KINDS = ("wheel_loss", "wheel_stuck")  # act on a unicycle's wheels
 
 
 def start_step(time: float, dt: float) -> int:
@@ -58,7 +59,7 @@ def fault_effect(
             continue
         age = (steps[on] - first) * dt  # s since the fault started
         kind = fault.kind
-        if kind in ("wheel_loss", "wheel_stuck"):
+        if kind in WHEEL_FAULT_KINDS:
             continue  # on the wheels: wheel_effect
         if kind in ("constant", "stuck"):
             bias[on, p] += np.asarray(fault.value, float)
@@ -89,7 +90,7 @@ def wheel_effect(faults: Sequence, positions: Sequence[int], steps: np.ndarray, 
     gain = np.ones((len(steps), m, 2))
     bias = np.zeros((len(steps), m, 2))
     for fault, p in zip(faults, positions):
-        if fault.kind not in ("wheel_loss", "wheel_stuck"):
+        if fault.kind not in WHEEL_FAULT_KINDS:
             continue
         on = steps >= start_step(fault.start, dt)
         if fault.end is not None:
@@ -105,7 +106,7 @@ def wheel_effect(faults: Sequence, positions: Sequence[int], steps: np.ndarray, 
 
 def has_wheel_faults(faults: Sequence) -> bool:
     """True if any of ``faults`` acts on a wheel."""
-    return any(f.kind in ("wheel_loss", "wheel_stuck") for f in faults)
+    return any(f.kind in WHEEL_FAULT_KINDS for f in faults)
 
 
 def magnitude(fault) -> float:

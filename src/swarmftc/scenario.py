@@ -24,6 +24,7 @@ from pydantic import (
 )
 
 from .errors import ScenarioError
+from .faults import WHEEL_FAULT_KINDS
 
 try:  # Python >= 3.11
     import tomllib
@@ -219,8 +220,7 @@ Fault = Annotated[
     Field(discriminator="kind"),
 ]
 FAULT_KINDS = ("constant", "ramp", "intermittent", "stuck", "loss_of_effectiveness", "runaway",
-               "dead", "wheel_loss", "wheel_stuck")
-WHEEL_FAULT_KINDS = ("wheel_loss", "wheel_stuck")  # act on a unicycle's wheels
+               "dead", *WHEEL_FAULT_KINDS)
 
 
 class FDI(_Model):

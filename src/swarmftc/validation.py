@@ -11,8 +11,8 @@ import numpy as np
 
 from .core import errordynamics as ed
 from .errors import ScenarioError
-from .faults import magnitude
-from .scenario import FAULT_KINDS, WHEEL_FAULT_KINDS
+from .faults import WHEEL_FAULT_KINDS, magnitude
+from .scenario import FAULT_KINDS
 
 EXACT_EIGEN_LIMIT = 200  # larger teams use the Gershgorin bound for dt
 

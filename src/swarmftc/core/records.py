@@ -280,12 +280,17 @@ def new_schedule(shape: tuple[int, ...], due_shape: tuple[int, ...] | None = Non
                     np.full(due, NO_STEP, dtype=np.int64))
 
 
+def wheel_geometry(robot) -> np.ndarray:
+    """(4,) of a scenario's ``[robot]``: control offset m, wheel radius m, wheel base m,
+    max wheel speed rad/s (``Team.geometry``)."""
+    return np.array([robot.control_offset, robot.wheel_radius, robot.wheel_base,
+                     robot.max_wheel_speed], dtype=float)
+
+
 def team_record(design, integrate: bool = True, model: int = 0) -> Team:
     """The :class:`~swarmftc.core.records.Team` constants of a design, for the inline
     plant ``model`` (:mod:`swarmftc.plants.inline`)."""
-    d, r = design, design.scenario.robot
-    geometry = np.array([r.control_offset, r.wheel_radius, r.wheel_base, r.max_wheel_speed],
-                        dtype=float)
+    d, geometry = design, wheel_geometry(design.scenario.robot)
     return Team(d.nbr_ptr, d.nbr_idx, d.edge_loss, bool(np.any(d.edge_loss > 0)), d.centroid,
                 d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate,
                 d.command_limit, int(model), geometry)

@@ -38,17 +38,17 @@ def plant_factory(plant: str | PlantFactory | None = None, design=None) -> Plant
     return plant
 
 
-def is_compiled(plant: str | PlantFactory | None, design=None) -> bool:
-    """True if the loops integrate this plant inline (no plant object, no Python per step)."""
-    return bool(getattr(plant_factory(plant, design), "compiled", False))
-
-
 def inline_model(plant: str | PlantFactory | None, design=None) -> int:
     """The ``Team.model`` code of a plant the loops step inline
     (:mod:`swarmftc.plants.inline`); -1 for one they do not."""
     factory = plant_factory(plant, design)
-    return int(getattr(factory, "inline_model", -1)) if getattr(factory, "compiled",
-                                                                 False) else -1
+    return int(getattr(factory, "inline_model", -1)) if getattr(factory, "compiled", False) \
+        else -1
+
+
+def is_compiled(plant: str | PlantFactory | None, design=None) -> bool:
+    """True if the loops step this plant inline (no plant object, no Python per step)."""
+    return inline_model(plant, design) >= 0
 
 
 def make_plant(design, x0: np.ndarray, plant: str | PlantFactory | None = None,

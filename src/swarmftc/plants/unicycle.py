@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..core.records import team_record
+from ..core.records import wheel_geometry
 from .base import Plant
 
 
@@ -117,7 +117,7 @@ class Unicycle(Plant):
         self.x = np.array(x0, dtype=float)
         b, m = self.x.shape[:2]
         self.heading = start_headings(design, b, seeds)
-        self.geometry = team_record(design).geometry
+        self.geometry = wheel_geometry(design.scenario.robot)
         self.clipped = np.zeros((b, m), dtype=np.int64)
         self._all = np.ones((b, m), dtype=np.bool_)
         self._healthy = (np.ones((b, m, 2)), np.zeros((b, m, 2)))

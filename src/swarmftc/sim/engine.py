@@ -67,8 +67,8 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     (``obs.yh_next`` is the swap buffer). The period is :mod:`swarmftc.core.period`'s, over
     observer rows: measure, desired positions, each observer's period (its in-neighbours'
     messages of the previous period, less those the links lose), events and schedule,
-    the plant (inline, if ``team.integrate``: :mod:`swarmftc.plants.inline`), rosters reaching the
-    messages. Inputs (noise, fault effects) start at step ``inputs.first``.
+    the plant (inline if ``team.integrate``: :mod:`swarmftc.plants.inline`), rosters
+    reaching the messages. Inputs (noise, fault effects) start at step ``inputs.first``.
     """
     # record fields once, here (see core.period.observer_period on reference counts)
     x = plant.x
@@ -320,20 +320,22 @@ CHECK_ENTRY_TYPES = False  # tests: verify the argument types of every run_batch
 
 @njit(cache=True)
 def _due_steps(resize_at, decide_at, steps, due):  # pragma: no cover - compiled
-    """Each trial's next resize (``due[b, 0]``: the earliest ``resize_at[b] >= 0``) and
-    next grace decision (``due[b, 1]``: the earliest ``decide_at[b] >= steps[b]``),
-    NO_STEP if none; resize_at, decide_at (B, m, m) int64, steps (B,), due (B, 2)."""
+    """Each trial's next resize (``due[b, l, 0]``: the earliest ``resize_at[b, :, :, l] >=
+    0``) and next grace decision (``due[b, l, 1]``: the earliest ``decide_at[b, :, :, l] >=
+    steps[b]``), NO_STEP if none. resize_at, decide_at (B, m, m, L) int64, steps (B,), due
+    (B, L, 2): L lanes of each block at its step (per-trial loops: L = 1)."""
     for b in range(resize_at.shape[0]):
-        resize, decide = NO_STEP, NO_STEP
-        for i in range(resize_at.shape[1]):
-            for k in range(resize_at.shape[2]):
-                r, d = resize_at[b, i, k], decide_at[b, i, k]
-                if 0 <= r < resize:
-                    resize = r
-                if steps[b] <= d < decide:
-                    decide = d
-        due[b, 0] = resize
-        due[b, 1] = decide
+        for l in range(resize_at.shape[3]):
+            resize, decide = NO_STEP, NO_STEP
+            for i in range(resize_at.shape[1]):
+                for k in range(resize_at.shape[2]):
+                    r, d = resize_at[b, i, k, l], decide_at[b, i, k, l]
+                    if 0 <= r < resize:
+                        resize = r
+                    if steps[b] <= d < decide:
+                        decide = d
+            due[b, l, 0] = resize
+            due[b, l, 1] = decide
 
 
 class BatchRunner:
@@ -495,18 +497,12 @@ class BatchRunner:
                 inp.wheels_into(first, wheel_gain[t, :count], wheel_bias[t, :count])
         return wheel_gain, wheel_bias
 
-    def _schedule_due(self, steps: np.ndarray, resize_at, decide_at, axes) -> None:
-        """Each trial's next resize and grace decision into ``state.fdi.due``."""
-        due = self.state.fdi.due
-        due[..., 0] = np.where(resize_at >= 0, resize_at, NO_STEP).min(axis=axes)
-        ahead = decide_at >= steps
-        due[..., 1] = np.where(ahead, decide_at, NO_STEP).min(axis=axes)
-
     def _advance(self, end: int, inputs: Inputs) -> None:
         st, plans = self.state, self.plans
         while np.any(self.steps < end):
             sc = st.fdi
-            _due_steps(sc.resize_at, sc.decide_at, self.steps, sc.due)
+            _due_steps(sc.resize_at[..., None], sc.decide_at[..., None], self.steps,
+                       sc.due[:, None])
             if self._scr is None or self._scr.xd.shape[1] != len(plans.keys):
                 self._scr = new_scratch(self.design, len(plans.keys), self.threads,
                                         (len(self.steps),))
@@ -530,8 +526,7 @@ class BatchRunner:
         inputs = st.lane_inputs(self._seeds, self._fpos, self._egrp)
         while np.any(self._block_steps < end):
             sc = st.fdi
-            self._schedule_due(self._block_steps[:, None, None, None], sc.resize_at,
-                               sc.decide_at, (1, 2))
+            _due_steps(sc.resize_at, sc.decide_at, self._block_steps, sc.due)
             run_blocks(self._block_steps, end, st.plant, st.obs, st.ros, sc, self.plans.tables,
                        self.team, inputs, effects, st.lane_view(self.recording),
                        st.lane_view(self.events_rec))

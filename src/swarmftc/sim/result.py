@@ -50,12 +50,11 @@ class Result:
         robot's wheels were clipped (plants with wheels)."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
-        heading = getattr(rec, "heading", None)
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
                    iso, [tuple(map(int, e)) for e in resizes], backend, rec_,
                    None if faults is None else list(faults),
                    None if clipped is None else np.asarray(clipped),
-                   heading=heading if heading is not None and len(heading) else None)
+                   heading=rec.heading if len(rec.heading) else None)
 
     @property
     def faults(self) -> list:
