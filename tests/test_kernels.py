@@ -29,7 +29,7 @@ def test_robot_step_is_eqs_14_12_6(rng):
     xd_dot = np.broadcast_to(cd, (m, n)).copy()
     team = Team(np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0), False,
                 np.zeros((1, n)), np.zeros((1, n)), ko, kc, dt, 1, -1, True, np.inf, 0,
-                np.zeros(4))
+                np.zeros(4), np.zeros(2))
     ptr = np.zeros(m + 1, dtype=np.int64)
     ptr[i + 1:] = len(nbrs)                  # observer i's in-neighbours: rows nbrs
     heard = Heard(yh, sends, ptr, nbrs, nbrs)

@@ -216,3 +216,27 @@ def test_realtime_team_rides_out_stalled_processes(tmp_path):
     work = tmp_path / "out" / "runtime"
     lags = [np.nanmax(np.load(work / f"robot-{rid}.npz")["lag"]) for rid in [1, 4]]
     assert min(lags) > 0.2   # the stalls did happen
+
+
+def test_lockstep_processes_filter_commands_as_the_simulation(tmp_path):
+    """[safety]: the plant sends each robot its proximity reading with its measurement;
+    every robot filters its own command as the team loops do (robot 2's bias carries it
+    towards robot 4)."""
+    data = base_dict(sim={"duration": 30.0, "dt": 0.01, "seed": 4}, initial={"spread": 0.05},
+                     safety={"min_distance": 0.15},
+                     faults=[{"robot": 2, "start": 15.0, "kind": "constant",
+                              "value": [-0.0588, -0.0809]}])
+    data["mission"]["formation"] = {"kind": "polygon", "radius": 0.3}
+    path = tmp_path / "safe.toml"
+    path.write_text(_toml(data))
+    from swarmftc.runtime.launch import launch
+
+    remote = launch(path, tmp_path / "out")
+    local = swarmftc.simulate(swarmftc.load_scenario(path))
+    for name in ["x", "u", "r_norm", "mu"]:
+        np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
+                                   rtol=0, equal_nan=True, err_msg=name)
+    a, b = remote.summary(), local.summary()
+    assert a["detections"] == b["detections"] and a["false_alarms"] == []
+    assert a["safety"]["closest_any"] >= 0.15 - 1e-3
+    assert a["safety"] == b["safety"] and a["safety"]["collisions"] == []

@@ -97,7 +97,28 @@ def _print_summary(summary: dict, out: Path) -> None:
         f"{'-' if delay['measured'] is None else format(delay['measured'], '.3g')} s.  "
         f"Final team {f['team']}: centroid error {f['centroid_error']:.4f} m, formation error "
         f"{f['formation_error']:.4f} m, estimation error {f['estimation_error']:.4f} m.")
+    for line in _robot_lines(summary):
+        out_console.print(line)
     out_console.print(f"Wrote {out}/summary.json, timeseries.nc and figures.")
+
+
+def _robot_lines(summary: dict) -> list[str]:
+    """What a run on wheeled robots or with ``[safety]`` adds to the printed summary."""
+    lines = []
+    robot, safety = summary.get("robot"), summary.get("safety")
+    if robot and robot.get("clipped_periods") is not None:
+        lines.append(f"Robots: {robot['model']} ({robot['plant']}); periods with a wheel "
+                     f"clipped: {robot['clipped_periods']}.")
+    if safety and safety["closest_any"] is not None:
+        at = safety["closest_any_at"]
+        hits = safety["collisions"]
+        lines.append(
+            f"Safety: closest approach {safety['closest_any']:.4f} m (robots "
+            f"{at['robots'][0]} and {at['robots'][1]} at {at['time']:.2f} s) against "
+            f"min_distance {safety['min_distance']} m; "
+            + (f"{len(hits)} interval(s) closer, the first from {hits[0]['start']:.2f} s"
+               if hits else "never closer") + ".")
+    return lines
 
 
 @app.command()

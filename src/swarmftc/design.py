@@ -105,6 +105,13 @@ class TeamDesign:
         return math.inf
 
     @cached_property
+    def safety_params(self) -> np.ndarray:
+        """(2,) ``[safety]``'s ``min_distance`` (m) and ``gamma``; zeros without it
+        (``Team.safety``)."""
+        sf = self.scenario.safety
+        return np.zeros(2) if sf is None else np.array([sf.min_distance, sf.gamma])
+
+    @cached_property
     def link_loss(self) -> np.ndarray:
         """Loss probability of every link as (m, m) ``[receiver, sender]`` (0: no link)."""
         out = np.zeros((self.m, self.m))
@@ -231,7 +238,10 @@ class TeamDesign:
         """True start positions (m, n): the slots at t = 0 plus uniform +-spread per axis."""
         spread = self.scenario.initial.spread
         slots = self.centroid[0] + self.plan().offsets
-        return slots + rng.uniform(-spread, spread, size=(self.m, self.dim))
+        x = slots + rng.uniform(-spread, spread, size=(self.m, self.dim))
+        if self.scenario.safety is not None:
+            _separate(x, slots, spread, self.scenario.safety.min_distance, rng, self.scenario)
+        return x
 
     def initial_estimate_row(self) -> np.ndarray:
         """Every observer's initial ``yh[i, :]`` (m, n): the planned slots at t = 0."""
@@ -320,3 +330,22 @@ class TeamDesign:
 
 
 __all__ = ["DesignError", "RosterPlan", "TeamDesign"]
+
+
+START_DRAWS = 1000  # draws per robot to find a start min_distance from the others
+
+
+def _separate(x: np.ndarray, slots: np.ndarray, spread: float, gap: float,
+              rng: np.random.Generator, sc) -> None:
+    """Redraw (in place) each start position (m, n) closer than ``gap`` to an earlier
+    robot's, so that a team with ``[safety]`` starts safe."""
+    for i in range(1, len(x)):
+        for _ in range(START_DRAWS):
+            if np.min(np.linalg.norm(x[:i] - x[i], axis=1)) >= gap:
+                break
+            x[i] = slots[i] + rng.uniform(-spread, spread, size=x.shape[1])
+        else:
+            raise ScenarioError(sc.source, "initial.spread", spread,
+                                f"a spread that leaves room for robots {gap} m apart "
+                                f"(safety.min_distance)",
+                                f"no start found for robot {sc.team.ids[i]}")

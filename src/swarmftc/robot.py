@@ -25,6 +25,7 @@ from .core.records import (
     new_scratch,
     team_record,
 )
+from .core.safety import filter_own_command
 from .design import TeamDesign
 
 CHECK_ENTRY_TYPES = False  # tests: verify every period's argument types (slow)
@@ -36,7 +37,9 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
                  decide):  # pragma: no cover - compiled
     """One robot's period: its roster's desired positions, then
     :func:`~swarmftc.core.period.observer_period` on its own row (slot 0 of records that
-    hold one observer), exactly as the team simulator runs it for every row."""
+    hold one observer), exactly as the team simulator runs it for every row, then its
+    safety filter (``[safety]``) on what it senses (``scr.sensed``, ``scr.present``).
+    Returns False if its safety constraints had no common point."""
     due = fdi.due  # a grace decision is due this period if one falls on it
     due[1] = NO_STEP
     for k in range(fdi.decide_at.shape[1]):
@@ -45,6 +48,9 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
     desired_positions(s, team, plans, scr)
     if observer_period(s, 0, col, heard, obs, ros, fdi, plans, team, scr, 0, decide):
         observer_schedule(s, 0, col, obs, fdi, scr, team, 0, decide)
+    if team.safety[0] > 0.0 and not ros.out[0]:
+        return filter_own_command(0, col, obs, ros.track[0], fdi.suspect[0], team, scr)
+    return True
 
 
 @dataclass(frozen=True)
@@ -118,6 +124,16 @@ class RobotNode:
         self._ptr = np.zeros(2, dtype=np.int64)   # its in-neighbour rows 1..q, as CSR
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
+        self.infeasible = 0   # periods whose safety constraints had no common point
+
+    def _sense(self, proximity: Mapping[int, np.ndarray]) -> None:
+        """The proximity reading into the scratch the safety filter reads."""
+        scr, pos = self._scr, self.design.topology.position
+        scr.present[:] = False
+        for rid, reading in proximity.items():
+            p = pos(rid)
+            scr.sensed[:, p] = reading
+            scr.present[p] = True
 
     @property
     def out(self) -> bool:
@@ -198,12 +214,18 @@ class RobotNode:
         return rows[: q + 1], sends[: q + 1], self._nbr_rows[:q], cols[:q]
 
     def step(self, step: int, measurement: np.ndarray,
-             inbox: Mapping[int, EstimateMessage], decide: bool = True) -> NodeStep:
+             inbox: Mapping[int, EstimateMessage], decide: bool = True,
+             proximity: Mapping[int, np.ndarray] | None = None) -> NodeStep:
         """Run period ``step`` (t = step dt) with this robot's measurement (n,) and the
         latest message of each in-neighbour (by sender ID). ``decide=False``: update the
         estimates and the command but make no FDI decision this period (a realtime robot
-        whose inputs are stale: :mod:`swarmftc.runtime.robot_proc`)."""
+        whose inputs are stale: :mod:`swarmftc.runtime.robot_proc`). ``proximity``: what
+        its proximity sensor reads for the safety filter (``[safety]``), by robot ID (its
+        own included) the position (m) and velocity over the last period (m/s) as (2, n);
+        robots not in it are not seen."""
         d = self.design
+        if d.scenario.safety is not None:
+            self._sense(proximity or {})
         resized = []
         for l in np.flatnonzero(self.resize_at == step):
             self._dropped(int(l))
@@ -227,7 +249,8 @@ class RobotNode:
                 self._ros, self._fdi, self._plans, self._team, self._scr, bool(decide))
         if self._period is None:
             self._period = CompiledEntry(_node_period, args, check=CHECK_ENTRY_TYPES)
-        self._period(*args)
+        if not self._period(*args):
+            self.infeasible += 1
         scr = self._scr
         isolated = [d.ids[l] for l in scr.iso[0, : scr.n_iso[0]]]
         recovered = [d.ids[l] for l in scr.clr[0, : scr.n_clr[0]]]

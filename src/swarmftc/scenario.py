@@ -276,7 +276,7 @@ class Robot(_Model):
     """
 
     model: Literal["single_integrator", "unicycle"] = "single_integrator"
-    plant: Literal["kinematic"] = "kinematic"
+    plant: Literal["kinematic", "mujoco"] = "kinematic"   # mujoco: the physics engine
     control_offset: Positive = 0.05     # m, control point ahead of the axle
     wheel_radius: Positive = 0.016      # m
     wheel_base: Positive = 0.11         # m, between the wheels
@@ -293,6 +293,14 @@ class Robot(_Model):
                 and math.isfinite(value):
             return float(value)
         raise ValueError("a start heading in rad (a finite number) or 'random'")
+
+
+class Safety(_Model):
+    """Collision avoidance between robots (``[safety]``): barrier certificates on every
+    robot's command (:mod:`swarmftc.core.safety`), planar teams."""
+
+    min_distance: Positive              # m, between any two robots' control points
+    gamma: Positive = 1.0e4             # 1/(m^4 s), the barrier's gain (see core.safety)
 
 
 class Sim(_Model):
@@ -319,6 +327,7 @@ class Scenario(_Model):
     links: Links = Links()
     runtime: Runtime = Runtime()
     robot: Robot = Robot()
+    safety: Safety | None = None
     sim: Sim
     source: str = Field(default="<dict>", exclude=True)
     _edges: tuple[tuple[int, int], ...] = PrivateAttr(default=())

@@ -18,11 +18,49 @@ EXACT_EIGEN_LIMIT = 200  # larger teams use the Gershgorin bound for dt
 
 
 def _check_robot(sc, dim: int) -> None:
-    """A unicycle drives in the plane."""
+    """A unicycle drives in the plane; the physics engine holds unicycles and is installed."""
     if sc.robot.model == "unicycle" and dim != 2:
         raise ScenarioError(sc.source, "robot.model", sc.robot.model,
                             "'single_integrator' for team.dim = 3 (a unicycle drives in the "
                             "plane: team.dim = 2)")
+    if sc.robot.plant == "mujoco":
+        if sc.robot.model != "unicycle":
+            raise ScenarioError(sc.source, "robot.plant", "mujoco",
+                                "'kinematic' for robot.model = 'single_integrator' (the "
+                                "physics engine drives differential-drive robots: "
+                                "robot.model = 'unicycle')")
+        from .plants.physics import physics_available
+
+        if not physics_available():
+            raise ScenarioError(sc.source, "robot.plant", "mujoco",
+                                "'kinematic', or install the physics engine: "
+                                "pip install 'swarmftc[physics]'",
+                                "the mujoco package is not installed")
+
+
+def _check_safety(sc, dim: int) -> None:
+    """The safety filter works in the plane, and the formations themselves (the full team's
+    and each team less one robot) must keep ``min_distance``."""
+    if sc.safety is None:
+        return
+    if dim != 2:
+        raise ScenarioError(sc.source, "safety", "[safety]",
+                            "team.dim = 2 (the safety filter works in the plane)")
+    from .mission import formation_offsets
+
+    ids, gap = list(sc.team.ids), sc.safety.min_distance
+    for out in [None, *ids]:
+        live = np.array([i != out for i in ids])
+        if live.sum() < 2:
+            continue
+        off = formation_offsets(sc.mission.formation, live, dim)[live]
+        dist = np.linalg.norm(off[:, None] - off[None], axis=-1)
+        closest = float(np.min(dist[~np.eye(len(off), dtype=bool)]))
+        if closest < gap:
+            team = "the formation" if out is None else f"the formation without robot {out}"
+            raise ScenarioError(sc.source, "safety.min_distance", gap,
+                                f"at most {closest:.6g} m, the closest two points of {team}",
+                                "the formation itself violates it")
 
 
 def validate_scenario(sc) -> None:
@@ -49,6 +87,7 @@ def validate_scenario(sc) -> None:
     _check_links(sc, set(edges))
     _check_robot(sc, dim)
     _check_mission(sc, dim)
+    _check_safety(sc, dim)
     check_faults(sc, topo, dim)
     check_fault_union(sc, topo)
     _check_dt(sc, topo)

@@ -70,4 +70,26 @@ def trial_row(result) -> dict:
     row["final_centroid_error"] = float(err["centroid"][-1])
     row["final_estimation_error"] = float(err["estimation"][-1])
     row["final_team_size"] = len(result.final_team())
+    row.update(_robot_columns(result))
+    return row
+
+
+def _robot_columns(result) -> dict:
+    """Wheeled robots and ``[safety]``: periods with a wheel clipped, the closest two robots
+    came (m, excluded ones included), intervals closer than ``min_distance`` and periods
+    without a safe command; NaN where they do not apply (the single integrator without
+    ``[safety]``: pairwise distances cost O(samples m^2))."""
+    sc = result.design.scenario
+    wheeled, safe = sc.robot.model != "single_integrator", sc.safety is not None
+    row = {"clipped_periods": math.nan, "closest_any": math.nan, "collisions": math.nan,
+           "infeasible_periods": math.nan}
+    if result.clipped is not None:
+        row["clipped_periods"] = int(result.clipped.sum())
+    if wheeled or safe:
+        closest = result.closest_approach(live_only=False)[0]
+        row["closest_any"] = math.nan if closest is None else closest
+    if safe:
+        row["collisions"] = len(result.collisions())
+        if result.infeasible is not None:
+            row["infeasible_periods"] = int(result.infeasible.sum())
     return row

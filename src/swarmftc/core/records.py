@@ -25,12 +25,16 @@ class PlantState(NamedTuple):
 
     x (m, n) m: each robot's (control point's) true position. heading (m,) rad: each
     unicycle's heading (zeros for single integrators). clipped (m,) int64: periods in which
-    a unicycle's wheel was clipped.
+    a unicycle's wheel was clipped. last (m, n) m: the positions of the previous period
+    (the velocities the safety filter senses; (m, 0) without ``[safety]``). infeasible (m,)
+    int64: periods in which a robot's safety constraints had no common point.
     """
 
     x: np.ndarray
     heading: np.ndarray
     clipped: np.ndarray
+    last: np.ndarray
+    infeasible: np.ndarray
 
 
 class Observers(NamedTuple):
@@ -134,6 +138,8 @@ class Team(NamedTuple):
         0 single integrator, 1 unicycle); geometry (4,): a unicycle's control offset m,
         wheel radius m, wheel base m and max wheel speed rad/s.
     u_max (m/s): the command limit, ``||u_hat|| <= u_max`` (inf: none).
+    safety (2,): the safety filter's ``min_distance`` m and ``gamma`` (zeros: no filter;
+    :mod:`swarmftc.core.safety`).
     """
 
     ptr: np.ndarray
@@ -151,6 +157,7 @@ class Team(NamedTuple):
     u_max: float
     model: int
     geometry: np.ndarray
+    safety: np.ndarray
 
 
 class Inputs(NamedTuple):
@@ -225,6 +232,11 @@ class Scratch(NamedTuple):
     iso: np.ndarray
     clr: np.ndarray
     due: np.ndarray
+    sensed: np.ndarray
+    present: np.ndarray
+    trusted: np.ndarray
+    ca: np.ndarray
+    cb: np.ndarray
 
 
 def take(record, b):
@@ -293,7 +305,7 @@ def team_record(design, integrate: bool = True, model: int = 0) -> Team:
     d, geometry = design, wheel_geometry(design.scenario.robot)
     return Team(d.nbr_ptr, d.nbr_idx, d.edge_loss, bool(np.any(d.edge_loss > 0)), d.centroid,
                 d.centroid_rate, d.ko, d.kc, d.dt, d.delay_steps, d.grace_steps, integrate,
-                d.command_limit, int(model), geometry)
+                d.command_limit, int(model), geometry, d.safety_params)
 
 
 def new_scratch(design, plans: int, threads: int = 1,
@@ -308,4 +320,6 @@ def new_scratch(design, plans: int, threads: int = 1,
                    np.empty((*b, plans, m, n)), np.empty((*b, m, n)),
                    np.zeros((*b, m), dtype=np.int64), np.zeros((*b, m), dtype=np.int64),
                    np.zeros((*b, m, m), dtype=np.int64), np.zeros((*b, m, m), dtype=np.int64),
-                   np.full((*b, m), -1, dtype=np.int64))
+                   np.full((*b, m), -1, dtype=np.int64), np.zeros((*b, 2, m, n)),
+                   np.ones((*b, m), dtype=np.bool_), np.ones((*b, m), dtype=np.bool_),
+                   np.zeros((*b, m, n)), np.zeros((*b, m)))

@@ -18,8 +18,15 @@ from .unicycle import Unicycle, clipping_free_speed
 
 PlantFactory = Callable[..., Plant]
 
+def _mujoco(design, x0, seeds=None) -> Plant:
+    """:class:`~swarmftc.plants.physics.MujocoUnicycle` (imported when first used)."""
+    from .physics import MujocoUnicycle
+
+    return MujocoUnicycle(design, x0, seeds)
+
+
 PLANTS: dict[str, PlantFactory] = {"single_integrator": SingleIntegrator,
-                                   "unicycle": Unicycle}
+                                   "unicycle": Unicycle, "mujoco": _mujoco}
 DEFAULT = "single_integrator"
 
 
@@ -28,7 +35,10 @@ def plant_factory(plant: str | PlantFactory | None = None, design=None) -> Plant
     any ``(design, x0, seeds) -> Plant``), or None for the scenario's ``[robot] model``
     (that of ``design``; the single integrator without one)."""
     if plant is None:
-        return PLANTS[DEFAULT if design is None else design.scenario.robot.model]
+        if design is None:
+            return PLANTS[DEFAULT]
+        robot = design.scenario.robot
+        return PLANTS["mujoco" if robot.plant == "mujoco" else robot.model]
     if isinstance(plant, str):
         if plant not in PLANTS:
             from ..errors import ScenarioError

@@ -28,6 +28,15 @@ class RuntimeFailure(SwarmFTCError):
     """A runtime process failed (its exit code and the end of its output are given)."""
 
 
+def check_plant_clock(design, clock: str) -> None:
+    """The realtime plant steps each robot on its own commands as they arrive; a physics
+    engine steps a trial's robots together, so it runs with the lock-step clock."""
+    if clock == "realtime" and design.scenario.robot.plant == "mujoco":
+        raise RuntimeFailure(f"{design.scenario.source}: robot.plant = 'mujoco' runs with "
+                             "--clock lockstep (the engine steps all robots together; the "
+                             "realtime plant steps each robot on its own commands)")
+
+
 def _free_ports(count: int) -> list[int]:
     socks = [socket.socket() for _ in range(count)]
     for s in socks:
@@ -128,6 +137,7 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
         raise RuntimeFailure(f"--topology {topology!r}: one of {', '.join(TOPOLOGIES)}")
     scenario_path = str(Path(scenario_path).resolve())
     design = TeamDesign(load_scenario(scenario_path))
+    check_plant_clock(design, clock)
     work = Path(out) / "runtime"
     work.mkdir(parents=True, exist_ok=True)
     (work / "start.json").unlink(missing_ok=True)   # a previous run's
@@ -191,11 +201,13 @@ def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
     for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err):
         arr[:] = np.nan  # rows of a robot whose process died stay NaN
     events, resizes = [], []
+    infeasible = np.zeros(m, dtype=np.int64)   # a robot whose process died counts none
     for p, rid in enumerate(design.ids):
         path = work / f"robot-{rid}.npz"
         if not path.exists():
             continue
         log = np.load(path)
+        infeasible[p] = int(log["infeasible"])
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
         err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
         rec.est_err[:, p] = np.nanmax(err, axis=1)
@@ -203,4 +215,6 @@ def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
         resizes += [tuple(r) for r in log["resizes"].tolist()]
     events.sort(key=lambda e: (e[0], e[3], e[1], e[2]))
     resizes.sort()
-    return Result.from_run(design, rec, events, resizes, backend=f"zenoh-{clock}")
+    return Result.from_run(design, rec, events, resizes, backend=f"zenoh-{clock}",
+                           clipped=plant["clipped"] if "clipped" in plant else None,
+                           infeasible=infeasible if design.scenario.safety else None)

@@ -47,6 +47,9 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     simulators."""
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
+    from .launch import check_plant_clock
+
+    check_plant_clock(d, clock)
     team, m, n = sc.name, d.m, d.dim
     inputs = PlantInputs(d)
     signer = verifier = None
@@ -98,17 +101,22 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
-        def publish(s: int, pos: np.ndarray, rid: int) -> None:
-            pubs[rid].put(sign_json({"step": s, "pos": pos.tolist(), "wall": time.time()},
-                                    signer, (member(rid),)))
+        def publish(s: int, pos: np.ndarray, rid: int, near: list | None = None) -> None:
+            msg = {"step": s, "pos": pos.tolist(), "wall": time.time()}
+            if near is not None:   # the robot's proximity reading ([safety])
+                msg["near"] = near
+            pubs[rid].put(sign_json(msg, signer, (member(rid),)))
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
         bodies = make_plant(d, inputs.x0, plant, [inputs.seed])
         xs, us, stats = run(d, inputs, bodies, publish, cond, read, cmds, timeout, t0)
+        wheels = {} if getattr(bodies, "clipped", None) is None else {
+            "clipped": bodies.clipped[0]}   # periods with a wheel clipped, per robot
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
                  cpu=time.process_time() - cpu0,
-                 max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, **stats)
+                 max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                 **wheels, **stats)
         for sub in subs:
             sub.undeclare()
     finally:
@@ -116,6 +124,15 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
 
 START_DELAY = 0.5  # s from the start signal to step 0
+
+
+def proximity_reading(d, x: np.ndarray, vel: np.ndarray) -> list | None:
+    """What every robot's proximity sensor reads (``[safety]``; None without): each robot's
+    ID, position (m) and velocity over its last period (m/s), as the team loops sense them
+    (:func:`~swarmftc.core.safety.safety_period`)."""
+    if d.scenario.safety is None:
+        return None
+    return [[rid, *x[p].tolist(), *vel[p].tolist()] for p, rid in enumerate(d.ids)]
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
 
 
@@ -126,9 +143,12 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
     missing = 0
     dead: set[int] = set()  # robots that sent nothing for a whole timeout
+    last, inv_dt = x.copy(), 1.0 / d.dt
     for s, noise, gain, bias in inputs.steps():
+        near = proximity_reading(d, x, (x - last) * inv_dt)
+        last = x.copy()
         for p, rid in enumerate(d.ids):
-            publish(s, x[p] + noise[p], rid)
+            publish(s, x[p] + noise[p], rid, near)
         with cond:
             alive = [r for r in d.ids if r not in dead]
             cond.wait_for(lambda s=s, alive=alive: read() or all(r in cmds.get(s, {})
@@ -161,6 +181,7 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     one = np.zeros((1, m), dtype=bool)
     xs, us = np.full((total, m, n), np.nan), np.zeros((total, m, n))
     k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
+    vel = np.zeros((m, n))   # each robot's velocity over its last step (proximity)
     tables = _Tables(inputs, total)
     missed = 0
     s = 0
@@ -182,16 +203,18 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
                     bodies.step(one_u, gain[None], bias[None], active=one,
                                 **inputs.wheels_at(q))
                     one_u[0, p], one[0, p] = 0.0, False
+                    vel[p] = (bodies.positions[0, p] - x[p]) / dt
                     x = bodies.positions[0]
                     k[p] += 1
             for q in [q for q, got in cmds.items() if not got or q < k.min()]:
                 del cmds[q]
         if s >= total and (k.min() >= total or s > total + round(timeout / dt)):
             break
+        near = proximity_reading(d, x, vel)
         for p, rid in enumerate(d.ids):
             q = min(int(k[p]), total - 1)
             noise, _, _ = tables.at(q)
-            publish(q, x[p] + noise[p], rid)
+            publish(q, x[p] + noise[p], rid, near)
         tables.forget(int(k.min()))
         s += 1
     unfinished = [rid for p, rid in enumerate(d.ids) if k[p] < total]

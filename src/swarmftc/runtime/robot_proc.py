@@ -104,6 +104,7 @@ class _Mailbox:
         self.arrivals = Arrivals(polled)
         self.cond = self.arrivals.cond
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
+        self.near: dict[int, dict[int, np.ndarray]] = {}   # step -> proximity reading
         self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
         self.latency: list[float] = []   # s from sending to arrival, estimates
@@ -148,12 +149,28 @@ class _Mailbox:
             d = open_json(data, self.verifier, "plant")
             step, pos = int(d["step"]), finite_vector(d["pos"], dim, "measurement")
             sent = float(d.get("wall", np.nan))
+            near = self._near(d["near"]) if "near" in d else None
         except (WireError, ValueError, KeyError, TypeError) as exc:
             reason = exc.reason if isinstance(exc, WireError) else "malformed"
             self.inbox.dropped[f"measurement_{reason}"] += 1
             log.warning("dropped measurement: %s", exc)
             return
         self.meas.setdefault(step, (pos, sent))
+        if near is not None:
+            self.near.setdefault(step, near)
+
+    def _near(self, rows) -> dict[int, np.ndarray]:
+        """A proximity reading, rows [ID, position (n), velocity (n)], by known robot ID."""
+        dim, known = self.design.dim, set(self.design.ids)
+        out = {}
+        if type(rows) is not list:
+            raise WireError("malformed", f"proximity reading {rows!r}: a list of rows")
+        for row in rows:
+            if type(row) is not list or not row or type(row[0]) is not int \
+                    or row[0] not in known:
+                raise WireError("malformed", f"proximity row {row!r}: a known robot ID first")
+            out[row[0]] = finite_vector(row[1:], 2 * dim, "proximity").reshape(2, dim)
+        return out
 
     def _start(self, data: bytes, now: float) -> None:
         try:
@@ -164,7 +181,7 @@ class _Mailbox:
 
     def prune(self, s: int) -> None:
         """Forget what is older than step ``s - 2``, except the latest of each kind."""
-        for hist in [*self.history.values(), self.meas]:
+        for hist in [*self.history.values(), self.meas, self.near]:
             if hist:
                 newest = max(hist)
                 for old in [t for t in hist if t < s - 2 and t != newest]:
@@ -259,11 +276,12 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                                     wall=time.time(), to=readers),
                     timestamp_instrumentation=stamped())
 
-        def period(s: int, z: np.ndarray, inbox: dict, decide: bool = True) -> None:
+        def period(s: int, z: np.ndarray, inbox: dict, decide: bool = True,
+                   near: dict | None = None) -> None:
             if crash_at is not None and s == crash_at:
                 os._exit(3)  # a crash: no goodbye, no log
             c0 = time.thread_time()
-            out = node.step(s, z, inbox, decide)
+            out = node.step(s, z, inbox, decide, proximity=near)
             c1 = time.thread_time()
             pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
                                         wall=time.time(), to=readers),
@@ -291,7 +309,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                  estimate=logs.estimate, command=logs.command,
                  events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
                  resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
-                 late=logs.late, missed=logs.missed,
+                 late=logs.late, missed=logs.missed, infeasible=node.infeasible,
                  undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
                  latency=np.array(box.latency), age=logs.age,
                  meas_age=logs.meas_age, lag=logs.lag, cpu=cpu, wall=wall, cpu_period=logs.cpu,
@@ -346,7 +364,8 @@ def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) 
                     inbox[j] = got
             box.prune(s)
             z = box.meas.pop(s)[0]
-        period(s, z, inbox)
+            near = box.near.pop(s, None)
+        period(s, z, inbox, near=near)
 
 
 def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
@@ -361,6 +380,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     debt = max_debt
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
+    near = None   # the latest proximity reading
     with box.cond:
         box.heard_at = dict.fromkeys(node.in_neighbours, t0)
     for s in range(design.n_steps + 1):
@@ -380,6 +400,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             if box.meas:
                 newest = max(box.meas)
                 last_meas = (*box.meas[newest], newest)
+                near = box.near.get(newest, near)
             heard = [j for j in node.in_neighbours if node.track[pos(j)]]
             on_time_run = on_time_run + 1 if now - slot < dt / 2 else 0
             # a robot that is itself behind cannot tell silence from its own starvation
@@ -415,7 +436,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         logs.cpu[s, 0] = time.thread_time() - c0
         if k < s:  # a stale measurement: advance it by this robot's own commands since
             z = z + node.U - u_before[k]
-        period(s, z, inbox, decide)
+        period(s, z, inbox, decide, near)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:
             del u_before[old]

@@ -39,6 +39,7 @@ from ..core.records import (
     take,
     team_record,
 )
+from ..core.safety import safety_period
 from ..design import TeamDesign
 from ..faults import has_wheel_faults
 from ..plants import inline_model, make_plant
@@ -80,6 +81,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
     first, noise, seed = inputs.first, inputs.noise, inputs.seed
     every, last, samples = rec.every, rec.last, rec.x.shape[0]
     heard, heard_ptr, mu = scr.heard, scr.heard_ptr, scr.mu
+    safe = team.safety[0] > 0.0   # the safety filter on every command ([safety])
     for e in range(idx.shape[0]):  # every in-link delivers (lossy links: redrawn each period)
         heard[e] = idx[e]
     for e in range(ptr.shape[0]):
@@ -109,6 +111,12 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
             if r >= 0:
                 _record_observer(r, i, now, mu[t], rec)
         _bookkeeping(s, fdi, scr, events)
+        if safe:
+            safety_period(plant, now, ros, fdi, team, scr)
+            if r >= 0:  # the commands as applied
+                for i in range(m):
+                    for a in range(n):
+                        rec.u[r, i, a] = u[i, a]
         if integrating:
             plant_period(plant, u, inputs, j, team)
         release_rosters(pending, sent)
@@ -245,7 +253,10 @@ class BatchState:
         seeds (a unicycle's random start headings)."""
         b, m, n = len(x0), design.m, design.dim
         heading = start_headings(design, b, seeds) if model == UNICYCLE else np.zeros((b, m))
-        self.plant = PlantState(np.array(x0, dtype=float), heading,
+        safe = design.scenario.safety is not None
+        x = np.array(x0, dtype=float)
+        self.plant = PlantState(x, heading, np.zeros((b, m), dtype=np.int64),
+                                x.copy() if safe else np.zeros((b, m, 0)),
                                 np.zeros((b, m), dtype=np.int64))
         yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
         self.obs = Observers(yh, np.empty_like(yh), np.zeros((b, m, m, n)),
@@ -360,10 +371,11 @@ class BatchRunner:
         self.n_trials = len(inputs)
         self.model = inline_model(plant, design)   # -1: a plant outside the loops
         compiled = self.model >= 0
-        plain = self.model == SINGLE_INTEGRATOR and math.isinf(design.command_limit)
+        plain = (self.model == SINGLE_INTEGRATOR and math.isinf(design.command_limit)
+                 and sc.safety is None)
         if lanes and not plain:  # what the lanes implement
-            raise ValueError("lanes need the single integrator stepped inline and no command "
-                             "limit; other plants run the trials in per-trial loops")
+            raise ValueError("lanes need the single integrator stepped inline, no command "
+                             "limit and no [safety]; others run the trials in per-trial loops")
         self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and plain) if lanes is None \
             else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
@@ -571,7 +583,9 @@ class BatchRunner:
         return Result.from_run(self.design, self.rec[trial], self.events[trial],
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults,
-                               clipped=None if clipped is None else clipped[trial])
+                               clipped=None if clipped is None else clipped[trial],
+                               infeasible=self.state.plant.infeasible[trial]
+                               if self.design.scenario.safety is not None else None)
 
 
 class TrialView(NamedTuple):

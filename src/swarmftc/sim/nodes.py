@@ -40,13 +40,20 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     pos = design.topology.position
     loss = design.link_loss
     total = design.n_steps + 1
+    last, inv_dt = x.copy(), 1.0 / design.dt
+    sensing = sc.safety is not None
     for s, noise, gain, bias in inputs.steps():
         meas = x + noise
+        near = None
+        if sensing:  # every robot senses every other, by ID (as the team loops do)
+            vel = (x - last) * inv_dt
+            near = {rid: np.stack([x[p], vel[p]]) for p, rid in enumerate(design.ids)}
+            last = x.copy()
         outs = []
         for p, node in enumerate(nodes):
             inbox = {rid: outbox[rid] for rid in node.in_neighbours
                      if delivered(inputs.seed, pos(rid), p, s, loss[p, pos(rid)])}
-            outs.append(node.step(s, meas[p], inbox))
+            outs.append(node.step(s, meas[p], inbox, proximity=near))
         for p, out in enumerate(outs):
             u[p] = out.command
             resizes += [(s, p, design.topology.position(l)) for l in out.resized]
@@ -73,4 +80,5 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
             progress(s + 1, total)
     clipped = getattr(bodies, "clipped", None)
     return Result.from_run(design, rec, isolations, resizes, backend="nodes",
-                           clipped=None if clipped is None else clipped[0])
+                           clipped=None if clipped is None else clipped[0],
+                           infeasible=[node.infeasible for node in nodes] if sensing else None)

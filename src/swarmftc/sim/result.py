@@ -40,21 +40,24 @@ class Result:
     trial_faults: list | None = None  # this run's faults, if not the scenario's
     clipped: np.ndarray | None = None  # (m,) periods each robot's wheels were clipped
     heading: np.ndarray | None = None  # (R, m) rad: each unicycle's heading per sample
+    infeasible: np.ndarray | None = None  # (m,) periods a robot's safety QP had no solution
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
     def from_run(cls, design, rec, events, resizes, backend: str, faults=None,
-                 clipped=None) -> Result:
+                 clipped=None, infeasible=None) -> Result:
         """``events`` are (step, observer, robot, kind): kind 0 an isolation, 1 a robot
         cleared at the end of its grace time; ``clipped`` (m,): periods in which each
-        robot's wheels were clipped (plants with wheels)."""
+        robot's wheels were clipped (plants with wheels); ``infeasible`` (m,): periods in
+        which a robot's safety constraints had no common point (``[safety]``)."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
                    iso, [tuple(map(int, e)) for e in resizes], backend, rec_,
                    None if faults is None else list(faults),
                    None if clipped is None else np.asarray(clipped),
-                   heading=rec.heading if len(rec.heading) else None)
+                   heading=rec.heading if len(rec.heading) else None,
+                   infeasible=None if infeasible is None else np.asarray(infeasible))
 
     @property
     def faults(self) -> list:
@@ -192,7 +195,67 @@ class Result:
             "warnings": list(self.design.warnings),
             "notes": self.design.notes(),
             **self._robot_summary(),
+            **self._safety_summary(),
         }
+
+    def _safety_summary(self) -> dict[str, Any]:
+        """``safety`` (runs with ``[safety]``): the distance kept, the closest two robots
+        came (excluded ones included: they are still there), every interval in which a
+        pair was closer than ``min_distance`` and the periods with no safe command."""
+        sf = self.design.scenario.safety
+        if sf is None:
+            return {}
+        distance, step, pair = self.closest_approach(live_only=False)
+        dt = self.design.dt
+        return {"safety": {
+            "min_distance": sf.min_distance,
+            "closest_any": distance,
+            "closest_any_at": None if pair is None else {
+                "time": round(step * dt, 10),
+                "robots": [self.ids[pair[0]], self.ids[pair[1]]]},
+            "collisions": [{"robots": [self.ids[i], self.ids[j]],
+                            "start": round(a * dt, 10), "end": round(b * dt, 10),
+                            "closest": d} for i, j, a, b, d in self.collisions()],
+            "infeasible_periods": None if self.infeasible is None
+            else int(self.infeasible.sum()),
+        }}
+
+    def collisions(self, min_distance: float | None = None
+                   ) -> list[tuple[int, int, int, int, float]]:
+        """Every interval of recorded samples in which two robots (excluded ones included)
+        were closer than ``min_distance`` m (default ``[safety] min_distance``; none without
+        either): (position i, position j, first step, last step, smallest distance m), by
+        first step."""
+        sf = self.design.scenario.safety
+        if min_distance is None and sf is not None:
+            min_distance = sf.min_distance
+        m = self.m
+        if min_distance is None or m < 2 or not len(self.steps):
+            return []
+        out = []
+        iu, ju = np.triu_indices(m, 1)
+        start = np.full(len(iu), -1)          # sample where each pair's open interval began
+        least = np.full(len(iu), np.inf)      # its smallest distance so far
+        chunk = max(1, 2**22 // len(iu))
+        n = len(self.steps)
+        for lo in range(0, n, chunk):
+            dist = np.linalg.norm(self.x[lo:lo + chunk, iu] - self.x[lo:lo + chunk, ju],
+                                  axis=-1)                                      # (K, P)
+            close = dist < min_distance
+            for p in np.flatnonzero(close.any(axis=0) | (start >= 0)):
+                for k in range(len(dist)):
+                    if close[k, p]:
+                        if start[p] < 0:
+                            start[p] = lo + k
+                        least[p] = min(least[p], dist[k, p])
+                    elif start[p] >= 0:
+                        out.append((int(iu[p]), int(ju[p]), int(self.steps[start[p]]),
+                                    int(self.steps[lo + k - 1]), float(least[p])))
+                        start[p], least[p] = -1, np.inf
+        for p in np.flatnonzero(start >= 0):
+            out.append((int(iu[p]), int(ju[p]), int(self.steps[start[p]]),
+                        int(self.steps[n - 1]), float(least[p])))
+        return sorted(out, key=lambda c: c[2])
 
     def _robot_summary(self) -> dict[str, Any]:
         """``robot``: the model and, for wheeled robots, the periods with a wheel clipped
@@ -211,16 +274,17 @@ class Result:
             "robots": [self.ids[pair[0]], self.ids[pair[1]]]})
         return {"robot": out}
 
-    def closest_approach(self) -> tuple[float | None, int | None, tuple[int, int] | None]:
+    def closest_approach(self, live_only: bool = True
+                         ) -> tuple[float | None, int | None, tuple[int, int] | None]:
         """The smallest distance (m) between the controlled points of two robots both
-        still in the team (not yet excluded), over the recorded samples (every
-        ``sim.record_every`` steps), with its step and the roster positions of the pair;
-        (None, None, None) for fewer than two robots."""
+        still in the team (not yet excluded; ``live_only=False``: any two), over the
+        recorded samples (every ``sim.record_every`` steps), with its step and the roster
+        positions of the pair; (None, None, None) for fewer than two robots."""
         m = self.m
         if m < 2 or not len(self.steps):
             return None, None, None
         gone = np.full(m, np.iinfo(np.int64).max)
-        for e in self.exclusions_steps:
+        for e in self.exclusions_steps if live_only else ():
             gone[e["position"]] = e["step"]
         upper = np.triu(np.ones((m, m), dtype=bool), 1)
         best, at, pair = np.inf, None, None

@@ -63,5 +63,19 @@ def summarize(spec, points, scenarios, rows: list[dict]) -> dict:
                        "eq37_min_fault": design.paper_eq37,
                        "min_fault_thresholds_in_use": design.min_detectable_fault},
         }
+        robots = _robot_entry(ok)
+        if robots:
+            entry["robots"] = robots
         out["points"].append(entry)
+    return out
+
+
+def _robot_entry(ok: list[dict]) -> dict:
+    """Totals over a point's trials of the wheeled-robot and safety columns that apply."""
+    out = {}
+    for key, agg in (("clipped_periods", sum), ("collisions", sum),
+                     ("infeasible_periods", sum), ("closest_any", min)):
+        vals = [r[key] for r in ok if key in r and r[key] == r[key]]   # not NaN
+        if vals:
+            out[key if key != "closest_any" else "closest_any_min"] = agg(vals)
     return out

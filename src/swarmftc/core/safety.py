@@ -1,0 +1,181 @@
+"""Collision avoidance: barrier certificates on each robot's command (MATH.md, "Barrier
+certificates"), for planar teams (n = 2).
+
+Robot ``i`` at ``p_i`` keeps ``h_ij = ||p_i - p_j||^2 - R^2 >= 0`` to every robot ``j`` it
+senses by filtering its nominal command ``u0`` (eq. 12, limited):
+``u = argmin ||u - u0||^2`` subject to, for each ``j``, ``-2 e^T u <= b`` with
+``e = p_i - p_j`` and
+
+- ``b = share * gamma * h^3`` with ``share = 1/2`` for a teammate it trusts (in its roster,
+  not isolated: the decentralized split, each robot of a pair takes half), or
+- ``b = gamma * h^3 - 2 e^T v_j`` for one it does not (isolated or excluded by it: the
+  whole constraint, with that robot's sensed velocity ``v_j``).
+
+The QP in the plane has a closed form (:func:`project_halfplanes`): the nearest point of
+an intersection of half-planes is ``u0`` itself, its projection on one boundary line, or a
+vertex where two meet; the nearest feasible candidate is the optimum. A test holds it to
+a maintained QP solver (qpsolvers with Clarabel).
+
+Why the filter raises no false alarm: every residual (eq. 14) reads the estimates ``yh``
+and a robot's own ``x_meas - U``, where ``U`` integrates the command the robot *applied*;
+without a fault ``x - U`` is constant whatever the command was. So the observers need not
+replicate the filter: a robot applies the filtered command and integrates it into ``U``
+and into its own ``ui`` (its position estimate), and its residuals are the same as
+without the filter, to rounding (a test checks this on a run full of avoidance).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+FEASIBLE_TOL = 1e-12  # m^2/s: slack a candidate may violate a constraint by (rounding)
+
+
+@njit(cache=True, inline="always")
+def _violation(px, py, a, b, k):  # pragma: no cover - compiled
+    """Largest ``a[j] . p - b[j]`` over the first k constraints (<= 0: feasible)."""
+    worst = -math.inf
+    for j in range(k):
+        worst = max(worst, a[j, 0] * px + a[j, 1] * py - b[j])
+    return worst
+
+
+@njit(cache=True)
+def project_halfplanes(u0x, u0y, a, b, k):  # pragma: no cover - compiled
+    """The point of ``{u : a[j] . u <= b[j], j < k}`` (a (K, 2), b (K,)) nearest to
+    ``(u0x, u0y)``: returns ``(ux, uy, feasible)``. If the half-planes have no common
+    point, the candidate (u0, a projection or a vertex) that violates them least, and
+    ``feasible`` False."""
+    tol = FEASIBLE_TOL
+    if _violation(u0x, u0y, a, b, k) <= tol:
+        return u0x, u0y, True
+    best_x, best_y, best_d = u0x, u0y, math.inf
+    least_x, least_y, least_v = u0x, u0y, _violation(u0x, u0y, a, b, k)
+    for j in range(k):  # projections on each boundary line
+        nn = a[j, 0] * a[j, 0] + a[j, 1] * a[j, 1]
+        if nn == 0.0:
+            continue
+        c = (a[j, 0] * u0x + a[j, 1] * u0y - b[j]) / nn
+        px, py = u0x - c * a[j, 0], u0y - c * a[j, 1]
+        viol = _violation(px, py, a, b, k)
+        dist = (px - u0x) ** 2 + (py - u0y) ** 2
+        if viol <= tol and dist < best_d:
+            best_x, best_y, best_d = px, py, dist
+        elif viol < least_v:
+            least_x, least_y, least_v = px, py, viol
+    for j in range(k):  # vertices where two boundary lines meet
+        for q in range(j + 1, k):
+            det = a[j, 0] * a[q, 1] - a[j, 1] * a[q, 0]
+            scale = (abs(a[j, 0]) + abs(a[j, 1])) * (abs(a[q, 0]) + abs(a[q, 1]))
+            if abs(det) <= 1e-14 * scale:
+                continue
+            px = (b[j] * a[q, 1] - a[j, 1] * b[q]) / det
+            py = (a[j, 0] * b[q] - b[j] * a[q, 0]) / det
+            viol = _violation(px, py, a, b, k)
+            dist = (px - u0x) ** 2 + (py - u0y) ** 2
+            if viol <= tol and dist < best_d:
+                best_x, best_y, best_d = px, py, dist
+            elif viol < least_v:
+                least_x, least_y, least_v = px, py, viol
+    if best_d < math.inf:
+        return best_x, best_y, True
+    return least_x, least_y, False
+
+
+@njit(cache=True, inline="always")
+def safe_command(i, u, x, v, trusted, present, safety, u_max, a, b):  # pragma: no cover
+    """Filter robot ``i``'s command u (2,) m/s in place; returns False if its constraints
+    had no common point (the least-violating command is applied).
+
+    x, v (m, 2): the robots' sensed positions (m) and velocities over the last period
+    (m/s); trusted (m,) bool: robot i's teammates it trusts (:mod:`module docstring
+    <swarmftc.core.safety>`); present (m,) bool: the robots it senses; safety (2,): the
+    distance ``R`` (m) and ``gamma`` (1/(m^4 s)); u_max: the command limit (m/s, inf for
+    none), applied again after the filter. a (m, 2), b (m,): scratch. When the zero command
+    is feasible (every ``b >= 0``), the optimum is no faster than ``u`` (a projection on a
+    convex set holding 0), so constraints that no such command can violate are dropped
+    first; the rest's nearest point is the whole set's."""
+    radius, gamma = safety[0], safety[1]
+    speed = math.sqrt(u[0] * u[0] + u[1] * u[1])
+    k = 0
+    slack = True  # every b >= 0: the zero command is feasible
+    for j in range(x.shape[0]):
+        if j == i or not present[j]:
+            continue
+        ex, ey = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+        h = ex * ex + ey * ey - radius * radius
+        if trusted[j]:
+            bound = 0.5 * gamma * h * h * h
+        else:
+            bound = gamma * h * h * h - 2.0 * (ex * v[j, 0] + ey * v[j, 1])
+        a[k, 0], a[k, 1], b[k] = -2.0 * ex, -2.0 * ey, bound
+        slack = slack and bound >= 0.0
+        k += 1
+    if slack:  # the optimum is no faster than u: drop what cannot bind such a command
+        kept = 0
+        for j in range(k):
+            if b[j] < math.sqrt(a[j, 0] ** 2 + a[j, 1] ** 2) * speed * (1.0 + 1e-9):
+                a[kept, 0], a[kept, 1], b[kept] = a[j, 0], a[j, 1], b[j]
+                kept += 1
+        k = kept
+    if k == 0:
+        return True
+    ux, uy, feasible = project_halfplanes(u[0], u[1], a, b, k)
+    norm = math.sqrt(ux * ux + uy * uy)
+    f = u_max / norm if norm > u_max else 1.0
+    u[0], u[1] = f * ux, f * uy
+    return feasible
+
+
+@njit(cache=True, inline="always")
+def filter_own_command(slot, col, obs, track, suspect, team, scr):  # pragma: no cover
+    """The observer at ``slot`` (roster position ``col``) filters the command it applies,
+    ``obs.u[slot]`` (:class:`~swarmftc.core.records.Observers`), and integrates the change
+    into its ``U`` and its own ``ui`` (so that ``x - U`` and its own position estimate stay
+    exact). track, suspect (m,) bool: its roster and the robots it has isolated (neither is
+    trusted); ``scr`` (:class:`~swarmftc.core.records.Scratch`): ``sensed`` (2, m, 2), what
+    its proximity sensor reads, every robot's position (m) and velocity over the last
+    period (m/s) by roster position, and ``present`` (m,) the robots it sees; ``trusted``,
+    ``ca``, ``cb`` scratch. team: ``safety``, ``u_max`` and ``dt``. Returns False if its
+    constraints had no common point."""
+    u, U, ui = obs.u[slot], obs.U[slot], obs.ui[slot]
+    safety, u_max, dt = team.safety, team.u_max, team.dt
+    sensed, present, trusted = scr.sensed, scr.present, scr.trusted
+    for j in range(track.shape[0]):
+        trusted[j] = track[j] and not suspect[j]
+    ux, uy = u[0], u[1]
+    ok = safe_command(col, u, sensed[0], sensed[1], trusted, present, safety, u_max, scr.ca,
+                      scr.cb)
+    dx, dy = u[0] - ux, u[1] - uy
+    U[0] += dt * dx
+    U[1] += dt * dy
+    ui[col, 0] += dt * dx
+    ui[col, 1] += dt * dy
+    return ok
+
+
+@njit(cache=True)
+def safety_period(plant, obs, ros, fdi, team, scr):  # pragma: no cover - compiled
+    """Every robot of one trial filters its command (:func:`filter_own_command`), sensing
+    every other robot, excluded ones too (they are still there), at the true positions
+    ``plant.x`` (m, 2) and the velocities since ``plant.last`` (updated here)
+    (:class:`~swarmftc.core.records.PlantState`); excluded robots (``ros.out``) apply no
+    input and filter nothing. ``plant.infeasible`` (m,) counts each robot's periods whose
+    constraints had no common point."""
+    x, last, infeasible = plant.x, plant.last, plant.infeasible
+    sensed, present, out = scr.sensed, scr.present, ros.out
+    m = x.shape[0]
+    inv_dt = 1.0 / team.dt
+    for j in range(m):
+        present[j] = True
+        for c in range(2):
+            sensed[0, j, c] = x[j, c]
+            sensed[1, j, c] = (x[j, c] - last[j, c]) * inv_dt
+            last[j, c] = x[j, c]
+    for i in range(m):
+        if out[i]:
+            continue
+        if not filter_own_command(i, i, obs, ros.track[i], fdi.suspect[i], team, scr):
+            infeasible[i] += 1
