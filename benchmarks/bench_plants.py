@@ -5,8 +5,9 @@ on each plant: the single integrator (SIMD lanes, the default for a batch, and p
 loops), the kinematic unicycle stepped inline in the compiled loops (with its command
 limit), and the same unicycle stepped from Python after every period (the path a physics
 engine takes). Ratios are to the single integrator's default batch (target for the inline
-unicycle: >= 0.5x). Each figure is the best of several repetitions taken in turn, so that
-a change in the machine's load affects all of them.
+unicycle: >= 0.5x). Then the paper scenario in the MuJoCo engine against real time (target
+>= 20x) beside its kinematic run. Each figure is the best of several repetitions taken in
+turn, so that a change in the machine's load affects all of them.
 
     python benchmarks/bench_plants.py [--quick]
 """
@@ -62,6 +63,52 @@ def main(quick: bool = False) -> None:
         rate = steps / t
         target = "  (target >= 0.5x)" if name == "unicycle, inline (default)" else ""
         print(f"  {name:36s} {rate:12,.0f} trial-steps/s  {rate / ref:6.3f}x{target}")
+    physics(quick, repeat)
+
+
+def physics(quick: bool, repeat: int) -> None:
+    """The paper scenario in the MuJoCo engine (scenarios/paper_mujoco.toml), one run:
+    simulated seconds per wall second (target >= 20x real time), beside the kinematic
+    unicycle's run of the same scenario; and what one period of the engine plant costs on
+    its own (the rest is the loops, called from Python every period)."""
+    import numpy as np
+
+    from swarmftc.design import TeamDesign
+    from swarmftc.plants import make_plant
+    from swarmftc.plants.physics import physics_available
+
+    if not physics_available():
+        print("\n  MuJoCo: not installed (pip install 'swarmftc[physics]')")
+        return
+    sc = swarmftc.load_scenario(ROOT / "scenarios" / "paper_mujoco.toml")
+    if quick:
+        sc = sc.replace(sim={"duration": 2.0}, faults=[])
+    kin = sc.replace(robot={"plant": "kinematic"})
+    runs = {"MuJoCo": lambda: swarmftc.simulate(sc), "kinematic": lambda: swarmftc.simulate(kin)}
+    for run in runs.values():
+        run()
+    best = {k: float("inf") for k in runs}
+    for _ in range(max(1, repeat // 2)):
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    design = TeamDesign(sc.replace(faults=[]))
+    plant = make_plant(design, design.initial_positions(np.random.default_rng(0)))
+    u = np.full((1, design.m, 2), 0.02)
+    ones, zeros = np.ones((1, design.m)), np.zeros((1, design.m, 2))
+    periods = 200 if quick else 3000
+    t0 = time.perf_counter()
+    for _ in range(periods):
+        plant.step(u, ones, zeros)
+    per = (time.perf_counter() - t0) / periods
+    total = best["MuJoCo"] / (design.n_steps + 1)
+    print(f"\nphysics: the paper scenario ({sc.sim.duration:g} s, 5 robots, [safety]), one run")
+    for name, t in best.items():
+        target = "  (target >= 20x)" if name == "MuJoCo" else ""
+        print(f"  {name:36s} {sc.sim.duration / t:10.1f}x real time{target}")
+    print(f"  MuJoCo plant alone: {per * 1e6:.0f} us per period of {total * 1e6:.0f} us "
+          f"(the loops and Python between periods: {(total - per) * 1e6:.0f} us)")
 
 
 if __name__ == "__main__":

@@ -37,6 +37,24 @@ def test_variance_equals_discrete_lyapunov(paper_scenario):
         np.testing.assert_allclose(var[:, k], np.diag(s), rtol=1e-9)
 
 
+def test_model_error_variance_equals_discrete_lyapunov(paper_scenario):
+    """White model error q per step moves y_k: z_k += 1 q e, so P = F P F^T + b b^T +
+    q^2 1 1^T, S = A P A^T + std^2 e_k e_k^T."""
+    lap = _paper_lap(paper_scenario)
+    ko, dt, std, q = 5.0, 0.01, 0.03, 4e-4
+    var = ed.residual_variance(lap, ko, dt, std, process=q)
+    for k in range(5):
+        a = ed.a_matrix(lap, k)
+        f = np.eye(5) - dt * ko * a
+        b = np.zeros(5)
+        b[k] = dt * ko * std
+        p = sl.solve_discrete_lyapunov(f, np.outer(b, b) + q**2 * np.ones((5, 5)))
+        s = a @ p @ a.T
+        s[k, k] += std**2
+        np.testing.assert_allclose(var[:, k], np.diag(s), rtol=1e-9)
+    assert np.all(var > ed.residual_variance(lap, ko, dt, std))
+
+
 def test_initial_and_fault_responses(paper_scenario):
     lap = _paper_lap(paper_scenario)
     w = ed.initial_response(lap, 5.0, 0.01)

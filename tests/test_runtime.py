@@ -218,6 +218,15 @@ def test_realtime_team_rides_out_stalled_processes(tmp_path):
     assert min(lags) > 0.2   # the stalls did happen
 
 
+def _same_as_simulation(remote, path):
+    """The simulation of the scenario file ``path``, checked equal to ``remote``'s run."""
+    local = swarmftc.simulate(swarmftc.load_scenario(path))
+    for name in ["x", "u", "r_norm", "mu"]:
+        np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
+                                   rtol=0, equal_nan=True, err_msg=name)
+    return local
+
+
 def test_lockstep_processes_filter_commands_as_the_simulation(tmp_path):
     """[safety]: the plant sends each robot its proximity reading with its measurement;
     every robot filters its own command as the team loops do (robot 2's bias carries it
@@ -232,11 +241,28 @@ def test_lockstep_processes_filter_commands_as_the_simulation(tmp_path):
     from swarmftc.runtime.launch import launch
 
     remote = launch(path, tmp_path / "out")
-    local = swarmftc.simulate(swarmftc.load_scenario(path))
-    for name in ["x", "u", "r_norm", "mu"]:
-        np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
-                                   rtol=0, equal_nan=True, err_msg=name)
+    local = _same_as_simulation(remote, path)
     a, b = remote.summary(), local.summary()
     assert a["detections"] == b["detections"] and a["false_alarms"] == []
     assert a["safety"]["closest_any"] >= 0.15 - 1e-3
     assert a["safety"] == b["safety"] and a["safety"]["collisions"] == []
+
+
+def test_lockstep_processes_on_the_physics_engine(tmp_path):
+    """robot.plant = "mujoco": the plant process steps the engine through the same plant
+    interface, and a lock-step run equals the simulation (the engine is deterministic)."""
+    pytest.importorskip("mujoco")
+    from conftest import ROOT
+
+    text = (ROOT / "scenarios" / "paper_mujoco.toml").read_text()
+    assert "duration = 120.0" in text and "start = 60.0" in text
+    path = tmp_path / "physics.toml"
+    path.write_text(text.replace("duration = 120.0", "duration = 16.0")
+                    .replace("start = 60.0", "start = 12.0"))
+    from swarmftc.runtime.launch import launch
+
+    remote = launch(path, tmp_path / "out")
+    local = _same_as_simulation(remote, path)
+    a, b = remote.summary(), local.summary()
+    assert a["detections"] == b["detections"] and a["false_alarms"] == []
+    assert a["robot"] == b["robot"] and a["robot"]["plant"] == "mujoco"

@@ -205,3 +205,34 @@ def test_python_plant_path_filters_the_same(run_through):
     inline, stepped = swarmftc.simulate(sc), swarmftc.simulate(sc, plant=_SteppedUnicycle)
     np.testing.assert_array_equal(inline.x, stepped.x)
     assert inline.summary() == stepped.summary()
+
+
+def test_a_robot_faster_than_any_healthy_one_is_not_trusted():
+    """Robot 1 closing in at 0.2 m/s (more than 1.1x the 0.1345 m/s command limit) is
+    avoided with the whole constraint and its velocity, although robot 0 has not isolated
+    it; at 0.1 m/s it is trusted with half."""
+    from swarmftc.core.records import Observers, new_scratch, team_record
+    from swarmftc.core.safety import filter_own_command
+    from swarmftc.design import TeamDesign
+
+    data = base_dict(m=2, safety={"min_distance": 0.15}, robot={"model": "unicycle"})
+    data["graph"] = {"kind": "complete"}
+    data["mission"]["formation"] = {"kind": "polygon", "radius": 0.3}
+    design = TeamDesign(swarmftc.scenario_from_dict(data))
+    team, h = team_record(design), 0.2**2 - 0.15**2
+    assert team.u_max == pytest.approx(0.1345, abs=1e-4)
+    # e = p_0 - p_1 = (-0.2, 0); robot 1's velocity (-speed, 0): -2 e . v_1 = -0.4 speed
+    for speed, bound in [(0.2, 1e4 * h**3 - 0.4 * 0.2), (0.1, 0.5 * 1e4 * h**3)]:
+        scr = new_scratch(design, 1)
+        scr.sensed[0] = [[0.0, 0.0], [0.2, 0.0]]
+        scr.sensed[1] = [[0.0, 0.0], [-speed, 0.0]]
+        scr.present[:] = True
+        obs = Observers(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2)),
+                        np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)),
+                        np.zeros((1, 2)))
+        track, suspect = np.ones(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_)
+        assert filter_own_command(0, 0, obs, track, suspect, team, scr)
+        # 0.4 u_x <= bound: the filtered command, and U and ui moved by the same change
+        assert obs.u[0, 0] == pytest.approx(bound / 0.4)
+        assert obs.U[0, 0] == pytest.approx(design.dt * (bound / 0.4 - 0.1))
+        assert obs.ui[0, 0, 0] == pytest.approx(design.dt * (bound / 0.4 - 0.1))

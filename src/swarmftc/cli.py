@@ -303,6 +303,37 @@ def check(
     _print_report(report)
 
 
+@app.command()
+def calibrate(
+    scenario: ScenarioArg,
+    out: Annotated[Path | None, typer.Option(
+        help="Calibration file to write (default: SCENARIO with .calibration.toml).")] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Fault-free trials to run.")] = 4,
+    duration: Annotated[float | None, typer.Option(
+        help="Seconds per trial (default: the scenario's sim.duration).")] = None,
+    seed: Annotated[int, typer.Option(min=0, help="First trial's seed.")] = 1,
+) -> None:
+    """Measure the plant's residual excess over the design on fault-free trials and fit the
+    model error (fdi.model_error) that restores the stated false-alarm rate."""
+    from .analysis.calibration import calibrate as run_calibration
+    from .scenario import load_scenario
+
+    try:
+        sc = load_scenario(scenario)
+        cal = run_calibration(sc, trials=trials, duration=duration, seed=seed)
+    except (SwarmFTCError, ValueError) as exc:
+        _fail(exc)
+    target = out if out is not None else Path(scenario).with_suffix(".calibration.toml")
+    target.write_text(cal.to_toml(), encoding="utf-8")
+    out_console.print(
+        f"{cal.trials} fault-free trials of {cal.duration:g} s on the {cal.plant} plant: "
+        f"velocity mismatch {cal.mismatch_rms:.3g} m/s RMS per axis; residual std up to "
+        f"{cal.excess_max:.4f}x the design's (median {cal.excess_median:.4f}x); fitted "
+        f"model_error {cal.model_error:.3g} m/s (then up to {cal.covered_max:.4f}x).")
+    out_console.print(f"Wrote {target}; use it with [fdi] model_error = \"{target.name}\".",
+                      markup=False)
+
+
 def _fmt(x) -> str:
     if x is None:
         return "-"

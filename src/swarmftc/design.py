@@ -105,6 +105,18 @@ class TeamDesign:
         return math.inf
 
     @cached_property
+    def model_error(self) -> float:
+        """``fdi.model_error`` (m/s per axis): the std of the plant's velocity mismatch the
+        statistical thresholds allow for (a number, or read from a ``swarmftc calibrate``
+        file); 0 for an exact model."""
+        value = self.scenario.fdi.model_error
+        if isinstance(value, str):
+            from .analysis.calibration import read_model_error
+
+            return read_model_error(self.scenario, value)
+        return float(value)
+
+    @cached_property
     def safety_params(self) -> np.ndarray:
         """(2,) ``[safety]``'s ``min_distance`` (m) and ``gamma``; zeros without it
         (``Team.safety``)."""
@@ -140,7 +152,8 @@ class TeamDesign:
             out: dict[str, np.ndarray] = {"lap": lap}
             if self.scenario.noise.std > 0:
                 out["variance"] = ed.residual_variance(lap, self.ko, self.dt,
-                                                       self.scenario.noise.std)
+                                                       self.scenario.noise.std,
+                                                       process=self.model_error * self.dt)
             # the full roster's table is whole (the delay bounds sum it); a reduced roster
             # starts mid-run, so rows past the run's last step would never be read
             horizon = self.n_steps + 1 if excluded else None

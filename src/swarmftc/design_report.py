@@ -72,6 +72,7 @@ def design_report(design) -> dict:
                                    "thresholds_in_use": design.min_detectable_fault}
     rep["faults"] = [_fault_report(design, f) for f in sc.faults]
     notes += _robot_report(design, rep)
+    notes += _safety_report(design, rep)
     notes += _notes(design, rep)
     rep["notes"] = notes
     return rep
@@ -105,6 +106,38 @@ def _robot_report(design, rep: dict) -> list[str]:
     if need > free:
         notes.append(f"WARNING: the mission needs {need:.4g} m/s, more than the "
                      f"{free:.4g} m/s the wheels allow at every heading: the team lags.")
+    return notes
+
+
+def _safety_report(design, rep: dict) -> list[str]:
+    """``[safety]`` and ``fdi.model_error``: what they are set to and imply (in ``rep``)."""
+    notes = []
+    sf = design.scenario.safety
+    if sf is not None:
+        from .mission import formation_offsets
+
+        live = np.ones(design.m, dtype=bool)
+        off = formation_offsets(design.scenario.mission.formation, live, design.dim)
+        dist = np.linalg.norm(off[:, None] - off[None], axis=-1)
+        closest = float(np.min(dist[~np.eye(design.m, dtype=bool)]))
+        rep["safety"] = {"min_distance": sf.min_distance, "gamma": sf.gamma,
+                         "formation_closest_pair": closest}
+        notes.append(
+            f"Safety filter: every robot keeps its control point {sf.min_distance:g} m from "
+            f"every other it senses (barrier certificates, gamma = {sf.gamma:g}); the "
+            f"formation's closest two slots are {closest:.4g} m apart. The residuals do not "
+            "see the filtered commands (x - U integrates the applied input).")
+        if math.isfinite(design.command_limit):
+            notes.append(
+                f"A robot sensed faster than {1.1 * design.command_limit:.4g} m/s (1.1x the "
+                "command limit) is avoided as not under control; a faulty robot faster "
+                f"than the {design.command_limit:.4g} m/s a healthy one may flee at can "
+                "still close in.")
+    if design.model_error > 0:
+        rep["model_error"] = design.model_error
+        notes.append(f"Statistical thresholds allow for a plant mismatch of "
+                     f"{design.model_error:.3g} m/s per axis (fdi.model_error; swarmftc "
+                     "calibrate).")
     return notes
 
 

@@ -231,6 +231,9 @@ class FDI(_Model):
     max_detection_delay: NonNegative | Literal["auto"] = "auto"
     design_fault: Positive | None = None
     constant: Positive | None = None
+    # m/s per axis, the plant's velocity mismatch the statistical thresholds allow for, or
+    # the path (relative to the scenario file) of a `swarmftc calibrate` output
+    model_error: NonNegative | str = 0.0
 
     @model_validator(mode="after")
     def _constant_needs_value(self) -> FDI:
@@ -384,6 +387,11 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, "<file>", "<text>", "valid TOML", str(exc)) from None
+    fdi = data.get("fdi")
+    if isinstance(fdi, dict) and isinstance(fdi.get("model_error"), str) \
+            and not Path(fdi["model_error"]).is_absolute():
+        # a calibration file beside the scenario, wherever the scenario is used from
+        data["fdi"] = {**fdi, "model_error": str(path.resolve().parent / fdi["model_error"])}
     return scenario_from_dict(data, source=source)
 
 

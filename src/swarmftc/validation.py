@@ -245,6 +245,11 @@ def required_initial_bound(sc) -> float:
 
 def _check_fdi(sc, dim: int) -> None:
     fdi = sc.fdi
+    lossy = sc.links.loss > 0 or any(e.loss > 0 for e in sc.links.lossy)
+    if fdi.model_error != 0.0 and lossy and fdi.thresholds == "statistical":
+        raise ScenarioError(sc.source, "fdi.model_error", fdi.model_error,
+                            "0 with lossy links (the lossy-link design does not include a "
+                            "model error yet)")
     if fdi.thresholds == "statistical" and sc.noise.std == 0:
         raise ScenarioError(sc.source, "noise.std", 0.0,
                             "std > 0 for statistical thresholds (or fdi.thresholds = 'paper' "

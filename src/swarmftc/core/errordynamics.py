@@ -99,17 +99,19 @@ def _initial_table(deg, ptr, idx, dt_ko, tol, max_steps):  # pragma: no cover - 
 
 
 @njit(cache=True, nogil=True)
-def _variance_sum(deg, ptr, idx, dt_ko, std, rtol, max_steps):  # pragma: no cover - compiled
+def _variance_sum(deg, ptr, idx, dt_ko, std, process, rtol,
+                  max_steps):  # pragma: no cover - compiled
     m = deg.shape[0]
     v = np.eye(m) * (dt_ko * std)
     w = np.empty((m, m))
     acc = np.eye(m) * std**2
+    pw = (process / (dt_ko * std)) ** 2   # v[:, k] / (dt k_o std) = F_k^s e_k
     for step in range(max_steps):
         _a_times(deg, ptr, idx, v, w)
         done = step >= m
         for i in range(m):
             for k in range(m):
-                term = w[i, k] * w[i, k]
+                term = w[i, k] * w[i, k] + pw * v[i, k] * v[i, k]
                 acc[i, k] += term
                 if term > rtol * acc[i, k]:
                     done = False
@@ -326,15 +328,20 @@ def lossy_moments(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float, std: 
 
 
 def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: float = 1e-12,
-                      max_steps: int = 5_000_000) -> np.ndarray:
+                      max_steps: int = 5_000_000, process: float = 0.0) -> np.ndarray:
     """Stationary per-axis variance ``S[i, k]`` (m^2) of ``r[i, k]`` under white noise ``std``.
 
     Sum of the discrete Lyapunov series ``P_k = sum_s F_k^s b_k b_k^T F_k^sT`` with
     ``b_k = dt k_o std e_k``, then ``S_k = A_k P_k A_k^T + std^2 e_k e_k^T`` (diagonal only),
     for all k at once in O(m nnz) per step. Equal to ``scipy.linalg.solve_discrete_lyapunov``
     per k (tested).
+
+    ``process`` (m per step, per axis): white model error, ``y_k`` moving by that much each
+    period where the observers assume it still (a plant that does not give ``x' = u``
+    exactly). It enters every observer's error about k alike, ``z_k += 1 e``, and since
+    ``A_k 1 = e_k`` adds ``process^2 sum_s (F_k^s e_k)_i^2`` to ``S[i, k]``.
     """
-    acc, ok = _variance_sum(*_csr(lap), dt * ko, std, rtol, max_steps)
+    acc, ok = _variance_sum(*_csr(lap), dt * ko, std, process, rtol, max_steps)
     if not ok:
         raise RuntimeError("observer error does not decay: the graph or dt is not stable")
     return acc

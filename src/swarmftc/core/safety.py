@@ -8,8 +8,9 @@ senses by filtering its nominal command ``u0`` (eq. 12, limited):
 
 - ``b = share * gamma * h^3`` with ``share = 1/2`` for a teammate it trusts (in its roster,
   not isolated: the decentralized split, each robot of a pair takes half), or
-- ``b = gamma * h^3 - 2 e^T v_j`` for one it does not (isolated or excluded by it: the
-  whole constraint, with that robot's sensed velocity ``v_j``).
+- ``b = gamma * h^3 - 2 e^T v_j`` for one it does not (isolated or excluded by it, or
+  sensed faster than ``FAST_FACTOR`` times the command limit, which no healthy robot
+  exceeds: the whole constraint, with that robot's sensed velocity ``v_j``).
 
 The QP in the plane has a closed form (:func:`project_halfplanes`): the nearest point of
 an intersection of half-planes is ``u0`` itself, its projection on one boundary line, or a
@@ -31,6 +32,8 @@ import math
 from numba import njit
 
 FEASIBLE_TOL = 1e-12  # m^2/s: slack a candidate may violate a constraint by (rounding)
+FAST_FACTOR = 1.1     # a robot sensed faster than this times the command limit is not
+                      # under its controller's command: it is not trusted
 
 
 @njit(cache=True, inline="always")
@@ -51,37 +54,40 @@ def project_halfplanes(u0x, u0y, a, b, k):  # pragma: no cover - compiled
     tol = FEASIBLE_TOL
     if _violation(u0x, u0y, a, b, k) <= tol:
         return u0x, u0y, True
-    best_x, best_y, best_d = u0x, u0y, math.inf
-    least_x, least_y, least_v = u0x, u0y, _violation(u0x, u0y, a, b, k)
+    best = (u0x, u0y, math.inf)                           # nearest feasible: x, y, dist^2
+    least = (u0x, u0y, _violation(u0x, u0y, a, b, k))     # least violating: x, y, violation
     for j in range(k):  # projections on each boundary line
         nn = a[j, 0] * a[j, 0] + a[j, 1] * a[j, 1]
         if nn == 0.0:
             continue
         c = (a[j, 0] * u0x + a[j, 1] * u0y - b[j]) / nn
-        px, py = u0x - c * a[j, 0], u0y - c * a[j, 1]
-        viol = _violation(px, py, a, b, k)
-        dist = (px - u0x) ** 2 + (py - u0y) ** 2
-        if viol <= tol and dist < best_d:
-            best_x, best_y, best_d = px, py, dist
-        elif viol < least_v:
-            least_x, least_y, least_v = px, py, viol
+        best, least = _consider(u0x - c * a[j, 0], u0y - c * a[j, 1], u0x, u0y, a, b, k,
+                                best, least)
     for j in range(k):  # vertices where two boundary lines meet
         for q in range(j + 1, k):
             det = a[j, 0] * a[q, 1] - a[j, 1] * a[q, 0]
             scale = (abs(a[j, 0]) + abs(a[j, 1])) * (abs(a[q, 0]) + abs(a[q, 1]))
             if abs(det) <= 1e-14 * scale:
                 continue
-            px = (b[j] * a[q, 1] - a[j, 1] * b[q]) / det
-            py = (a[j, 0] * b[q] - b[j] * a[q, 0]) / det
-            viol = _violation(px, py, a, b, k)
-            dist = (px - u0x) ** 2 + (py - u0y) ** 2
-            if viol <= tol and dist < best_d:
-                best_x, best_y, best_d = px, py, dist
-            elif viol < least_v:
-                least_x, least_y, least_v = px, py, viol
-    if best_d < math.inf:
-        return best_x, best_y, True
-    return least_x, least_y, False
+            best, least = _consider((b[j] * a[q, 1] - a[j, 1] * b[q]) / det,
+                                    (a[j, 0] * b[q] - b[j] * a[q, 0]) / det, u0x, u0y, a, b,
+                                    k, best, least)
+    if best[2] < math.inf:
+        return best[0], best[1], True
+    return least[0], least[1], False
+
+
+@njit(cache=True, inline="always")
+def _consider(px, py, u0x, u0y, a, b, k, best, least):  # pragma: no cover - compiled
+    """A candidate point: the new (nearest feasible, least violating) pair of tuples."""
+    viol = _violation(px, py, a, b, k)
+    dist = (px - u0x) ** 2 + (py - u0y) ** 2
+    if viol <= FEASIBLE_TOL:
+        if dist < best[2]:
+            best = (px, py, dist)
+    elif viol < least[2]:
+        least = (px, py, viol)
+    return best, least
 
 
 @njit(cache=True, inline="always")
@@ -143,8 +149,10 @@ def filter_own_command(slot, col, obs, track, suspect, team, scr):  # pragma: no
     u, U, ui = obs.u[slot], obs.U[slot], obs.ui[slot]
     safety, u_max, dt = team.safety, team.u_max, team.dt
     sensed, present, trusted = scr.sensed, scr.present, scr.trusted
+    fast = (FAST_FACTOR * u_max) ** 2   # inf without a command limit
     for j in range(track.shape[0]):
-        trusted[j] = track[j] and not suspect[j]
+        vx, vy = sensed[1, j, 0], sensed[1, j, 1]
+        trusted[j] = track[j] and not suspect[j] and vx * vx + vy * vy <= fast
     ux, uy = u[0], u[1]
     ok = safe_command(col, u, sensed[0], sensed[1], trusted, present, safety, u_max, scr.ca,
                       scr.cb)

@@ -33,6 +33,8 @@ WHEEL_KV = 0.02         # N m s / rad: the wheel actuators' velocity gain
 CHASSIS_MASS = 0.2      # kg
 WHEEL_MASS = 0.01       # kg
 CASTER_RADIUS = 0.006   # m
+SOLREF = "0.004 1"      # contacts' time constant (s) and damping ratio: 2 sub-steps (the
+                        # default 0.02 s lets a wheel slip for about 20 ms after each change)
 
 
 def robot_xml(name: str, geometry: np.ndarray, w_max: float) -> tuple[str, str]:
@@ -44,7 +46,7 @@ def robot_xml(name: str, geometry: np.ndarray, w_max: float) -> tuple[str, str]:
     caster_z = CASTER_RADIUS - r          # caster bottoms on the floor with the wheels
     # a wheel touches the floor in one point: a sphere of its radius (a thin wheel)
     wheel = (f'<geom type="sphere" size="{r}" mass="{WHEEL_MASS}" friction="1.2 0.01 0.001" '
-             f'condim="3"/>')
+             f'condim="3" solref="{SOLREF}"/>')
     caster = (f'<geom type="sphere" size="{CASTER_RADIUS}" mass="0.001" condim="1" '
               f'priority="1" friction="0 0 0"')
     return (
@@ -72,7 +74,8 @@ def team_xml(m: int, geometry: np.ndarray, dt: float) -> str:
     return (
         f'<mujoco model="swarmftc">'
         f'<option timestep="{dt / SUBSTEPS!r}" integrator="implicitfast"/>'
-        f'<worldbody><geom name="floor" type="plane" size="0 0 1" friction="1 0.01 0.001"/>'
+        f'<worldbody><geom name="floor" type="plane" size="0 0 1" friction="1 0.01 0.001" '
+        f'solref="{SOLREF}"/>'
         f'{"".join(bodies)}</worldbody>'
         f'<actuator>{"".join(actuators)}</actuator>'
         f'</mujoco>')
