@@ -75,8 +75,12 @@ def physics(quick: bool, repeat: int) -> None:
 
     from swarmftc.design import TeamDesign
     from swarmftc.plants import make_plant
-    from swarmftc.plants.physics import physics_available
 
+    try:
+        from swarmftc.plants.physics import physics_available
+    except ImportError:   # an older build (benchmarks/ab.py)
+        print("\n  MuJoCo: not in this build of swarmftc")
+        return
     if not physics_available():
         print("\n  MuJoCo: not installed (pip install 'swarmftc[physics]')")
         return

@@ -225,7 +225,8 @@ def test_random_headings_are_seeded_per_trial():
 @pytest.mark.parametrize("robot, key, valid", [
     ({"model": "unicycle"}, "robot.model", "team.dim = 2"),
     ({"model": "unicycle", "control_offset": 0.0}, "robot.control_offset", "greater than 0"),
-    ({"model": "unicycle", "plant": "mujoco"}, "robot.plant", "kinematic"),
+    ({"model": "unicycle", "plant": "bullet"}, "robot.plant", "mujoco"),
+    ({"plant": "mujoco"}, "robot.plant", "unicycle"),
     ({"model": "hexapod"}, "robot.model", "unicycle"),
     ({"heading": "north"}, "robot.heading", "random"),
 ])
