@@ -68,7 +68,8 @@ def test_control_point_follows_the_kinematic_model():
 
 
 def test_deterministic_and_batched_as_alone():
-    """The same seed gives the same bits; a batch's trial is that seed's run alone."""
+    """The same seed gives the same bits; a batch's trial is that seed's run alone; the
+    nodes backend steps the engine to the same bits."""
     sc = _paper(sim={"duration": 3.0}, faults=[])
     a, b = swarmftc.simulate(sc), swarmftc.simulate(sc)
     np.testing.assert_array_equal(a.x, b.x)
@@ -77,6 +78,9 @@ def test_deterministic_and_batched_as_alone():
     alone = swarmftc.simulate(sc.replace(sim={"seed": 7}))
     np.testing.assert_array_equal(batch[1].x, alone.x)
     assert not np.array_equal(batch[1].x, a.x)
+    nodes = swarmftc.simulate(sc, backend="nodes")   # one RobotNode per robot
+    for name in ("x", "u", "r_norm"):
+        np.testing.assert_array_equal(getattr(nodes, name), getattr(a, name), err_msg=name)
 
 
 def _circle(fault, duration=80.0):

@@ -121,7 +121,7 @@ def test_run_through_keeps_every_pair_apart_without_false_alarm(run_through):
     assert s["final"]["team"] == [1, 3, 4, 5] and s["final"]["formation_error"] < 0.02
     safety = s["safety"]
     assert safety["closest_any"] >= 0.15 - 1e-3 and safety["collisions"] == []
-    assert safety["infeasible_periods"] == 0
+    assert safety["infeasible_periods"] == 0 and safety["filtered_periods"] > 100
     assert s["robot"]["clipped_periods"] == 0
     unsafe = swarmftc.simulate(swarmftc.load_scenario(RUN_THROUGH).replace(safety=None))
     distance, _, pair = unsafe.closest_approach(live_only=False)
@@ -212,7 +212,7 @@ def test_a_robot_faster_than_any_healthy_one_is_not_trusted():
     avoided with the whole constraint and its velocity, although robot 0 has not isolated
     it; at 0.1 m/s it is trusted with half."""
     from swarmftc.core.records import Observers, new_scratch, team_record
-    from swarmftc.core.safety import filter_own_command
+    from swarmftc.core.safety import CHANGED, filter_own_command
     from swarmftc.design import TeamDesign
 
     data = base_dict(m=2, safety={"min_distance": 0.15}, robot={"model": "unicycle"})
@@ -231,7 +231,7 @@ def test_a_robot_faster_than_any_healthy_one_is_not_trusted():
                         np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)),
                         np.zeros((1, 2)))
         track, suspect = np.ones(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_)
-        assert filter_own_command(0, 0, obs, track, suspect, team, scr)
+        assert filter_own_command(0, 0, obs, track, suspect, team, scr) == CHANGED
         # 0.4 u_x <= bound: the filtered command, and U and ui moved by the same change
         assert obs.u[0, 0] == pytest.approx(bound / 0.4)
         assert obs.U[0, 0] == pytest.approx(design.dt * (bound / 0.4 - 0.1))

@@ -10,6 +10,7 @@ isolate a fault on any teammate, and a reconfiguration that excludes the faulty 
 """
 
 from . import analysis, plants
+from .analysis.calibration import calibrate
 from .design import RosterPlan, TeamDesign
 from .errors import DesignError, ScenarioError, SwarmFTCError
 from .robot import EstimateMessage, NodeStep, RobotNode
@@ -37,6 +38,7 @@ __all__ = [
     "Trial",
     "__version__",
     "analysis",
+    "calibrate",
     "load_scenario",
     "plants",
     "scenario_from_dict",

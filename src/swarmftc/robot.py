@@ -25,7 +25,7 @@ from .core.records import (
     new_scratch,
     team_record,
 )
-from .core.safety import filter_own_command
+from .core.safety import count_avoidance, filter_own_command
 from .design import TeamDesign
 
 CHECK_ENTRY_TYPES = False  # tests: verify every period's argument types (slow)
@@ -39,7 +39,7 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
     :func:`~swarmftc.core.period.observer_period` on its own row (slot 0 of records that
     hold one observer), exactly as the team simulator runs it for every row, then its
     safety filter (``[safety]``) on what it senses (``scr.sensed``, ``scr.present``).
-    Returns False if its safety constraints had no common point."""
+    Returns the filter's flags (:func:`~swarmftc.core.safety.filter_own_command`)."""
     due = fdi.due  # a grace decision is due this period if one falls on it
     due[1] = NO_STEP
     for k in range(fdi.decide_at.shape[1]):
@@ -50,7 +50,7 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
         observer_schedule(s, 0, col, obs, fdi, scr, team, 0, decide)
     if team.safety[0] > 0.0 and not ros.out[0]:
         return filter_own_command(0, col, obs, ros.track[0], fdi.suspect[0], team, scr)
-    return True
+    return 0
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,8 @@ class RobotNode:
         self._ptr = np.zeros(2, dtype=np.int64)   # its in-neighbour rows 1..q, as CSR
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
-        self.infeasible = 0   # periods whose safety constraints had no common point
+        # periods its safety filter changed the command, and with no safe command
+        self.avoidance = np.zeros(2, dtype=np.int64)
 
     def _sense(self, proximity: Mapping[int, np.ndarray]) -> None:
         """The proximity reading into the scratch the safety filter reads."""
@@ -249,8 +250,7 @@ class RobotNode:
                 self._ros, self._fdi, self._plans, self._team, self._scr, bool(decide))
         if self._period is None:
             self._period = CompiledEntry(_node_period, args, check=CHECK_ENTRY_TYPES)
-        if not self._period(*args):
-            self.infeasible += 1
+        count_avoidance(self.avoidance, self._period(*args))
         scr = self._scr
         isolated = [d.ids[l] for l in scr.iso[0, : scr.n_iso[0]]]
         recovered = [d.ids[l] for l in scr.clr[0, : scr.n_clr[0]]]

@@ -1,6 +1,9 @@
-"""Metrics and figures of a :class:`~swarmftc.sim.result.Result` (the paper's Figs. 1-3)."""
+"""Metrics and figures of a :class:`~swarmftc.sim.result.Result` (the paper's Figs. 1-3),
+and the calibration of thresholds on a plant (:func:`calibrate`)."""
 
+from .calibration import Calibration, calibrate
 from .figures import plot_errors, plot_residuals, plot_trajectories, save_figures
 from .metrics import team_errors
 
-__all__ = ["plot_errors", "plot_residuals", "plot_trajectories", "save_figures", "team_errors"]
+__all__ = ["Calibration", "calibrate", "plot_errors", "plot_residuals", "plot_trajectories",
+           "save_figures", "team_errors"]

@@ -82,7 +82,7 @@ def _robot_columns(result) -> dict:
     sc = result.design.scenario
     wheeled, safe = sc.robot.model != "single_integrator", sc.safety is not None
     row = {"clipped_periods": math.nan, "closest_any": math.nan, "collisions": math.nan,
-           "infeasible_periods": math.nan}
+           "filtered_periods": math.nan, "infeasible_periods": math.nan}
     if result.clipped is not None:
         row["clipped_periods"] = int(result.clipped.sum())
     if wheeled or safe:
@@ -90,6 +90,7 @@ def _robot_columns(result) -> dict:
         row["closest_any"] = math.nan if closest is None else closest
     if safe:
         row["collisions"] = len(result.collisions())
-        if result.infeasible is not None:
-            row["infeasible_periods"] = int(result.infeasible.sum())
+        if result.avoidance is not None:
+            row["filtered_periods"] = int(result.avoidance[:, 0].sum())
+            row["infeasible_periods"] = int(result.avoidance[:, 1].sum())
     return row

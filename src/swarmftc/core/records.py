@@ -26,15 +26,16 @@ class PlantState(NamedTuple):
     x (m, n) m: each robot's (control point's) true position. heading (m,) rad: each
     unicycle's heading (zeros for single integrators). clipped (m,) int64: periods in which
     a unicycle's wheel was clipped. last (m, n) m: the positions of the previous period
-    (the velocities the safety filter senses; (m, 0) without ``[safety]``). infeasible (m,)
-    int64: periods in which a robot's safety constraints had no common point.
+    (the velocities the safety filter senses; (m, 0) without ``[safety]``). avoidance
+    (m, 2) int64: periods in which a robot's safety filter changed its command, and those
+    in which its constraints had no common point.
     """
 
     x: np.ndarray
     heading: np.ndarray
     clipped: np.ndarray
     last: np.ndarray
-    infeasible: np.ndarray
+    avoidance: np.ndarray
 
 
 class Observers(NamedTuple):

@@ -32,6 +32,7 @@ import math
 from numba import njit
 
 FEASIBLE_TOL = 1e-12  # m^2/s: slack a candidate may violate a constraint by (rounding)
+CHANGED, INFEASIBLE = 1, 2   # flags of one period's filter
 FAST_FACTOR = 1.1     # a robot sensed faster than this times the command limit is not
                       # under its controller's command: it is not trusted
 
@@ -144,8 +145,8 @@ def filter_own_command(slot, col, obs, track, suspect, team, scr):  # pragma: no
     trusted); ``scr`` (:class:`~swarmftc.core.records.Scratch`): ``sensed`` (2, m, 2), what
     its proximity sensor reads, every robot's position (m) and velocity over the last
     period (m/s) by roster position, and ``present`` (m,) the robots it sees; ``trusted``,
-    ``ca``, ``cb`` scratch. team: ``safety``, ``u_max`` and ``dt``. Returns False if its
-    constraints had no common point."""
+    ``ca``, ``cb`` scratch. team: ``safety``, ``u_max`` and ``dt``. Returns the
+    :data:`CHANGED` and :data:`INFEASIBLE` flags of this period (0: the command stood)."""
     u, U, ui = obs.u[slot], obs.U[slot], obs.ui[slot]
     safety, u_max, dt = team.safety, team.u_max, team.dt
     sensed, present, trusted = scr.sensed, scr.present, scr.trusted
@@ -161,7 +162,7 @@ def filter_own_command(slot, col, obs, track, suspect, team, scr):  # pragma: no
     U[1] += dt * dy
     ui[col, 0] += dt * dx
     ui[col, 1] += dt * dy
-    return ok
+    return (CHANGED if dx != 0.0 or dy != 0.0 else 0) | (0 if ok else INFEASIBLE)
 
 
 @njit(cache=True)
@@ -170,9 +171,10 @@ def safety_period(plant, obs, ros, fdi, team, scr):  # pragma: no cover - compil
     every other robot, excluded ones too (they are still there), at the true positions
     ``plant.x`` (m, 2) and the velocities since ``plant.last`` (updated here)
     (:class:`~swarmftc.core.records.PlantState`); excluded robots (``ros.out``) apply no
-    input and filter nothing. ``plant.infeasible`` (m,) counts each robot's periods whose
-    constraints had no common point."""
-    x, last, infeasible = plant.x, plant.last, plant.infeasible
+    input and filter nothing. ``plant.avoidance`` (m, 2) counts each robot's periods in
+    which the filter changed its command and those whose constraints had no common
+    point."""
+    x, last, counts = plant.x, plant.last, plant.avoidance
     sensed, present, out = scr.sensed, scr.present, ros.out
     m = x.shape[0]
     inv_dt = 1.0 / team.dt
@@ -185,5 +187,15 @@ def safety_period(plant, obs, ros, fdi, team, scr):  # pragma: no cover - compil
     for i in range(m):
         if out[i]:
             continue
-        if not filter_own_command(i, i, obs, ros.track[i], fdi.suspect[i], team, scr):
-            infeasible[i] += 1
+        count_avoidance(counts[i], filter_own_command(i, i, obs, ros.track[i],
+                                                      fdi.suspect[i], team, scr))
+
+
+@njit(cache=True, inline="always")
+def count_avoidance(counts, flags):  # pragma: no cover - compiled
+    """Add one period's :func:`filter_own_command` flags to a robot's counts (2,):
+    periods with its command changed, periods with no safe command."""
+    if flags & CHANGED:
+        counts[0] += 1
+    if flags & INFEASIBLE:
+        counts[1] += 1

@@ -201,13 +201,13 @@ def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
     for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err):
         arr[:] = np.nan  # rows of a robot whose process died stay NaN
     events, resizes = [], []
-    infeasible = np.zeros(m, dtype=np.int64)   # a robot whose process died counts none
+    avoidance = np.zeros((m, 2), dtype=np.int64)   # a robot whose process died counts none
     for p, rid in enumerate(design.ids):
         path = work / f"robot-{rid}.npz"
         if not path.exists():
             continue
         log = np.load(path)
-        infeasible[p] = int(log["infeasible"])
+        avoidance[p] = log["avoidance"]
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
         err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
         rec.est_err[:, p] = np.nanmax(err, axis=1)
@@ -217,4 +217,4 @@ def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
     resizes.sort()
     return Result.from_run(design, rec, events, resizes, backend=f"zenoh-{clock}",
                            clipped=plant["clipped"] if "clipped" in plant else None,
-                           infeasible=infeasible if design.scenario.safety else None)
+                           avoidance=avoidance if design.scenario.safety else None)

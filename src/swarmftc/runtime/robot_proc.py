@@ -309,7 +309,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                  estimate=logs.estimate, command=logs.command,
                  events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
                  resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
-                 late=logs.late, missed=logs.missed, infeasible=node.infeasible,
+                 late=logs.late, missed=logs.missed, avoidance=node.avoidance,
                  undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
                  latency=np.array(box.latency), age=logs.age,
                  meas_age=logs.meas_age, lag=logs.lag, cpu=cpu, wall=wall, cpu_period=logs.cpu,

@@ -257,7 +257,7 @@ class BatchState:
         x = np.array(x0, dtype=float)
         self.plant = PlantState(x, heading, np.zeros((b, m), dtype=np.int64),
                                 x.copy() if safe else np.zeros((b, m, 0)),
-                                np.zeros((b, m), dtype=np.int64))
+                                np.zeros((b, m, 2), dtype=np.int64))
         yh = np.broadcast_to(design.initial_estimate_row(), (b, m, m, n)).copy()
         self.obs = Observers(yh, np.empty_like(yh), np.zeros((b, m, m, n)),
                              np.zeros((b, m, n)), np.zeros((b, m, n)), np.zeros((b, m, n)),
@@ -584,7 +584,7 @@ class BatchRunner:
                                self.resizes[trial], backend="vectorized",
                                faults=self.inputs[trial].faults,
                                clipped=None if clipped is None else clipped[trial],
-                               infeasible=self.state.plant.infeasible[trial]
+                               avoidance=self.state.plant.avoidance[trial]
                                if self.design.scenario.safety is not None else None)
 
 

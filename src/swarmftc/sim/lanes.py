@@ -362,7 +362,7 @@ class LaneState:
         self.lanes = L
         x = np.ascontiguousarray(np.asarray(x0, float).reshape(g, L, m, n).transpose(0, 2, 3, 1))
         self.plant = PlantState(x, np.zeros((g, 0)), np.zeros((g, 0), dtype=np.int64),
-                                np.zeros((g, 0, 0)), np.zeros((g, 0), dtype=np.int64))
+                                np.zeros((g, 0, 0)), np.zeros((g, 0, 2), dtype=np.int64))
         row = design.initial_estimate_row()  # (m, n)
         yh = np.ascontiguousarray(np.broadcast_to(row[None, :, :, None], (g, m, m, n, L)))
         self.obs = Observers(yh, np.empty_like(yh), np.zeros((g, m, m, n, L)),

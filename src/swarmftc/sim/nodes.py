@@ -81,4 +81,4 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     clipped = getattr(bodies, "clipped", None)
     return Result.from_run(design, rec, isolations, resizes, backend="nodes",
                            clipped=None if clipped is None else clipped[0],
-                           infeasible=[node.infeasible for node in nodes] if sensing else None)
+                           avoidance=[node.avoidance for node in nodes] if sensing else None)

@@ -40,16 +40,18 @@ class Result:
     trial_faults: list | None = None  # this run's faults, if not the scenario's
     clipped: np.ndarray | None = None  # (m,) periods each robot's wheels were clipped
     heading: np.ndarray | None = None  # (R, m) rad: each unicycle's heading per sample
-    infeasible: np.ndarray | None = None  # (m,) periods a robot's safety QP had no solution
+    # (m, 2) periods a robot's safety filter changed its command / had no safe command
+    avoidance: np.ndarray | None = None
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @classmethod
     def from_run(cls, design, rec, events, resizes, backend: str, faults=None,
-                 clipped=None, infeasible=None) -> Result:
+                 clipped=None, avoidance=None) -> Result:
         """``events`` are (step, observer, robot, kind): kind 0 an isolation, 1 a robot
         cleared at the end of its grace time; ``clipped`` (m,): periods in which each
-        robot's wheels were clipped (plants with wheels); ``infeasible`` (m,): periods in
-        which a robot's safety constraints had no common point (``[safety]``)."""
+        robot's wheels were clipped (plants with wheels); ``avoidance`` (m, 2): periods in
+        which a robot's safety filter changed its command and those in which its
+        constraints had no common point (``[safety]``)."""
         iso = [tuple(map(int, e[:3])) for e in events if e[3] == 0]
         rec_ = [tuple(map(int, e[:3])) for e in events if e[3] == 1]
         return cls(design, rec.steps, rec.x, rec.u, rec.r_norm, rec.mu, rec.est_err, rec.xh,
@@ -57,7 +59,7 @@ class Result:
                    None if faults is None else list(faults),
                    None if clipped is None else np.asarray(clipped),
                    heading=rec.heading if len(rec.heading) else None,
-                   infeasible=None if infeasible is None else np.asarray(infeasible))
+                   avoidance=None if avoidance is None else np.asarray(avoidance))
 
     @property
     def faults(self) -> list:
@@ -201,7 +203,8 @@ class Result:
     def _safety_summary(self) -> dict[str, Any]:
         """``safety`` (runs with ``[safety]``): the distance kept, the closest two robots
         came (excluded ones included: they are still there), every interval in which a
-        pair was closer than ``min_distance`` and the periods with no safe command."""
+        pair was closer than ``min_distance``, the robot-periods in which the filter
+        changed a command and those with no safe command."""
         sf = self.design.scenario.safety
         if sf is None:
             return {}
@@ -216,8 +219,10 @@ class Result:
             "collisions": [{"robots": [self.ids[i], self.ids[j]],
                             "start": round(a * dt, 10), "end": round(b * dt, 10),
                             "closest": d} for i, j, a, b, d in self.collisions()],
-            "infeasible_periods": None if self.infeasible is None
-            else int(self.infeasible.sum()),
+            "filtered_periods": None if self.avoidance is None
+            else int(self.avoidance[:, 0].sum()),
+            "infeasible_periods": None if self.avoidance is None
+            else int(self.avoidance[:, 1].sum()),
         }}
 
     def collisions(self, min_distance: float | None = None

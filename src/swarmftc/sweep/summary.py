@@ -74,7 +74,8 @@ def _robot_entry(ok: list[dict]) -> dict:
     """Totals over a point's trials of the wheeled-robot and safety columns that apply."""
     out = {}
     for key, agg in (("clipped_periods", sum), ("collisions", sum),
-                     ("infeasible_periods", sum), ("closest_any", min)):
+                     ("filtered_periods", sum), ("infeasible_periods", sum),
+                     ("closest_any", min)):
         vals = [r[key] for r in ok if key in r and r[key] == r[key]]   # not NaN
         if vals:
             out[key if key != "closest_any" else "closest_any_min"] = agg(vals)
