@@ -89,3 +89,22 @@ def test_model_error_with_lossy_links_is_refused():
     with pytest.raises(ScenarioError) as err:
         swarmftc.scenario_from_dict(base_dict(fdi={"model_error": 0.01}, links={"loss": 0.1}))
     assert err.value.key == "fdi.model_error"
+
+
+def test_calibrate_command_writes_the_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from swarmftc.cli import app
+    from test_scenario_errors import _toml
+
+    path = tmp_path / "team.toml"
+    path.write_text(_toml(base_dict(sim={"duration": 30.0}, faults=[],
+                                    fdi={"max_detection_delay": 6.0})))
+    res = CliRunner().invoke(app, ["calibrate", str(path), "--trials", "1"])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "team.calibration.toml"
+    assert "model_error" in res.output and out.exists()
+    assert TeamDesign(swarmftc.load_scenario(path).replace(
+        fdi={"model_error": str(out)})).model_error >= 0.0
+    bad = CliRunner().invoke(app, ["calibrate", str(path), "--duration", "5"])
+    assert bad.exit_code == 2 and "duration" in bad.output

@@ -170,3 +170,18 @@ def test_paper_file_and_dict_round_trip():
     assert again.model_dump() == sc.model_dump()
     with pytest.raises(ValueError, match="frozen"):
         sc.name = "other"  # type: ignore[misc]
+
+
+def test_every_example_scenario_and_sweep_loads():
+    """Every file in scenarios/ validates (a sweep through its spec and every point)."""
+    from conftest import ROOT
+    from swarmftc.sweep.spec import load_sweep
+
+    files = sorted((ROOT / "scenarios").glob("*.toml"))
+    assert len(files) >= 8
+    for path in files:
+        if path.name.endswith(".calibration.toml"):
+            continue
+        swarmftc.TeamDesign(swarmftc.load_scenario(path))
+    for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.toml")):
+        load_sweep(path)
