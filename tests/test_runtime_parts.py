@@ -165,3 +165,31 @@ def test_plans_asked_from_two_threads_are_computed_once(tmp_path, monkeypatch):
     for t in threads:
         t.join()
     assert out[0] is out[1] and len(calls) == 1
+
+
+@pytest.mark.parametrize(("near", "kept"), [
+    ([[1, 0.0, 0.0, 0.1, 0.0], [2, 0.3, 0.0, 0.0, 0.0]], True),
+    ([[9, 0.0, 0.0, 0.1, 0.0]], False),            # an unknown robot
+    ([[1, 0.0, float("nan"), 0.1, 0.0]], False),   # not finite
+    ([[1, 0.0, 0.0]], False),                      # too short
+    ([[True, 0.0, 0.0, 0.1, 0.0]], False),         # not an ID
+    ("robots", False),                             # not rows
+])
+def test_proximity_readings_are_checked(near, kept):
+    """A measurement with a malformed proximity reading is dropped whole and counted; a
+    good one is kept by step and robot ID, as (position, velocity)."""
+    import json
+
+    from swarmftc.runtime.robot_proc import _Mailbox
+    from swarmftc.runtime.wire import Inbox
+
+    design = TeamDesign(swarmftc.scenario_from_dict(base_dict(safety={"min_distance": 0.1})))
+    node = RobotNode(design, 1)
+    inbox = Inbox("test", design.dim, design.ids, node.in_neighbours)
+    box = _Mailbox(design, node, inbox, None)
+    box._meas(json.dumps({"step": 3, "pos": [0.0, 0.0], "near": near}).encode(), 0.0)
+    assert (3 in box.meas) == kept and (3 in box.near) == kept
+    if kept:
+        np.testing.assert_array_equal(box.near[3][1], [[0.0, 0.0], [0.1, 0.0]])
+    else:
+        assert inbox.dropped["measurement_malformed"] == 1
