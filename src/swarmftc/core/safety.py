@@ -23,6 +23,13 @@ without a fault ``x - U`` is constant whatever the command was. So the observers
 replicate the filter: a robot applies the filtered command and integrates it into ``U``
 and into its own ``ui`` (its position estimate), and its residuals are the same as
 without the filter, to rounding (a test checks this on a run full of avoidance).
+
+What a robot senses is modelled as exact: every robot's position and its velocity over the
+last period, by ID, excluded robots included (they are still there). ``gamma`` (default
+1e4, ``[safety] gamma``): with R = 0.15 m and speeds up to 0.13 m/s robots stand off about
+0.2 m apart; the Robotarium's 100 keeps them about 0.3 m apart and deadlocks the paper's
+random start. Limit: a faulty robot faster than the command limit a healthy one may flee
+at can close in on it (the min-norm correction flees along the line of approach).
 """
 
 from __future__ import annotations
