@@ -128,10 +128,16 @@ def test_run_through_keeps_every_pair_apart_without_false_alarm(run_through):
     assert distance < 0.13 and pair == (1, 3)   # robots 2 and 4 by roster position
 
 
-def test_collisions_are_the_intervals_below_a_distance():
+@pytest.mark.parametrize("chunk", [None, 1, 7])
+def test_collisions_are_the_intervals_below_a_distance(chunk, monkeypatch):
     """Result.collisions on a run without the filter: every listed interval is below the
-    distance, every sample below it is in one (brute force over all pairs)."""
+    distance, every sample below it is in one (brute force over all pairs); the same when
+    the samples are read in chunks of 1 or 7 (runs carried across chunks)."""
     res = swarmftc.simulate(_through(False))
+    if chunk is not None:
+        import swarmftc.sim.result as result
+
+        monkeypatch.setattr(result, "PAIR_VALUES", chunk * res.m * (res.m - 1) // 2)
     hits = res.collisions(0.2)
     assert hits and res.collisions() == []   # no [safety]: no default distance
     dist = np.linalg.norm(res.x[:, :, None] - res.x[:, None], axis=-1)

@@ -114,12 +114,10 @@ def _safety_report(design, rep: dict) -> list[str]:
     notes = []
     sf = design.scenario.safety
     if sf is not None:
-        from .mission import formation_offsets
+        from .mission import closest_slots
 
-        live = np.ones(design.m, dtype=bool)
-        off = formation_offsets(design.scenario.mission.formation, live, design.dim)
-        dist = np.linalg.norm(off[:, None] - off[None], axis=-1)
-        closest = float(np.min(dist[~np.eye(design.m, dtype=bool)]))
+        closest = closest_slots(design.scenario.mission.formation, np.ones(design.m, bool),
+                                design.dim)
         rep["safety"] = {"min_distance": sf.min_distance, "gamma": sf.gamma,
                          "formation_closest_pair": closest}
         notes.append(

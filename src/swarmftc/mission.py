@@ -7,6 +7,8 @@ applied with prefix sums in O(m n), never as a dense matrix.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .scenario import (
@@ -87,6 +89,16 @@ def formation_slots(spec, live: np.ndarray, dim: int) -> np.ndarray:
         raise TypeError(f"unknown formation spec {spec!r}")
     slots[live] = pts
     return slots
+
+
+def closest_slots(spec, live: np.ndarray, dim: int) -> float:
+    """The smallest distance (m) between two slots of the live team's formation (inf for
+    fewer than two robots)."""
+    off = formation_offsets(spec, live, dim)[np.asarray(live, bool)]
+    if len(off) < 2:
+        return math.inf
+    dist = np.linalg.norm(off[:, None] - off[None], axis=-1)
+    return float(np.min(dist[~np.eye(len(off), dtype=bool)]))
 
 
 def formation_offsets(spec, live: np.ndarray, dim: int) -> np.ndarray:

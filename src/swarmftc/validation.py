@@ -46,16 +46,11 @@ def _check_safety(sc, dim: int) -> None:
     if dim != 2:
         raise ScenarioError(sc.source, "safety", "[safety]",
                             "team.dim = 2 (the safety filter works in the plane)")
-    from .mission import formation_offsets
+    from .mission import closest_slots
 
     ids, gap = list(sc.team.ids), sc.safety.min_distance
     for out in [None, *ids]:
-        live = np.array([i != out for i in ids])
-        if live.sum() < 2:
-            continue
-        off = formation_offsets(sc.mission.formation, live, dim)[live]
-        dist = np.linalg.norm(off[:, None] - off[None], axis=-1)
-        closest = float(np.min(dist[~np.eye(len(off), dtype=bool)]))
+        closest = closest_slots(sc.mission.formation, np.array([i != out for i in ids]), dim)
         if closest < gap:
             team = "the formation" if out is None else f"the formation without robot {out}"
             raise ScenarioError(sc.source, "safety.min_distance", gap,

@@ -19,7 +19,7 @@ import numpy as np
 from ..design import TeamDesign
 from ..plants import make_plant
 from ..scenario import load_scenario
-from ..sim.plant import CHUNK, PlantInputs
+from ..sim.plant import CHUNK, PlantInputs, ProximitySensor, proximity
 from .auth import load_credentials, member
 from .transport import (
     Arrivals,
@@ -124,16 +124,15 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
 
 START_DELAY = 0.5  # s from the start signal to step 0
-
-
-def proximity_reading(d, x: np.ndarray, vel: np.ndarray) -> list | None:
-    """What every robot's proximity sensor reads (``[safety]``; None without): each robot's
-    ID, position (m) and velocity over its last period (m/s), as the team loops sense them
-    (:func:`~swarmftc.core.safety.safety_period`)."""
-    if d.scenario.safety is None:
-        return None
-    return [[rid, *x[p].tolist(), *vel[p].tolist()] for p, rid in enumerate(d.ids)]
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
+
+
+def _wire_rows(reading: dict[int, np.ndarray] | None) -> list | None:
+    """A proximity reading (:func:`~swarmftc.sim.plant.proximity`) as the measurement
+    message carries it: rows [ID, position (n), velocity (n)]; None without ``[safety]``."""
+    if reading is None:
+        return None
+    return [[rid, *r.ravel().tolist()] for rid, r in reading.items()]
 
 
 def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
@@ -143,10 +142,9 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     xs, us = np.zeros((total, m, n)), np.zeros((total, m, n))
     missing = 0
     dead: set[int] = set()  # robots that sent nothing for a whole timeout
-    last, inv_dt = x.copy(), 1.0 / d.dt
+    sensor = ProximitySensor(d, x) if d.scenario.safety is not None else None
     for s, noise, gain, bias in inputs.steps():
-        near = proximity_reading(d, x, (x - last) * inv_dt)
-        last = x.copy()
+        near = None if sensor is None else _wire_rows(sensor.read(x))
         for p, rid in enumerate(d.ids):
             publish(s, x[p] + noise[p], rid, near)
         with cond:
@@ -210,7 +208,8 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
                 del cmds[q]
         if s >= total and (k.min() >= total or s > total + round(timeout / dt)):
             break
-        near = proximity_reading(d, x, vel)
+        near = (_wire_rows(proximity(d.ids, x, vel)) if d.scenario.safety is not None
+                else None)
         for p, rid in enumerate(d.ids):
             q = min(int(k[p]), total - 1)
             noise, _, _ = tables.at(q)

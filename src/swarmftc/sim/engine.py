@@ -113,10 +113,10 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
         _bookkeeping(s, fdi, scr, events)
         if safe:
             safety_period(plant, now, ros, fdi, team, scr)
-            if r >= 0:  # the commands as applied
-                for i in range(m):
-                    for a in range(n):
-                        rec.u[r, i, a] = u[i, a]
+        if r >= 0:  # the commands as applied
+            for i in range(m):
+                for a in range(n):
+                    rec.u[r, i, a] = u[i, a]
         if integrating:
             plant_period(plant, u, inputs, j, team)
         release_rosters(pending, sent)
@@ -176,14 +176,12 @@ def _delivered_links(s, team, seed, idx, ptr):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _record_observer(r, i, obs, mu, rec):  # pragma: no cover - compiled
-    """Observer i's residual norms, thresholds ``mu`` (m,) and command at sample ``r``
-    (a function of its own: written in a parallel loop's body, numba dropped the stores)."""
+    """Observer i's residual norms and thresholds ``mu`` (m,) at sample ``r`` (a function
+    of its own: written in a parallel loop's body, numba dropped the stores)."""
     if rec.rn.shape[0] > 0:
         for k in range(mu.shape[0]):
             rec.mu[r, i, k] = mu[k]
             rec.rn[r, i, k] = obs.rn[i, k]
-    for a in range(obs.u.shape[1]):
-        rec.u[r, i, a] = obs.u[i, a]
 
 
 @njit(cache=True)

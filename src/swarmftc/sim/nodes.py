@@ -16,7 +16,7 @@ from ..core.links import delivered
 from ..design import TeamDesign
 from ..plants import make_plant
 from ..robot import RobotNode
-from .plant import CHUNK, PlantInputs
+from .plant import CHUNK, PlantInputs, ProximitySensor
 from .recorder import Recorder
 from .result import Result
 
@@ -40,15 +40,11 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     pos = design.topology.position
     loss = design.link_loss
     total = design.n_steps + 1
-    last, inv_dt = x.copy(), 1.0 / design.dt
     sensing = sc.safety is not None
+    sensor = ProximitySensor(design, x)   # every robot senses every other, by ID
     for s, noise, gain, bias in inputs.steps():
         meas = x + noise
-        near = None
-        if sensing:  # every robot senses every other, by ID (as the team loops do)
-            vel = (x - last) * inv_dt
-            near = {rid: np.stack([x[p], vel[p]]) for p, rid in enumerate(design.ids)}
-            last = x.copy()
+        near = sensor.read(x) if sensing else None
         outs = []
         for p, node in enumerate(nodes):
             inbox = {rid: outbox[rid] for rid in node.in_neighbours

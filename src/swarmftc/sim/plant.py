@@ -21,6 +21,29 @@ from ..faults import fault_effect, has_wheel_faults, wheel_effect
 CHUNK = 2048
 
 
+def proximity(ids, x: np.ndarray, vel: np.ndarray) -> dict[int, np.ndarray]:
+    """What every robot's proximity sensor reads (``[safety]``): by robot ID, its position
+    x (m) and velocity vel (m/s) as (2, n) (:meth:`RobotNode.step
+    <swarmftc.robot.RobotNode.step>`'s ``proximity``)."""
+    return {rid: np.stack([x[p], vel[p]]) for p, rid in enumerate(ids)}
+
+
+class ProximitySensor:
+    """Proximity readings of a team stepped one period at a time: velocities over the last
+    period, ``(x - last) / dt``, as the team loops sense them
+    (:func:`~swarmftc.core.safety.safety_period`); zero at the start."""
+
+    def __init__(self, design: TeamDesign, x0: np.ndarray):
+        self.ids, self.inv_dt = design.ids, 1.0 / design.dt
+        self.last = np.array(x0, dtype=float)
+
+    def read(self, x: np.ndarray) -> dict[int, np.ndarray]:
+        """The reading at positions x (m, n), which become the next period's last."""
+        reading = proximity(self.ids, x, (x - self.last) * self.inv_dt)
+        self.last = np.array(x, dtype=float)
+        return reading
+
+
 class PlantInputs:
     """Per-step exogenous inputs of the plant, produced chunk by chunk."""
 

@@ -15,6 +15,9 @@ from ..faults import start_step
 AXES = ("x", "y", "z")
 
 
+PAIR_VALUES = 2**22  # pair distances computed at once by Result.collisions
+
+
 @dataclass
 class Result:
     """Everything a run produced.
@@ -241,21 +244,29 @@ class Result:
         iu, ju = np.triu_indices(m, 1)
         start = np.full(len(iu), -1)          # sample where each pair's open interval began
         least = np.full(len(iu), np.inf)      # its smallest distance so far
-        chunk = max(1, 2**22 // len(iu))
+        chunk = max(1, PAIR_VALUES // len(iu))
         n = len(self.steps)
         for lo in range(0, n, chunk):
             dist = np.linalg.norm(self.x[lo:lo + chunk, iu] - self.x[lo:lo + chunk, ju],
                                   axis=-1)                                      # (K, P)
             close = dist < min_distance
             for p in np.flatnonzero(close.any(axis=0) | (start >= 0)):
-                for k in range(len(dist)):
-                    if close[k, p]:
-                        if start[p] < 0:
-                            start[p] = lo + k
-                        least[p] = min(least[p], dist[k, p])
-                    elif start[p] >= 0:
+                c = close[:, p].astype(np.int8)
+                carried = start[p] >= 0   # a run open at the end of the previous chunk
+                edge = np.diff(np.concatenate([[int(carried)], c, [0]]))
+                # runs of close samples here, [a, b) (a = -1: the carried one); the trailing
+                # 0 ends every run, b = len(c) marks one that goes on into the next chunk
+                starts = np.flatnonzero(edge == 1)
+                if carried:
+                    starts = np.concatenate([[-1], starts])
+                for a, b in zip(starts, np.flatnonzero(edge == -1)):
+                    if a >= 0:
+                        start[p] = lo + a
+                    if b > max(a, 0):
+                        least[p] = min(least[p], float(dist[max(a, 0):b, p].min()))
+                    if b < len(c):
                         out.append((int(iu[p]), int(ju[p]), int(self.steps[start[p]]),
-                                    int(self.steps[lo + k - 1]), float(least[p])))
+                                    int(self.steps[lo + b - 1]), float(least[p])))
                         start[p], least[p] = -1, np.inf
         for p in np.flatnonzero(start >= 0):
             out.append((int(iu[p]), int(ju[p]), int(self.steps[start[p]]),
