@@ -29,9 +29,9 @@ def paper_run():
 def test_paper_scenario_on_physics(paper_run):
     """Section 5 in the engine: every healthy robot isolates robot 2 within 1 s, no false
     alarm, the four others re-form (formation error < 0.05 m). Robot 2's fault drives it
-    at its wheels' top speed (0.2 m/s) after robot 3, which may flee at only 0.1345 m/s
-    (the command limit): the distance dips under min_distance by 11 mm for 0.8 s (no
-    contact: the chassis touch below 0.1 m)."""
+    at its wheels' top speed (0.2 m/s) after robot 3, whose engine lags its filtered
+    command: the distance dips under min_distance, by less than 1 mm (the barrier's
+    recovery term; 11 mm without it), and only between robots 2 and 3."""
     s = paper_run.summary()
     assert not s["false_alarms"], s["false_alarms"]
     assert {d["observer"] for d in s["detections"]} == {1, 3, 4, 5}
@@ -39,8 +39,8 @@ def test_paper_scenario_on_physics(paper_run):
     assert s["final"]["team"] == [1, 3, 4, 5] and s["final"]["formation_error"] < 0.05
     assert s["robot"]["plant"] == "mujoco"
     assert [s["robot"]["clipped_periods_by_robot"][i] for i in (1, 3, 4, 5)] == [0, 0, 0, 0]
-    assert s["safety"]["closest_any"] >= 0.185 and s["safety"]["infeasible_periods"] == 0
-    assert [c["robots"] for c in s["safety"]["collisions"]] == [[2, 3]]
+    assert s["safety"]["closest_any"] >= 0.2 - 1e-3 and s["safety"]["infeasible_periods"] == 0
+    assert {tuple(c["robots"]) for c in s["safety"]["collisions"]} == {(2, 3)}
 
 
 def test_control_point_follows_the_kinematic_model():
@@ -97,9 +97,10 @@ def _circle(fault, duration=80.0):
 def test_wheel_faults_in_the_engine_are_isolated_by_every_teammate(fault):
     """A dead left motor, or a right wheel stuck at 6 rad/s, on robot 2 while the team
     circles at 0.1 m/s, on the engine's actuators: every teammate isolates robot 2, no
-    false alarm."""
+    false alarm, and the safety filter keeps every pair within 1 mm of min_distance."""
     s = swarmftc.simulate(_circle(fault)).summary()
     assert not s["false_alarms"], s["false_alarms"]
+    assert s["safety"]["closest_any"] >= 0.2 - 1e-3, s["safety"]
     assert {d["observer"] for d in s["detections"]} == {1, 3, 4, 5}
     assert all(60.0 < d["time"] <= 70.0 for d in s["detections"]), s["detections"]
     assert s["final"]["team"] == [1, 3, 4, 5]

@@ -74,7 +74,7 @@ def test_trusted_pair_takes_half_the_barrier_constraint():
     # robot 0 may approach at most at 0.5 gamma h^3 / (2 * 0.2) m/s
     x, v, trusted, present = _pair((0.0, 0.0), (0.2, 0.0))
     u = np.array([0.1, 0.05])
-    ok = safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), np.inf,
+    ok = safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), np.inf, 0.01,
                       np.empty((2, 2)), np.empty(2))
     h = 0.2**2 - 0.15**2
     assert ok
@@ -85,7 +85,7 @@ def test_untrusted_robot_is_avoided_with_its_velocity():
     # an untrusted robot closing in at 0.05 m/s: robot 0 takes the whole constraint
     x, v, trusted, present = _pair((0.0, 0.0), (0.2, 0.0), vj=(-0.05, 0.0), trusted=False)
     u = np.zeros(2)
-    safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), np.inf,
+    safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), np.inf, 0.01,
                  np.empty((2, 2)), np.empty(2))
     h = 0.2**2 - 0.15**2
     # -2 e . u <= gamma h^3 - 2 e . v_j, e = (-0.2, 0): 0.4 u_x <= gamma h^3 - 0.02
@@ -96,9 +96,29 @@ def test_untrusted_robot_is_avoided_with_its_velocity():
 def test_far_robots_change_nothing_and_limit_holds():
     x, v, trusted, present = _pair((0.0, 0.0), (3.0, 0.0))
     u = np.array([0.1, 0.0])
-    safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), 0.05,
+    safe_command(0, u, x, v, trusted, present, np.array([0.15, 100.0]), 0.05, 0.01,
                  np.empty((2, 2)), np.empty(2))
     assert u.tolist() == [0.1, 0.0]  # no constraint binds: unchanged, not rescaled
+
+
+def test_a_violation_is_to_be_undone_within_one_period():
+    # robots 0.14 m apart, R = 0.15: h < 0, and alpha(h) = gamma h^3 + h / dt. A trusted
+    # teammate asks for half of it, an untrusted one (closing at 0.05 m/s) for all of it
+    h, dt = 0.14**2 - 0.15**2, 0.01
+    alpha = 100 * h**3 + h / dt
+    for trusted, vj, need in ((True, 0.0, 0.5 * alpha), (False, -0.05, alpha - 0.014)):
+        x, v, tr, present = _pair((0.0, 0.0), (0.14, 0.0), vj=(vj, 0.0), trusted=trusted)
+        u = np.zeros(2)
+        safe_command(0, u, x, v, tr, present, np.array([0.15, 100.0]), np.inf, dt,
+                     np.empty((2, 2)), np.empty(2))
+        # -2 e . u <= b with e = (-0.14, 0): 0.28 u_x <= b
+        assert u[0] == pytest.approx(need / 0.28) and u[1] == 0.0
+        # h' = 2 e . (u_i - u_j): a trusted teammate mirrors the command (u_j = -u_i), an
+        # untrusted one moves at v_j; either way h' = -alpha, and one period takes h from
+        # below zero to -dt gamma h^3 (~ 0): the violation is undone
+        u_j = -u[0] if trusted else vj
+        h_dot = 2 * -0.14 * (u[0] - u_j)
+        assert h + dt * h_dot == pytest.approx(-dt * 100 * h**3, abs=1e-15)
 
 
 RUN_THROUGH = ROOT / "scenarios" / "unicycle_run_through.toml"

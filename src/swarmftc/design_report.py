@@ -124,7 +124,8 @@ def _safety_report(design, rep: dict) -> list[str]:
             f"Safety filter: every robot keeps its control point {sf.min_distance:g} m from "
             f"every other it senses (barrier certificates, gamma = {sf.gamma:g}); the "
             f"formation's closest two slots are {closest:.4g} m apart. The residuals do not "
-            "see the filtered commands (x - U integrates the applied input).")
+            "see the filtered commands (x - U integrates the applied input). A robot found "
+            "closer than that (a plant's lag, a fault) is to be moved out within one period.")
         if math.isfinite(design.command_limit):
             notes.append(
                 f"A robot sensed faster than {1.1 * design.command_limit:.4g} m/s (1.1x the "

@@ -6,11 +6,19 @@ senses by filtering its nominal command ``u0`` (eq. 12, limited):
 ``u = argmin ||u - u0||^2`` subject to, for each ``j``, ``-2 e^T u <= b`` with
 ``e = p_i - p_j`` and
 
-- ``b = share * gamma * h^3`` with ``share = 1/2`` for a teammate it trusts (in its roster,
-  not isolated: the decentralized split, each robot of a pair takes half), or
-- ``b = gamma * h^3 - 2 e^T v_j`` for one it does not (isolated or excluded by it, or
+- ``b = alpha(h) / 2`` for a teammate it trusts (in its roster, not isolated: the
+  decentralized split, each robot of a pair takes half), or
+- ``b = alpha(h) - 2 e^T v_j`` for one it does not (isolated or excluded by it, or
   sensed faster than ``FAST_FACTOR`` times the command limit, which no healthy robot
-  exceeds: the whole constraint, with that robot's sensed velocity ``v_j``).
+  exceeds: the whole constraint, with that robot's sensed velocity ``v_j``),
+
+with the extended class-K function ``alpha(h) = gamma h^3 + min(h, 0) / dt``. Outside the
+boundary it is the Robotarium's cubic. Inside, the cubic alone is flat (``alpha'(0) = 0``)
+and would leave a violation almost uncorrected, however it arose: a physics plant that lags
+its command, a robot's own fault. The linear part asks that a violation be undone within
+one period (a rate ``1/dt``, the fastest a period-sampled filter can ask without
+overshooting), which bounds the violation that a lag leaves (in MuJoCo, 0.7 mm where the
+cubic alone left 11 mm). Where the robots never cross the boundary it changes nothing.
 
 The QP in the plane has a closed form (:func:`project_halfplanes`): the nearest point of
 an intersection of half-planes is ``u0`` itself, its projection on one boundary line, or a
@@ -29,7 +37,8 @@ last period, by ID, excluded robots included (they are still there). ``gamma`` (
 1e4, ``[safety] gamma``): with R = 0.15 m and speeds up to 0.13 m/s robots stand off about
 0.2 m apart; the Robotarium's 100 keeps them about 0.3 m apart and deadlocks the paper's
 random start. Limit: a faulty robot faster than the command limit a healthy one may flee
-at can close in on it (the min-norm correction flees along the line of approach).
+at can close in on it where fleeing needs more than that limit along the line of approach
+(the min-norm correction flees along it).
 """
 
 from __future__ import annotations
@@ -99,7 +108,7 @@ def _consider(px, py, u0x, u0y, a, b, k, best, least):  # pragma: no cover - com
 
 
 @njit(cache=True, inline="always")
-def safe_command(i, u, x, v, trusted, present, safety, u_max, a, b):  # pragma: no cover
+def safe_command(i, u, x, v, trusted, present, safety, u_max, dt, a, b):  # pragma: no cover
     """Filter robot ``i``'s command u (2,) m/s in place; returns False if its constraints
     had no common point (the least-violating command is applied).
 
@@ -107,11 +116,13 @@ def safe_command(i, u, x, v, trusted, present, safety, u_max, a, b):  # pragma: 
     (m/s); trusted (m,) bool: robot i's teammates it trusts (:mod:`module docstring
     <swarmftc.core.safety>`); present (m,) bool: the robots it senses; safety (2,): the
     distance ``R`` (m) and ``gamma`` (1/(m^4 s)); u_max: the command limit (m/s, inf for
-    none), applied again after the filter. a (m, 2), b (m,): scratch. When the zero command
-    is feasible (every ``b >= 0``), the optimum is no faster than ``u`` (a projection on a
-    convex set holding 0), so constraints that no such command can violate are dropped
-    first; the rest's nearest point is the whole set's."""
+    none), applied again after the filter; dt (s): the control period (the recovery
+    rate is ``1/dt``). a (m, 2), b (m,): scratch. When the zero command is feasible (every
+    ``b >= 0``), the optimum is no faster than ``u`` (a projection on a convex set holding
+    0), so constraints that no such command can violate are dropped first; the rest's
+    nearest point is the whole set's."""
     radius, gamma = safety[0], safety[1]
+    recovery = 1.0 / dt   # 1/s: inside the boundary, h is to be restored within a period
     speed = math.sqrt(u[0] * u[0] + u[1] * u[1])
     k = 0
     slack = True  # every b >= 0: the zero command is feasible
@@ -120,10 +131,11 @@ def safe_command(i, u, x, v, trusted, present, safety, u_max, a, b):  # pragma: 
             continue
         ex, ey = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
         h = ex * ex + ey * ey - radius * radius
+        alpha = gamma * h * h * h + min(h, 0.0) * recovery   # the extended class-K function
         if trusted[j]:
-            bound = 0.5 * gamma * h * h * h
+            bound = 0.5 * alpha
         else:
-            bound = gamma * h * h * h - 2.0 * (ex * v[j, 0] + ey * v[j, 1])
+            bound = alpha - 2.0 * (ex * v[j, 0] + ey * v[j, 1])
         a[k, 0], a[k, 1], b[k] = -2.0 * ex, -2.0 * ey, bound
         slack = slack and bound >= 0.0
         k += 1
@@ -162,8 +174,8 @@ def filter_own_command(slot, col, obs, track, suspect, team, scr):  # pragma: no
         vx, vy = sensed[1, j, 0], sensed[1, j, 1]
         trusted[j] = track[j] and not suspect[j] and vx * vx + vy * vy <= fast
     ux, uy = u[0], u[1]
-    ok = safe_command(col, u, sensed[0], sensed[1], trusted, present, safety, u_max, scr.ca,
-                      scr.cb)
+    ok = safe_command(col, u, sensed[0], sensed[1], trusted, present, safety, u_max, dt,
+                      scr.ca, scr.cb)
     dx, dy = u[0] - ux, u[1] - uy
     U[0] += dt * dx
     U[1] += dt * dy
