@@ -83,14 +83,14 @@ def main(quick: bool = False) -> None:
     # 1. steps per second, vectorised
     print("steps per second (vectorised, one control period of the whole team):")
     sizes = [(5, "statistical", 20000), (20, "statistical", 5000), (100, "constant", 1000),
-             (1000, "constant", 40)]
+             (1000, "constant", 150)]   # N = 1000: 1.2 s per repetition (40 steps: +-4 %)
     if quick:
         sizes = [(5, "statistical", 200), (20, "statistical", 50), (big, "constant", 5)]
     for m, thr, steps in sizes:
         d = team(m, duration=(steps + 20) * 0.01, thresholds=thr, faults=False,
                  record_every=steps + 20, spread=0.0 if thr == "constant" else 0.5)
         steps_per_second(d, 5, 10, repeat=1)  # compile / warm up
-        sps = steps_per_second(d, 10, steps, repeat=1 if quick else (3 if m == 1000 else 5))
+        sps = steps_per_second(d, 10, steps, repeat=1 if quick else 5)
         print(f"  N = {m:5d}  {sps:12,.0f} steps/s   ({sps * 0.01:10,.1f} x real time at 100 Hz)")
         rows.append((f"steps/s N={m}", sps))
 
