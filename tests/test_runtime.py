@@ -52,7 +52,7 @@ def test_lockstep_processes_reproduce_the_simulation(tmp_path, topology):
 
 
 ROGUE = r"""
-import sys, time
+import json, sys, time
 import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from swarmftc.robot import EstimateMessage
@@ -67,13 +67,31 @@ class Forger:  # a key of its own, not the team's
         return data + self.key.sign(data)
 
 session = open_session([], eps)
-captured = []
+captured, control = [], []
 sub = session.declare_subscriber(key(team, "est", 3), lambda s: captured.append(
     s.payload.to_bytes()))
-est, meas, cmd = (session.declare_publisher(key(team, *k)) for k in
-                  [("est", 3), ("meas", 1), ("cmd", 1)])
+def genuine(sample):  # the team's own control messages (not this rogue's forgeries)
+    data = sample.payload.to_bytes()
+    if b"0000000000" not in data and b'{"t0"' not in data:
+        control.append((str(sample.key_expr), data))
+ctl = session.declare_subscriber(key(team, "ctl", "**"), genuine)
+est, meas, cmd, start = (session.declare_publisher(key(team, *k)) for k in
+                         [("est", 3), ("meas", 1), ("cmd", 1), ("ctl", "start")])
+ready = {i: session.declare_publisher(key(team, "ctl", "ready", i)) for i in range(1, 6)}
 seq = 10**9
 while True:
+    now = time.time()
+    forged = {"v": 1, "kind": "start", "team": team, "sender": "plant", "wall": now,
+              "t0": now + 0.2, "nonces": {str(i): "0" * 32 for i in range(1, 6)}}
+    start.put(json.dumps({"t0": now + 0.2}).encode())                # the old, plain start
+    start.put(json.dumps(forged).encode())                           # unsigned
+    start.put(json.dumps(forged).encode() + bytes(18) + b"\x01\x00")  # a made-up tag
+    for i, pub in ready.items():
+        pub.put(json.dumps({"v": 1, "kind": "ready", "team": team, "sender": i,
+                            "wall": now, "nonce": "0" * 32}).encode())
+    starts = [c for c in control[-50:] if c[0].endswith("start")]
+    for k, data in control[-5:] + starts[-1:]:                       # replayed, genuine
+        (start if k.endswith("start") else ready[int(k.rsplit("/", 1)[1])]).put(data)
     fake = EstimateMessage(3, seq, 0, (1, 2, 3, 4, 5), np.full((5, 2), 100.0))
     seq += 1
     est.put(encode_estimate(fake, team, 0.01, signer=Forger()))   # forged as robot 3
@@ -87,13 +105,16 @@ while True:
 
 
 def test_rogue_process_cannot_inject_or_replay(tmp_path):
+    """A keyless peer forges and replays estimates, measurements, commands, start and
+    ready messages from the team's start-up to its end: every one is refused and counted,
+    and the run is the simulation's."""
     import subprocess
     import sys
 
     path = _short(tmp_path)
     from swarmftc.runtime.launch import start_team
 
-    team = start_team(path, tmp_path / "out")
+    team = start_team(path, tmp_path / "out")   # the rogue forges from the team's start-up on
     rogue = subprocess.Popen([sys.executable, "-c", ROGUE, "test", ",".join(team.endpoints)],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -112,8 +133,12 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
         assert dropped[rid].get("bad_signature", 0) > 10, dropped[rid]
         assert dropped[rid].get("old_sequence", 0) > 10, dropped[rid]
     assert dropped[1].get("measurement_bad_signature", 0) > 10, dropped[1]
+    for rid in [1, 2, 3, 4, 5]:  # forged starts refused, genuine ones replayed refused
+        assert dropped[rid].get("control_bad_signature", 0) > 10, dropped[rid]
+        assert dropped[rid].get("control_old_sequence", 0) > 10, dropped[rid]
     plant = json.loads(str(np.load(work / "plant.npz")["dropped"]))
     assert plant.get("bad_signature", 0) > 10, plant
+    assert plant.get("control_bad_signature", 0) > 10, plant   # forged ready messages
     logs = "".join(team.outputs)
     assert "dropped message: bad_signature" in logs and "dropped command" in logs
 

@@ -28,8 +28,11 @@ ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.")]
 
 
 def _fail(exc: Exception) -> None:
-    err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
-    raise typer.Exit(code=2)
+    """One line saying why, then exit 2 (bad input) or the error's own ``exit_code``
+    (:class:`~swarmftc.errors.GaveUp`: 4)."""
+    err_console.print("[bold red]error:[/] ", markup=True, end="")
+    err_console.print(str(exc), markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code=getattr(exc, "exit_code", 2))
 
 
 @app.command()

@@ -28,6 +28,14 @@ class ScenarioError(SwarmFTCError, ValueError):
         super().__init__(f"{source}: key '{key}' = {shown}{what}; valid: {valid}")
 
 
+class GaveUp(SwarmFTCError, RuntimeError):
+    """A runtime process gave up: no peers, no start signal, no measurement within its
+    timeout. It has written its log first; the command says why in one line and exits with
+    :attr:`exit_code` (4; 2 is bad input)."""
+
+    exit_code = 4
+
+
 class DesignError(SwarmFTCError, ValueError):
     """A quantity the scheme needs cannot be derived (e.g. eq. 36 has no solution)."""
 

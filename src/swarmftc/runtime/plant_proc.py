@@ -17,21 +17,21 @@ from pathlib import Path
 import numpy as np
 
 from ..design import TeamDesign
+from ..errors import GaveUp
 from ..plants import make_plant
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs, ProximitySensor, proximity
 from .auth import load_credentials, member
+from .control import ControlGate, encode_control
+from .messages import claimed_id, decode_command
 from .transport import (
     Arrivals,
-    encode_json,
-    finite_vector,
     key,
-    open_json,
     open_session,
     sign_json,
     wait_for_peers,
 )
-from .wire import WireError
+from .wire import WireError, drop
 
 log = logging.getLogger(__name__)
 
@@ -58,30 +58,43 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     arrivals = Arrivals(polled=clock == "realtime")
     cond = arrivals.cond
     cmds: dict[int, dict[int, np.ndarray]] = {}
-    ready: set[int] = set()
+    ready: dict[int, str] = {}   # robot ID -> the nonce of its latest ready message
     dropped: Counter[str] = Counter()
+    readies = ControlGate("ready", team, verifier, dropped)
+    known = set(d.ids)
 
     def take_command(claimed_key: str, data: bytes) -> None:
         try:
-            claimed = int(claimed_key.rsplit("/", 1)[-1])
-            msg = open_json(data, verifier, f"robot-{claimed}")
-            if msg["sender"] != claimed:
-                raise WireError("malformed", f"command {msg!r} on the key of {claimed}")
-            u, step = finite_vector(msg["u"], n, "command"), int(msg["step"])
-        except (WireError, ValueError, KeyError, TypeError) as exc:
-            dropped[exc.reason if isinstance(exc, WireError) else "malformed"] += 1
-            log.warning("dropped command: %s", exc)
+            claimed = claimed_id(claimed_key)
+            step, u = decode_command(data, claimed, n, verifier)
+        except WireError as exc:
+            drop(dropped, exc.reason, "command", exc)
             return
         cmds.setdefault(step, {}).setdefault(claimed, u)
+
+    def take_ready(claimed_key: str, data: bytes) -> None:
+        try:
+            claimed = claimed_id(claimed_key)
+            if claimed not in known:
+                raise WireError("unknown_sender", f"ready from {claimed}, not in the team")
+        except WireError as exc:
+            drop(dropped, f"control_{exc.reason}", "ready message", exc)
+            return
+        msg = readies.offer(data, claimed)
+        if msg is not None:
+            ready[claimed] = msg["nonce"]
 
     def read() -> bool:
         """Decode what has arrived (with ``cond`` held); always False (for wait_for)."""
         for kind, claimed_key, data in arrivals.take():
-            if kind == "cmd":
-                take_command(claimed_key, data)
-            else:
-                ready.add(int(claimed_key.rsplit("/", 1)[-1]))
+            (take_command if kind == "cmd" else take_ready)(claimed_key, data)
         return False
+
+    def give_up(why: str) -> GaveUp:
+        """The plant's log of a run it could not start, and the error saying why."""
+        path = Path(out_dir) / "plant.npz"
+        np.savez(path, dropped=json.dumps(dict(dropped)), gave_up=why)
+        return GaveUp(f"plant: {why}; log written to {path}")
 
     session = open_session(listen, connect, mode)
     try:
@@ -91,13 +104,22 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 arrivals.subscribe(session, key(team, "ctl", "ready", "*"), "ready")]
         pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
-        wait_for_peers(session, peers, 60.0, mode)
+        try:
+            wait_for_peers(session, peers, READY_TIMEOUT, mode)
+        except TimeoutError as exc:
+            raise give_up(f"{exc} within {READY_TIMEOUT:g} s") from None
         with cond:
-            end = time.monotonic() + 60.0
+            end = time.monotonic() + READY_TIMEOUT
             while not (read() or len(ready) == m) and time.monotonic() < end:
                 cond.wait(0.01)
+            nonces = {str(r): v for r, v in ready.items()}
+        if len(nonces) < m:
+            missing = [r for r in d.ids if r not in ready]
+            raise give_up(f"robots {missing} not ready within {READY_TIMEOUT:g} s "
+                          f"(refused: {dict(dropped)})")
         t0 = time.time() + START_DELAY
-        start.put(encode_json({"t0": t0}))
+        start.put(encode_control("start", team, "plant", {"t0": t0, "nonces": nonces}, signer,
+                                 [member(r) for r in d.ids]))
         (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
@@ -124,6 +146,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
 
 START_DELAY = 0.5  # s from the start signal to step 0
+READY_TIMEOUT = 60.0  # s the plant waits for its peers, then for every robot's ready
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
 
 

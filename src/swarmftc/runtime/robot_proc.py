@@ -63,21 +63,22 @@ import numpy as np
 
 from ..core.links import delivered
 from ..design import TeamDesign
+from ..errors import GaveUp
 from ..robot import RobotNode
 from ..scenario import load_scenario
 from .auth import load_credentials, member
+from .control import ControlGate, encode_control, new_nonce
+from .messages import decode_measurement
 from .transport import (
     Arrivals,
     arrival_time,
-    finite_vector,
     key,
-    open_json,
     open_session,
     sign_json,
     stamped,
     wait_for_peers,
 )
-from .wire import Inbox, WireError, encode_estimate
+from .wire import Inbox, WireError, drop, encode_estimate
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +88,7 @@ REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
+START_TIMEOUT = 60.0  # s a robot announces itself ready before it gives up on a start
 
 
 def _no_stamp(sample) -> float:
@@ -101,6 +103,9 @@ class _Mailbox:
     def __init__(self, design: TeamDesign, node: RobotNode, inbox: Inbox, verifier,
                  polled: bool = False):
         self.design, self.inbox, self.verifier = design, inbox, verifier
+        self.id, self.nonce = node.id, new_nonce()   # the start must carry this nonce
+        self._ids = frozenset(design.ids)
+        self._starts = ControlGate("start", design.scenario.name, verifier, inbox.dropped)
         self.arrivals = Arrivals(polled)
         self.cond = self.arrivals.cond
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
@@ -144,40 +149,27 @@ class _Mailbox:
             self.latency.append(now - msg.sent)
 
     def _meas(self, data: bytes, now: float) -> None:
-        dim = self.design.dim
         try:
-            d = open_json(data, self.verifier, "plant")
-            step, pos = int(d["step"]), finite_vector(d["pos"], dim, "measurement")
-            sent = float(d.get("wall", np.nan))
-            near = self._near(d["near"]) if "near" in d else None
-        except (WireError, ValueError, KeyError, TypeError) as exc:
-            reason = exc.reason if isinstance(exc, WireError) else "malformed"
-            self.inbox.dropped[f"measurement_{reason}"] += 1
-            log.warning("dropped measurement: %s", exc)
+            step, pos, sent, near = decode_measurement(data, self.design.dim, self._ids,
+                                                       self.verifier)
+        except WireError as exc:
+            drop(self.inbox.dropped, f"measurement_{exc.reason}", "measurement", exc)
             return
         self.meas.setdefault(step, (pos, sent))
         if near is not None:
             self.near.setdefault(step, near)
 
-    def _near(self, rows) -> dict[int, np.ndarray]:
-        """A proximity reading, rows [ID, position (n), velocity (n)], by known robot ID."""
-        dim, known = self.design.dim, set(self.design.ids)
-        out = {}
-        if type(rows) is not list:
-            raise WireError("malformed", f"proximity reading {rows!r}: a list of rows")
-        for row in rows:
-            if type(row) is not list or not row or type(row[0]) is not int \
-                    or row[0] not in known:
-                raise WireError("malformed", f"proximity row {row!r}: a known robot ID first")
-            out[row[0]] = finite_vector(row[1:], 2 * dim, "proximity").reshape(2, dim)
-        return out
-
     def _start(self, data: bytes, now: float) -> None:
-        try:
-            info = json.loads(data)
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            info = {}
-        self.start = info if isinstance(info, dict) else {}
+        """The plant's start signal (:mod:`~swarmftc.runtime.control`): taken once, if it
+        is authentic, fresh and carries this robot's nonce."""
+        msg = self._starts.offer(data, "plant")
+        if msg is None or self.start is not None:
+            return
+        if msg["nonces"].get(str(self.id)) != self.nonce:
+            drop(self.inbox.dropped, "control_not_for_me", "start message",
+                 WireError("not_for_me", f"no nonce of robot {self.id}'s"))
+            return
+        self.start = msg
 
     def prune(self, s: int) -> None:
         """Forget what is older than step ``s - 2``, except the latest of each kind."""
@@ -230,6 +222,7 @@ class _Logs:
         self.late = 0      # lock-step periods run without every message
         self.missed = 0    # realtime periods that ended after their deadline
         self.undecided = 0  # realtime periods without FDI decisions (late or stale inputs)
+        self.gave_up = ""   # why the robot stopped before the end ("": it did not)
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
@@ -259,6 +252,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
     session = open_session(listen, connect, mode)                          # not in the first period
+    cpu0, wall0 = time.process_time(), time.time()
     try:
         subs = [box.subscribe(session, key(team, "est", j), "est") for j in node.in_neighbours]
         subs.append(box.subscribe(session, key(team, "meas", robot_id), "meas"))
@@ -267,11 +261,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
         wait_for_peers(session, peers, 60.0, mode)
-        with box.cond:
-            while box.start is None:
-                ready.put(b"1")
-                box.cond.wait(0.1)
-                box.take()
+        _wait_for_start(box, ready, team, robot_id, signer)
         pub_est.put(encode_estimate(node.message(-1), team, design.dt, signer=signer,
                                     wall=time.time(), to=readers),
                     timestamp_instrumentation=stamped())
@@ -298,28 +288,54 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             if out.isolated and planner is not None:
                 planner.ahead(node)
 
-        cpu0, wall0 = time.process_time(), time.time()
         if clock == "lockstep":
             _lockstep(design, node, box, logs, period, timeout)
         else:
-            _realtime(design, node, box, logs, period, float(box.start.get("t0", time.time())),
-                      timeout)
-        cpu, wall = time.process_time() - cpu0, time.time() - wall0
-        np.savez(Path(out_dir) / f"robot-{robot_id}.npz", r_norm=logs.r_norm, mu=logs.mu,
-                 estimate=logs.estimate, command=logs.command,
-                 events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
-                 resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
-                 late=logs.late, missed=logs.missed, avoidance=node.avoidance,
-                 undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
-                 latency=np.array(box.latency), age=logs.age,
-                 meas_age=logs.meas_age, lag=logs.lag, cpu=cpu, wall=wall, cpu_period=logs.cpu,
-                 max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+            _realtime(design, node, box, logs, period, float(box.start["t0"]), timeout)
+        _save(out_dir, robot_id, node, box, logs, cpu0, wall0)
         for sub in subs:
             sub.undeclare()
+    except (TimeoutError, GaveUp) as exc:   # the log first, then one line and exit status 4
+        why = str(exc) if str(exc).startswith("robot ") else f"robot {robot_id}: {exc}"
+        logs.gave_up = why
+        path = _save(out_dir, robot_id, node, box, logs, cpu0, wall0)
+        raise GaveUp(f"{why}; log written to {path}") from None
     finally:
         if planner is not None:
             planner.close()
         session.close()
+
+
+def _wait_for_start(box: _Mailbox, ready, team: str, robot_id: int, signer) -> None:
+    """Announce this robot ready (with its nonce) every 0.1 s until the plant's start
+    signal for it arrives; gives up after :data:`START_TIMEOUT` s."""
+    end = time.monotonic() + START_TIMEOUT
+    with box.cond:
+        while box.start is None:
+            if time.monotonic() > end:
+                raise GaveUp(f"robot {robot_id}: no start signal from the plant in "
+                             f"{START_TIMEOUT:g} s (refused: {dict(box.inbox.dropped)})")
+            ready.put(encode_control("ready", team, robot_id, {"nonce": box.nonce}, signer,
+                                     PLANT))
+            box.cond.wait(0.1)
+            box.take()
+
+
+def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Logs,
+          cpu0: float, wall0: float) -> Path:
+    """Write the robot's log (module docstring), also when it gives up; returns its path."""
+    path = Path(out_dir) / f"robot-{robot_id}.npz"
+    np.savez(path, r_norm=logs.r_norm, mu=logs.mu,
+             estimate=logs.estimate, command=logs.command,
+             events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
+             resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
+             late=logs.late, missed=logs.missed, avoidance=node.avoidance,
+             undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
+             latency=np.array(box.latency), age=logs.age,
+             meas_age=logs.meas_age, lag=logs.lag, cpu=time.process_time() - cpu0,
+             wall=time.time() - wall0, cpu_period=logs.cpu, gave_up=logs.gave_up,
+             max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+    return path
 
 
 def _exclude_silent(design, node, logs: _Logs, s: int, quiet: list[int]) -> None:

@@ -2,7 +2,8 @@
 
 Keys under ``swarmftc/<team>/``: ``est/<id>`` (a robot's estimate message, wire format v1),
 ``meas/<id>`` (plant -> robot: its measurement), ``cmd/<id>`` (robot -> plant: its
-command), ``ctl/ready/<id>`` and ``ctl/start`` / ``ctl/stop`` (start-up and shut-down).
+command; both :mod:`swarmftc.runtime.messages`), ``ctl/ready/<id>`` and ``ctl/start``
+(start-up: :mod:`swarmftc.runtime.control`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ at sending (s since the Unix epoch), from which receivers measure message age.
 estimates is its ``yh`` for ``roster[r]`` (m). A receiver always knows whose component is
 whose. :class:`Inbox` drops, counts and logs every message that is malformed, has NaN or
 infinite values, the wrong length, a foreign team, an unknown sender, or a sequence number
-not newer than the last one taken from that sender; the robot carries on.
+not newer than the last one taken from that sender (:func:`drop`); the robot carries on.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class WireError(ValueError):
 
 
 REASONS = ("malformed", "version", "team", "unknown_sender", "wrong_length", "not_finite",
-           "old_sequence", "bad_signature")
+           "old_sequence", "bad_signature", "stale", "not_for_me")
 
 
 def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None,
@@ -138,6 +138,20 @@ def _header(data: bytes) -> tuple[dict, int]:
 
 
 REPLAY_WINDOW = 64   # sequence numbers below a sender's newest that may still come late
+LOGGED_FIRST = 10    # refused messages of one kind logged one by one, then every LOGGED_EVERY-th
+LOGGED_EVERY = 1000
+
+
+def drop(dropped, reason: str, what: str, exc: Exception) -> None:
+    """Count a refused message under ``reason`` and log it: the first
+    :data:`LOGGED_FIRST` of each reason, then every :data:`LOGGED_EVERY`-th with the count
+    (a flood of forgeries must not fill the log)."""
+    dropped[reason] += 1
+    count = dropped[reason]
+    if count <= LOGGED_FIRST:
+        log.warning("dropped %s: %s", what, exc)
+    elif count % LOGGED_EVERY == 0:
+        log.warning("dropped %s: %s (%d refused as %s so far)", what, exc, count, reason)
 
 
 class Inbox:
@@ -171,8 +185,7 @@ class Inbox:
                 raise WireError("old_sequence", f"seq {msg.seq} after {last.seq} from "
                                 f"{msg.sender}")
         except WireError as exc:
-            self.dropped[exc.reason] += 1
-            log.warning("dropped message: %s", exc)
+            drop(self.dropped, exc.reason, "message", exc)
             return None
         seen.add(msg.seq)
         if last is None or msg.seq > last.seq:
