@@ -291,3 +291,46 @@ def test_lockstep_processes_on_the_physics_engine(tmp_path):
     a, b = remote.summary(), local.summary()
     assert a["detections"] == b["detections"] and a["false_alarms"] == []
     assert a["robot"] == b["robot"] and a["robot"]["plant"] == "mujoco"
+
+
+def test_collect_builds_the_launch_outputs_from_logs_on_separate_hosts(tmp_path):
+    """The logs of a run, one directory per 'host': ``swarmftc collect`` writes the summary
+    and time series that the run itself gives; logs of another run, a second plant or none
+    are refused with one line naming the file."""
+    import shutil
+
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from swarmftc.cli import app
+    from swarmftc.runtime.launch import start_team
+
+    path = _short(tmp_path)
+    remote = start_team(path, tmp_path / "out").wait(timeout=300)
+    work = tmp_path / "out" / "runtime"
+    hosts = []
+    for name in ["plant", *(f"robot-{r}" for r in [1, 2, 3, 4, 5])]:
+        host = tmp_path / "hosts" / name
+        host.mkdir(parents=True)
+        shutil.copy(work / f"{name}.npz", host)
+        hosts.append(str(host))
+    res = CliRunner().invoke(app, ["collect", *hosts, "--out", str(tmp_path / "c"),
+                                   "--no-figures", "--quiet"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(remote.summary()))
+    with xr.open_dataset(tmp_path / "c" / "timeseries.nc") as ds:
+        np.testing.assert_array_equal(ds["position"].values, remote.x)
+        np.testing.assert_array_equal(ds["residual_norm"].values, remote.r_norm)
+    # a robot's log of another run (its t0 differs), a second plant, no plant
+    other = tmp_path / "hosts" / "other"
+    other.mkdir()
+    log = dict(np.load(work / "robot-3.npz"))
+    log["t0"] = log["t0"] + 60.0
+    np.savez(other / "robot-3.npz", **log)
+    for dirs, words in [([*hosts[:3], str(other), *hosts[4:]], "different runs"),
+                        ([*hosts, hosts[0] + "/"], "one plant.npz"),
+                        (hosts[1:], "one plant.npz")]:
+        res = CliRunner().invoke(app, ["collect", *dirs, "--out", str(tmp_path / "x")])
+        assert res.exit_code == 2 and words in res.output, res.output
+        assert "Traceback" not in res.output

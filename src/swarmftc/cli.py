@@ -208,6 +208,26 @@ def launch(
         _print_summary(summary, out)
 
 
+@app.command()
+def collect(
+    dirs: Annotated[list[Path], typer.Argument(
+        help="Directories holding the run's logs (plant.npz, robot-<id>.npz), e.g. one "
+             "per host.")],
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/collect"),
+    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    quiet: Annotated[bool, typer.Option(help="No table.")] = False,
+) -> None:
+    """A hand-started run's outputs (as launch writes them) from its processes' logs."""
+    from .runtime.collect import collect as collect_logs
+
+    try:
+        summary = _write_outputs(collect_logs(dirs), out, figures)
+    except SwarmFTCError as exc:
+        _fail(exc)
+    if not quiet:
+        _print_summary(summary, out)
+
+
 EndpointOpt = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")]
 ListenOpt = Annotated[Optional[list[str]], typer.Option(  # noqa: UP045 - typer needs Optional
     help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (none for a client).")]

@@ -13,12 +13,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..design import TeamDesign
 from ..errors import SwarmFTCError
 from ..scenario import load_scenario
-from ..sim.recorder import Recorder
 from ..sim.result import Result
 from .auth import SCHEMES
 from .robot_proc import CLOCKS
@@ -193,28 +190,10 @@ def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
 
 
 def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
-    """A Result from the plant's and every robot's logs."""
-    plant = np.load(work / "plant.npz")
-    m, n = design.m, design.dim
-    rec = Recorder(design.n_steps, 1, m, n, estimates=True)
-    rec.x[:], rec.u[:] = plant["x"], plant["u"]
-    for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err):
-        arr[:] = np.nan  # rows of a robot whose process died stay NaN
-    events, resizes = [], []
-    avoidance = np.zeros((m, 2), dtype=np.int64)   # a robot whose process died counts none
-    for p, rid in enumerate(design.ids):
-        path = work / f"robot-{rid}.npz"
-        if not path.exists():
-            continue
-        log = np.load(path)
-        avoidance[p] = log["avoidance"]
-        rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
-        err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
-        rec.est_err[:, p] = np.nanmax(err, axis=1)
-        events += [tuple(e) for e in log["events"].tolist()]
-        resizes += [tuple(r) for r in log["resizes"].tolist()]
-    events.sort(key=lambda e: (e[0], e[3], e[1], e[2]))
-    resizes.sort()
-    return Result.from_run(design, rec, events, resizes, backend=f"zenoh-{clock}",
-                           clipped=plant["clipped"] if "clipped" in plant else None,
-                           avoidance=avoidance if design.scenario.safety else None)
+    """A Result from the plant's and every robot's logs in ``work``
+    (:func:`~swarmftc.runtime.collect.assemble_logs`)."""
+    from .collect import assemble_logs
+
+    robots = {rid: work / f"robot-{rid}.npz" for rid in design.ids
+              if (work / f"robot-{rid}.npz").exists()}
+    return assemble_logs(design, work / "plant.npz", robots, clock)

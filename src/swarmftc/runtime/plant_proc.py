@@ -93,7 +93,8 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     def give_up(why: str) -> GaveUp:
         """The plant's log of a run it could not start, and the error saying why."""
         path = Path(out_dir) / "plant.npz"
-        np.savez(path, dropped=json.dumps(dict(dropped)), gave_up=why)
+        np.savez(path, dropped=json.dumps(dict(dropped)), gave_up=why, clock=clock,
+                 scenario_json=sc.model_dump_json())
         return GaveUp(f"plant: {why}; log written to {path}")
 
     session = open_session(listen, connect, mode)
@@ -136,6 +137,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         wheels = {} if getattr(bodies, "clipped", None) is None else {
             "clipped": bodies.clipped[0]}   # periods with a wheel clipped, per robot
         np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
+                 t0=t0, clock=clock, scenario_json=sc.model_dump_json(),
                  cpu=time.process_time() - cpu0,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
                  **wheels, **stats)

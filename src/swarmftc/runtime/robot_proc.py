@@ -223,6 +223,7 @@ class _Logs:
         self.missed = 0    # realtime periods that ended after their deadline
         self.undecided = 0  # realtime periods without FDI decisions (late or stale inputs)
         self.gave_up = ""   # why the robot stopped before the end ("": it did not)
+        self.clock = "lockstep"
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
@@ -247,6 +248,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier, polled=clock == "realtime")
     logs = _Logs(design)
+    logs.clock = clock
     planner = _Planner(design) if clock == "realtime" else None
     if planner is not None:
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
@@ -334,6 +336,8 @@ def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Lo
              latency=np.array(box.latency), age=logs.age,
              meas_age=logs.meas_age, lag=logs.lag, cpu=time.process_time() - cpu0,
              wall=time.time() - wall0, cpu_period=logs.cpu, gave_up=logs.gave_up,
+             t0=box.start["t0"] if box.start else np.nan, clock=logs.clock,
+             scenario_json=node.design.scenario.model_dump_json(),
              max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     return path
 
