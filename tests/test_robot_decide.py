@@ -64,3 +64,22 @@ def test_grace_decision_due_while_quiet_waits_for_the_next_deciding_period():
     isolated, late = _run(data, quiet)
     assert isolated == normal
     assert set(late) == set(cleared) and set(late.values()) == {quiet.stop}
+
+
+def test_a_period_without_a_measurement_uses_none():
+    """A NaN measurement is none this period (a realtime robot whose plant's message has
+    not come): the own component takes only its neighbours' part of eq. 14, so a robot
+    that hears nobody either keeps its own estimate of ``y`` unchanged, while its position
+    estimate ``yh + ui`` still moves by its commands (eq. 12, 6)."""
+    design = TeamDesign(swarmftc.scenario_from_dict(base_dict(faults=[])))
+    node = RobotNode(design, 3)
+    for s in range(50):   # converge a little on measurements at (0.3, -0.2)
+        node.step(s, np.array([0.3, -0.2]), {})
+    own = design.topology.position(3)
+    y, ui = node.yh[own].copy(), node.ui[own].copy()
+    out = node.step(50, np.full(2, np.nan), {})
+    assert np.array_equal(node.yh[own], y)                     # no measurement term
+    np.testing.assert_allclose(node.ui[own] - ui, design.dt * out.command, rtol=0, atol=1e-15)
+    assert np.isfinite(out.residual_norm[own]) and out.residual_norm[own] == 0.0
+    moved = node.step(51, np.array([0.3, -0.2]), {})           # measured again: it updates
+    assert not np.array_equal(node.yh[own], y) and np.isfinite(moved.command).all()

@@ -124,6 +124,7 @@ class RobotNode:
         self._ptr = np.zeros(2, dtype=np.int64)   # its in-neighbour rows 1..q, as CSR
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
+        self._resize_hold, self._resize_until = np.zeros(m), -1   # a resize's hold
         # periods its safety filter changed the command, and with no safe command
         self.avoidance = np.zeros(2, dtype=np.int64)
 
@@ -153,6 +154,20 @@ class RobotNode:
         self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
         self._use_plan(self.design.plan(self.excluded))
         self._ros.hold_until[0] = step + self.plan.hold_steps
+        self._resize_hold = self._ros.hold[0].copy()
+        self._resize_until = int(self._ros.hold_until[0])
+
+    def hold_thresholds(self, step: int, now: int) -> None:
+        """In period ``now``, use the thresholds of the earlier ``step`` where they are
+        larger (a realtime robot whose inputs were stale in ``now - step`` periods: its
+        initial error has had only ``step`` full periods to decay). A resize's hold stays
+        in force with it."""
+        ros = self._ros
+        held = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
+        until = now + 1
+        if self._resize_until > now:
+            held, until = np.maximum(held, self._resize_hold), self._resize_until
+        ros.hold[0], ros.hold_until[0] = held, until
 
     @property
     def roster(self) -> tuple[int, ...]:

@@ -26,7 +26,8 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
 
     heard: the rows it reads (:class:`~swarmftc.core.records.Heard`). slot: its row there
     and in the observer state ``obs`` (:class:`~swarmftc.core.records.Observers`: reads
-    ``meas[slot]``; updates ``U[slot]``, ``ui[slot]``; writes ``yh_next[slot]``,
+    ``meas[slot]``, NaN for no measurement this period; updates ``U[slot]``,
+    ``ui[slot]``; writes ``yh_next[slot]``,
     ``rn[slot]`` and ``u[slot]``, the command ``u_hat[slot, col]``, zero if not
     ``active``). col: its roster position. track (m,)
     bool: its roster. xd, xd_dot (m, n): desired positions ``J^-1 sigma_d`` of its roster
@@ -71,7 +72,11 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
         cnt[:] = 0.0
     dtko = dt * ko
     self_col = col
-    # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i])
+    # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i]);
+    # a NaN measurement is none this period (a realtime robot whose plant's message has
+    # not come: reusing an old one would reuse its noise, which the residual model takes
+    # as independent per period), and the own component then takes its neighbours' part
+    measured = meas[0] == meas[0]
     sq = 0.0
     if limiting:  # each robot's command factor (all ones, never written, without a limit)
         for k in range(m):
@@ -79,7 +84,9 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     f = scale[self_col]  # a local: ui's stores below could alias scale for the compiler
     for a in range(n):
         own = yh[row, self_col, a]
-        r = acc[self_col, a] - cnt[self_col] * own + (meas[a] - U[a] - own)
+        r = acc[self_col, a] - cnt[self_col] * own
+        if measured:
+            r = r + (meas[a] - U[a] - own)
         uh = f * (xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a])))
         yh_out[self_col, a] = own + dtko * r
         ui[self_col, a] += dt * uh

@@ -61,6 +61,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     ready: dict[int, str] = {}   # robot ID -> the nonce of its latest ready message
     dropped: Counter[str] = Counter()
     readies = ControlGate("ready", team, verifier, dropped)
+    started, send_start = False, None   # the start signal, once sent (re-sent on demand)
     known = set(d.ids)
 
     def take_command(claimed_key: str, data: bytes) -> None:
@@ -81,7 +82,11 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             drop(dropped, f"control_{exc.reason}", "ready message", exc)
             return
         msg = readies.offer(data, claimed)
-        if msg is not None:
+        if msg is None:
+            return
+        if started and msg["nonce"] == ready.get(claimed):
+            send_start()   # still announcing itself after the start: it missed it
+        elif not started:
             ready[claimed] = msg["nonce"]
 
     def read() -> bool:
@@ -97,7 +102,9 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                  scenario_json=sc.model_dump_json())
         return GaveUp(f"plant: {why}; log written to {path}")
 
-    session = open_session(listen, connect, mode)
+    bodies = make_plant(d, inputs.x0, plant, [inputs.seed])
+    _warm_up(d, inputs, plant)   # compile now: a plant that stalls after the start starves
+    session = open_session(listen, connect, mode)   # every robot of measurements
     try:
         # realtime: a FIFO of FIFO_PERIODS periods of every robot's commands, so that no
         # command is lost; if the plant stalls for longer, Zenoh waits
@@ -119,8 +126,13 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             raise give_up(f"robots {missing} not ready within {READY_TIMEOUT:g} s "
                           f"(refused: {dict(dropped)})")
         t0 = time.time() + START_DELAY
-        start.put(encode_control("start", team, "plant", {"t0": t0, "nonces": nonces}, signer,
-                                 [member(r) for r in d.ids]))
+
+        def send_start() -> None:   # freshly stamped each time: a repeat is not a replay
+            start.put(encode_control("start", team, "plant", {"t0": t0, "nonces": nonces},
+                                     signer, [member(r) for r in d.ids]))
+
+        send_start()
+        started = True
         (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
         time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
@@ -132,7 +144,6 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 
         run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
-        bodies = make_plant(d, inputs.x0, plant, [inputs.seed])
         xs, us, stats = run(d, inputs, bodies, publish, cond, read, cmds, timeout, t0)
         wheels = {} if getattr(bodies, "clipped", None) is None else {
             "clipped": bodies.clipped[0]}   # periods with a wheel clipped, per robot
@@ -150,6 +161,14 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 START_DELAY = 0.5  # s from the start signal to step 0
 READY_TIMEOUT = 60.0  # s the plant waits for its peers, then for every robot's ready
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
+
+
+def _warm_up(d, inputs: PlantInputs, plant) -> None:
+    """Step a throwaway plant once and draw one chunk of inputs, so that every compiled
+    kernel the run uses is loaded before the start signal."""
+    spare = make_plant(d, inputs.x0, plant, [inputs.seed])
+    _, gain, bias = inputs.chunk(0, 1)
+    spare.step(np.zeros((1, d.m, d.dim)), gain[:1], bias[:1], **inputs.wheels_at(0))
 
 
 def _wire_rows(reading: dict[int, np.ndarray] | None) -> list | None:

@@ -8,7 +8,11 @@ Two clocks (``--clock``):
 - ``realtime``: the robot runs its own loop, period ``s`` at wall time
   ``t0 + (s + 1/2) dt`` (``t0`` comes with the plant's start signal), with what has
   arrived: the latest measurement (if it is of an older step, advanced by the robot's own
-  commands since then: dead reckoning) and each in-neighbour's message of period ``s-1``
+  commands since then: dead reckoning; each measurement is used once, and a period with no
+  new one runs without, since reusing one reuses its noise: with a 0.5 s cut, a robot's
+  own estimate followed one 2-sigma sample for 50 periods, and the 6 cm error its
+  messages then carried made two teammates isolate it) and each in-neighbour's message
+  of period ``s-1``
   unless the link model loses it (then it is omitted, as in the simulators). An
   in-neighbour whose message of ``s-1`` has not arrived is *late* and counts as lost. A
   period that ends after ``t0 + (s + 3/2) dt`` is *missed* (counted; the loop catches up,
@@ -31,6 +35,16 @@ Two clocks (``--clock``):
   with it a lag error that far observers integrate over the slow modes of the graph.) A
   robot excludes a silent in-neighbour only once it has itself run ``REALTIME_SETTLE``
   periods on time: its own starvation would look like their silence.
+
+  The statistical thresholds' initial-error term assumes the estimates converged in every
+  period since the start; in a stale period they get less to converge on. A robot that
+  has had ``b`` stale periods uses, in period ``s``, the thresholds of step ``s - b``
+  where they are larger (:meth:`~swarmftc.robot.RobotNode.hold_thresholds`): the initial
+  error has had only ``s - b`` full periods to decay (lossy periods do not make it grow:
+  each is a sub-stochastic update). With 5 % packet loss between hosts (TCP delays what it
+  retransmits, so most periods had a late in-neighbour) a robot otherwise isolated a
+  healthy teammate at 1.96 s, its residual 0.034 m against a threshold already down to
+  0.032 m.
 
 Arrivals: in lock-step a Zenoh callback queues each message and wakes the loop; in realtime
 the loop drains each subscription's ring of samples when a period starts (no Python runs
@@ -217,6 +231,8 @@ class _Logs:
         self.resizes: list[tuple[int, int, int]] = []
         self.age = np.full((total, m), np.nan)    # s from sending to use, by sender position
         self.meas_age = np.full(total, np.nan)    # s from sending to use, measurement
+        self.meas_used = np.full((total, dim), np.nan)   # m: the position a period used
+        self.meas_step = np.full(total, -1, dtype=np.int64)   # the step it was measured at
         self.lag = np.full(total, np.nan)   # realtime: s from a period's slot to its start
         self.cpu = np.zeros((total, 3))   # main-thread CPU s per period: read, step, send
         self.late = 0      # lock-step periods run without every message
@@ -334,7 +350,8 @@ def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Lo
              late=logs.late, missed=logs.missed, avoidance=node.avoidance,
              undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
              latency=np.array(box.latency), age=logs.age,
-             meas_age=logs.meas_age, lag=logs.lag, cpu=time.process_time() - cpu0,
+             meas_age=logs.meas_age, meas_used=logs.meas_used, meas_step=logs.meas_step,
+             lag=logs.lag, cpu=time.process_time() - cpu0,
              wall=time.time() - wall0, cpu_period=logs.cpu, gave_up=logs.gave_up,
              t0=box.start["t0"] if box.start else np.nan, clock=logs.clock,
              scenario_json=node.design.scenario.model_dump_json(),
@@ -401,6 +418,8 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     on_time_run = REALTIME_SETTLE + 1  # consecutive periods that started on time
     u_before = {0: node.U.copy()}   # U before step q: what the plant's step-q position has
     near = None   # the latest proximity reading
+    used = -1   # the step of the last measurement a period used
+    behind = 0  # periods with stale inputs so far
     with box.cond:
         box.heard_at = dict.fromkeys(node.in_neighbours, t0)
     for s in range(design.n_steps + 1):
@@ -449,13 +468,20 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             fresh_run, debt = 0, min(debt + SETTLE_PER_STALE, max_debt)
         decide = fresh_run > REALTIME_SETTLE and debt == 0
         logs.undecided += not decide
+        behind += not fresh   # the initial error decays only in periods with full inputs
+        if behind and s - behind < len(node.plan.decay):
+            node.hold_thresholds(s - behind, s)
         for j, msg in inbox.items():
             logs.age[s, pos(j)] = now - msg.sent
         logs.meas_age[s], logs.lag[s] = now - last_meas[1], now - slot
         z, k = last_meas[0], last_meas[2]
         logs.cpu[s, 0] = time.thread_time() - c0
-        if k < s:  # a stale measurement: advance it by this robot's own commands since
+        if k == used:   # no new measurement: none this period (its noise is used once)
+            z = np.full(design.dim, np.nan)
+        elif k < s:  # a measurement of an older step: advanced by this robot's commands since
             z = z + node.U - u_before[k]
+        used = k
+        logs.meas_used[s], logs.meas_step[s] = z, k
         period(s, z, inbox, decide, near)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:

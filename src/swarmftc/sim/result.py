@@ -120,10 +120,15 @@ class Result:
 
     @property
     def exclusions_steps(self) -> list[dict[str, int]]:
-        """First resize dropping each robot (eq. 29's ``t_r``), as steps and positions."""
+        """First resize dropping each robot the team excluded (eq. 29's ``t_r``), as steps
+        and positions. A robot's resizes speak for the team unless the team excluded that
+        robot itself: one cut off from the rest, hearing nobody, drops its in-neighbours
+        as silent, and is dropped by all the others (:func:`excluded_by_team`)."""
+        gone = excluded_by_team(self.resizes)
         first: dict[int, int] = {}
-        for step, _i, l in self.resizes:
-            first.setdefault(l, step)
+        for step, i, l in self.resizes:
+            if l in gone and i not in gone:
+                first.setdefault(l, step)
         return [{"position": l, "step": s} for l, s in first.items()]
 
     @property
@@ -370,3 +375,20 @@ class Result:
         ds["axis"] = ds["axis"].astype("S1")
         ds.to_netcdf(path, engine="scipy")
         return path
+
+
+def excluded_by_team(resizes) -> set[int]:
+    """The robots (positions) the team excluded, from every resize ``(step, observer,
+    robot)``: the smallest set ``X`` with ``X = f(f(X))``, where ``f(Y)`` is the robots
+    dropped by some observer not in ``Y``. A faulty robot's teammates all drop it: ``{2}``.
+    A robot cut off from the rest drops its in-neighbours and is dropped by the others:
+    only it. Two robots that drop only each other: neither (nothing says which)."""
+    pairs = {(int(i), int(l)) for _, i, l in resizes}
+
+    def f(y: set[int]) -> set[int]:
+        return {l for i, l in pairs if i not in y}
+
+    x: set[int] = set()
+    while (nxt := f(f(x))) != x:
+        x = nxt
+    return x

@@ -1,0 +1,230 @@
+"""Separate hosts on one Linux machine, for rehearsing a team across machines: each host a
+network namespace with one interface (``eth0``, its own address on a private subnet), all
+joined by a bridge in a switch namespace of their own, the way a team's computers sit on
+one switch. Needs root and iproute2; packet loss needs iptables. Nothing of the machine's
+own network is touched, and :meth:`Testbed.close` removes every namespace (and with them
+their interfaces and rules).
+
+Faults between hosts, each bounded in time:
+
+- :meth:`Testbed.cut`: a host's interface down for a while (a cable pulled, a radio out
+  of range), then up again;
+- :meth:`Testbed.loss`: a share of the packets a host receives dropped (iptables'
+  ``statistic`` match: ``random`` draws from the kernel, not seedable; ``nth`` drops every
+  ``1/p``-th packet, the same in every run).
+
+This kernel has no ``netem`` (``tc qdisc ... netem`` is refused), so there is no added delay
+at the packet level here; where the kernel has it, ``ip netns exec <host> tc qdisc add dev
+eth0 root netem delay 20ms`` adds it to a host.
+
+:func:`start_hosted_team` starts a plant and one robot per host with the command lines the
+README gives for separate machines (``swarmftc plant`` / ``swarmftc robot``, explicit
+endpoints, each host with only its own key file), and
+:func:`~swarmftc.runtime.collect.collect` (``swarmftc collect``) assembles the outputs from
+their logs.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ..errors import SwarmFTCError
+from .auth import generate_team_keys, member
+
+PORT = 7447   # every host listens on the same port: each has an address of its own
+
+
+class TestbedError(SwarmFTCError):
+    """A namespace, interface or rule could not be made (the command and its output)."""
+
+
+def _ip(*args: str) -> None:
+    res = subprocess.run(["ip", *args], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise TestbedError(f"ip {' '.join(args)}: {res.stderr.strip()}")
+
+
+def available() -> str | None:
+    """None if namespaces can be made here, else why not (for tests to skip on)."""
+    if os.name != "posix" or os.geteuid() != 0:
+        return "needs root"
+    if shutil.which("ip") is None:
+        return "needs iproute2 (ip)"
+    probe = f"swprobe{os.getpid()}"
+    res = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+    if res.returncode != 0:
+        return f"ip netns add: {res.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
+    return None
+
+
+class Testbed:
+    """``hosts`` namespaces on one bridge (module docstring). Host ``k`` (0-based) is named
+    :meth:`host` and has address :meth:`address`; use as a context manager."""
+
+    __test__ = False   # not a pytest class
+
+    def __init__(self, hosts: int, tag: str | None = None):
+        tag = tag or f"{os.getpid() % 100000}"
+        self.count, self.tag = hosts, tag
+        self.net = 40 + os.getpid() % 200   # 10.<net>.0.0/24, private
+        self.switch = f"sw{tag}s"
+        self.events: list[tuple[float, str]] = []   # (wall time, what happened)
+        self._timers: list[threading.Timer] = []
+        self._made: list[str] = []
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def host(self, k: int) -> str:
+        return f"sw{self.tag}h{k}"
+
+    def address(self, k: int) -> str:
+        return f"10.{self.net}.0.{k + 1}"
+
+    def _build(self) -> None:
+        _ip("netns", "add", self.switch)
+        self._made.append(self.switch)
+        self._exec(self.switch, "ip", "link", "add", "br0", "type", "bridge")
+        self._exec(self.switch, "ip", "link", "set", "br0", "up")
+        for k in range(self.count):
+            ns = self.host(k)
+            _ip("netns", "add", ns)
+            self._made.append(ns)
+            port = f"p{k}"
+            _ip("link", "add", "eth0", "netns", ns, "type", "veth", "peer", "name", port,
+                "netns", self.switch)
+            self._exec(self.switch, "ip", "link", "set", port, "master", "br0")
+            self._exec(self.switch, "ip", "link", "set", port, "up")
+            self._exec(ns, "ip", "addr", "add", f"{self.address(k)}/24", "dev", "eth0")
+            self._exec(ns, "ip", "link", "set", "eth0", "up")
+            self._exec(ns, "ip", "link", "set", "lo", "up")
+
+    def _exec(self, ns: str, *cmd: str) -> None:
+        res = subprocess.run(["ip", "netns", "exec", ns, *cmd], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise TestbedError(f"{ns}: {' '.join(cmd)}: {res.stderr.strip()}")
+
+    def popen(self, k: int, args: list[str], log: Path) -> subprocess.Popen:
+        """Start ``args`` on host k, its output into the file ``log``."""
+        with open(log, "wb") as fh:
+            return subprocess.Popen(["ip", "netns", "exec", self.host(k), *args], stdout=fh,
+                                    stderr=subprocess.STDOUT)
+
+    def _later(self, delay: float, fn, *args) -> None:
+        timer = threading.Timer(max(0.0, delay), fn, args)
+        timer.daemon = True
+        timer.start()
+        self._timers.append(timer)
+
+    def _link(self, k: int, state: str) -> None:
+        self._exec(self.host(k), "ip", "link", "set", "eth0", state)
+        self.events.append((time.time(), f"host {k} eth0 {state}"))
+
+    def cut(self, k: int, at: float, duration: float) -> None:
+        """Host k's interface down from wall time ``at`` for ``duration`` s."""
+        self._later(at - time.time(), self._link, k, "down")
+        self._later(at + duration - time.time(), self._link, k, "up")
+
+    def loss(self, k: int, probability: float, at: float | None = None,
+             duration: float | None = None, mode: str = "random") -> None:
+        """Drop ``probability`` of the packets host k receives (``mode`` ``"random"`` or
+        ``"nth"``, module docstring), from wall time ``at`` (now) for ``duration`` s (to
+        the end)."""
+        if not 0.0 < probability < 1.0:
+            raise TestbedError(f"loss probability {probability}: in (0, 1)")
+        if shutil.which("iptables") is None:
+            raise TestbedError("packet loss needs iptables (Debian package iptables)")
+        match = (["--mode", "random", "--probability", f"{probability:.6f}"] if mode == "random"
+                 else ["--mode", "nth", "--every", str(round(1 / probability)), "--packet", "0"])
+        rule = ["INPUT", "-i", "eth0", "-m", "statistic", *match, "-j", "DROP"]
+
+        def add() -> None:
+            self._exec(self.host(k), "iptables", "-A", *rule)
+            self.events.append((time.time(), f"host {k} loss {probability:g} on"))
+
+        def remove() -> None:
+            self._exec(self.host(k), "iptables", "-D", *rule)
+            self.events.append((time.time(), f"host {k} loss off"))
+
+        self._later(0.0 if at is None else at - time.time(), add)
+        if duration is not None:
+            self._later((time.time() if at is None else at) + duration - time.time(), remove)
+
+    def close(self) -> None:
+        for timer in self._timers:
+            timer.cancel()
+        for ns in reversed(self._made):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        self._made.clear()
+
+    def __enter__(self) -> Testbed:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class HostedTeam:
+    """The plant (host 0) and the robots (hosts 1..m) of :func:`start_hosted_team`."""
+
+    def __init__(self, procs, logs, dirs):
+        self.procs, self.logs, self.dirs = procs, logs, dirs
+
+    def wait(self, timeout: float = 600.0) -> list[int]:
+        """Every process's exit status (plant first), killing what outlives ``timeout``."""
+        end = time.monotonic() + timeout
+        codes = []
+        for p in self.procs:
+            try:
+                codes.append(p.wait(timeout=max(0.1, end - time.monotonic())))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes.append(p.wait())
+        return codes
+
+    def kill(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], out: Path,
+                      clock: str = "realtime", protocol: str = "tcp") -> HostedTeam:
+    """The plant on host 0 and robot ``ids[k-1]`` on host k, each with the README's
+    command line for separate machines, its own directory ``out/<member>`` for its log and
+    only its own key file (with ``team.json``); ``protocol``: Zenoh's link, ``"tcp"`` (what
+    the runtime is tested with) or ``"udp"``."""
+    out = Path(out)
+    keys = out / "keys"
+    generate_team_keys(ids, keys)
+    base = [sys.executable, "-m", "swarmftc.cli"]
+    members = [None, *ids]
+    procs, logs, dirs = [], [], []
+    for k, rid in enumerate(members):
+        name = member(rid)
+        home = out / name
+        (home / "keys").mkdir(parents=True, exist_ok=True)
+        shutil.copy(keys / "team.json", home / "keys")
+        shutil.copy(keys / f"{name}.links.json", home / "keys")
+        links = ["--listen", f"{protocol}/{testbed.address(k)}:{PORT}",
+                 *(arg for q in range(len(members)) if q != k
+                   for arg in ("--connect", f"{protocol}/{testbed.address(q)}:{PORT}"))]
+        role = ["plant"] if rid is None else ["robot", "--id", str(rid)]
+        cmd = [*base, *role, "--scenario", str(scenario), *links, "--peers",
+               str(len(members) - 1), "--keys", str(home / "keys"), "--out", str(home),
+               "--clock", clock]
+        log = home / f"{name}.log"
+        procs.append(testbed.popen(k, cmd, log))
+        logs.append(log)
+        dirs.append(home)
+    return HostedTeam(procs, logs, dirs)
