@@ -5,9 +5,7 @@ by ``collect`` from the logs each host kept. Needs root (CI has it)."""
 
 from __future__ import annotations
 
-import json
 import shutil
-import time
 
 import pytest
 
@@ -21,12 +19,9 @@ pytestmark = pytest.mark.skipif(testbed.available() is not None,
                                 reason=f"network namespaces: {testbed.available()}")
 
 
-def _run(tmp_path, *, faults=True, cut=None, loss=None, duration=20.0, silence=1.0):
-    """One realtime run of 5 robots on a ring with chords (robot 2 faulty from 12 s unless
-    ``faults`` is False); ``cut``: (host, start s after t0, duration s); ``loss``: the share
-    of packets every host drops. Returns the summary and the processes' exit codes."""
-    from swarmftc.runtime.collect import collect
-
+def scenario(tmp_path, *, faults=True, duration=20.0, silence=1.0):
+    """5 robots on a ring with chords, 20 s, robot 2 faulty from 12 s (unless ``faults``
+    is False)."""
     data = base_dict(sim={"duration": duration, "dt": 0.01, "seed": 4},
                      runtime={"silence_timeout": silence})
     data["graph"] = {"kind": "ring_chords"}
@@ -36,25 +31,14 @@ def _run(tmp_path, *, faults=True, cut=None, loss=None, duration=20.0, silence=1
         data["faults"] = []
     path = tmp_path / "s.toml"
     path.write_text(_toml(data))
-    with testbed.Testbed(6) as bed:
-        if loss:
-            for k in range(6):
-                bed.loss(k, loss)
-        team = testbed.start_hosted_team(bed, path, [1, 2, 3, 4, 5], tmp_path / "hosts")
-        try:
-            if cut:
-                start = team.dirs[0] / "start.json"
-                end = time.monotonic() + 120
-                while not start.exists() and time.monotonic() < end:
-                    time.sleep(0.02)
-                t0 = json.loads(start.read_text())["t0"]
-                bed.cut(cut[0], t0 + cut[1], cut[2])
-            codes = team.wait(timeout=180)
-        finally:
-            team.kill()
-        events = list(bed.events)
-    logs = {log.name: log.read_text(errors="replace") for log in team.logs}
-    return collect(team.dirs).summary(), codes, events, logs
+    return path
+
+
+def _run(tmp_path, *, faults=True, cut=None, loss=None):
+    res, codes, events, logs = testbed.hosted_run(scenario(tmp_path, faults=faults),
+                                                  [1, 2, 3, 4, 5], tmp_path / "hosts",
+                                                  cut=cut, loss=loss)
+    return res.summary(), codes, events, logs
 
 
 def test_a_cut_shorter_than_the_silence_timeout_excludes_nobody(tmp_path):

@@ -228,3 +228,35 @@ def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], ou
         logs.append(log)
         dirs.append(home)
     return HostedTeam(procs, logs, dirs)
+
+
+def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
+               loss: float | None = None, timeout: float = 180.0, clock: str = "realtime"):
+    """One run of :func:`start_hosted_team` on a fresh :class:`Testbed`: ``cut`` (host,
+    start s after ``t0``, duration s) takes a host's interface down, ``loss`` drops that
+    share of the packets every host receives. Returns the collected
+    :class:`~swarmftc.sim.result.Result`, every process's exit status (plant first), the
+    testbed's events and each process's log text by file name."""
+    import json
+
+    from .collect import collect
+
+    with Testbed(len(ids) + 1) as bed:
+        if loss:
+            for k in range(len(ids) + 1):
+                bed.loss(k, loss)
+        team = start_hosted_team(bed, scenario, ids, out, clock=clock)
+        try:
+            if cut:
+                start = team.dirs[0] / "start.json"
+                end = time.monotonic() + 120
+                while not start.exists() and time.monotonic() < end:
+                    time.sleep(0.02)
+                t0 = json.loads(start.read_text())["t0"]
+                bed.cut(cut[0], t0 + cut[1], cut[2])
+            codes = team.wait(timeout=timeout)
+        finally:
+            team.kill()
+        events = list(bed.events)
+    logs = {log.name: log.read_text(errors="replace") for log in team.logs}
+    return collect(team.dirs), codes, events, logs

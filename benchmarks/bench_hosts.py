@@ -1,0 +1,79 @@
+"""Reliability across separate hosts: each behaviour of ``tests/test_hosts.py`` run N times
+in a row (root only: network namespaces), one line per run with what decides it: false
+alarms, healthy robots excluded, who isolated the faulty robot and when, the undecided
+periods per robot and the final formation error.
+
+    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,loss]
+
+Behaviours: ``cut`` (robot 3's interface down 0.5 s at 6 s, silence_timeout 1 s: nobody
+excluded), ``long`` (robot 4 down 3 s, no fault: it alone excluded, as silent), ``loss``
+(5 % packet loss at every host: no false alarm, no healthy robot excluded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+
+BEHAVIOURS = {   # name: (faults, cut, loss, robots the team must exclude)
+    "cut": (True, (3, 6.0, 0.5), None, {2}),
+    "long": (False, (4, 6.0, 3.0), None, {4}),
+    "loss": (True, None, 0.05, {2}),
+}
+
+
+def one(name: str, work: Path) -> tuple[bool, str]:
+    from swarmftc.runtime import testbed
+    from swarmftc.sim.result import excluded_by_team
+    from test_hosts import scenario
+
+    faults, cut, loss, expected = BEHAVIOURS[name]
+    res, codes, _, _ = testbed.hosted_run(scenario(work, faults=faults), [1, 2, 3, 4, 5],
+                                          work / "hosts", cut=cut, loss=loss)
+    s = res.summary()
+    gone = {res.ids[p] for p in excluded_by_team(res.resizes)}
+    isolators = sorted({d["observer"] for d in s["detections"] if d["robot"] == 2})
+    undecided = [int(np.load(work / "hosts" / f"robot-{r}" / f"robot-{r}.npz")["undecided"])
+                 for r in [1, 2, 3, 4, 5]]
+    ok = codes == [0] * 6 and not s["false_alarms"] and gone == expected
+    if name == "cut":
+        ok = ok and set(isolators) >= {1, 3, 4, 5}
+    line = (f"exit {codes} false alarms {len(s['false_alarms'])} excluded {sorted(gone)} "
+            f"robot 2 isolated by {isolators} "
+            f"at {[round(d['time'], 2) for d in s['detections'] if d['robot'] == 2]} "
+            f"undecided {undecided} formation error {s['final']['formation_error']:.4f} m")
+    return ok, line
+
+
+def main() -> None:
+    from swarmftc.runtime import testbed
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--only", default=",".join(BEHAVIOURS))
+    args = ap.parse_args()
+    why = testbed.available()
+    if why is not None:
+        sys.exit(f"bench_hosts: network namespaces unavailable here ({why})")
+    for name in args.only.split(","):
+        passed = 0
+        for run in range(args.runs):
+            with tempfile.TemporaryDirectory() as tmp:
+                t = time.monotonic()
+                ok, line = one(name, Path(tmp))
+                passed += ok
+                print(f"{name} run {run + 1}: {'PASS' if ok else 'FAIL'} "
+                      f"({time.monotonic() - t:.0f} s) {line}", flush=True)
+        print(f"{name}: {passed} of {args.runs} passed\n", flush=True)
+
+
+if __name__ == "__main__":
+    main()
