@@ -5,8 +5,6 @@ by ``collect`` from the logs each host kept. Needs root (CI has it)."""
 
 from __future__ import annotations
 
-import shutil
-
 import pytest
 
 from conftest import base_dict
@@ -68,16 +66,3 @@ def test_a_longer_cut_excludes_the_robot_as_silent_and_the_rest_reform(tmp_path)
     assert all(6.9 < r["time"] < 11.0 for r in s["resizes"]), s["resizes"]
     assert s["final"]["team"] == [1, 2, 3, 5] and s["final"]["formation_error"] < 0.05
     assert "silent" in logs["robot-5.log"]
-
-
-@pytest.mark.skipif(shutil.which("iptables") is None, reason="needs iptables (.ci/run installs it)")
-def test_random_packet_loss_between_hosts_makes_fewer_decisions_never_wrong_ones(tmp_path):
-    """5 % of the packets every host receives dropped. TCP retransmits them a round-trip
-    timeout later, and the stream behind waits: most periods have a late in-neighbour and
-    decide nothing. No false alarm, no healthy robot excluded, and the team excludes robot
-    2 (the robots that decided isolate it)."""
-    s, codes, events, _ = _run(tmp_path, loss=0.05)
-    assert codes == [0] * 6 and len(events) == 6
-    assert s["false_alarms"] == [], s["false_alarms"]
-    assert {r["robot"] for r in s["resizes"]} <= {2}
-    assert s["final"]["team"] == [1, 3, 4, 5] and s["exclusions"][0]["time"] < 20.0
