@@ -59,6 +59,7 @@ def test_start_and_ready_round_trip(creds):
     (lambda c: _start(c, {"2": "0" * 32}, wall=time.time() + 2 * WINDOW), "stale"),
     (lambda c: _start(c, {"2": "xyz"}), "malformed"),
     (lambda c: _start(c, {"2": "0" * 32}, t0=float("nan")), "malformed"),
+    (lambda c: _start(c, {"2": "0" * 32}, t0=time.time() + 2 * WINDOW), "malformed"),
     (lambda c: encode_control("ready", "t", 1, {"nonce": "0" * 32}, c["robot-1"][0],
                               ["robot-2"]), "bad_signature"),        # robot 1's, not the plant's
     (lambda c: encode_control("start", "u", "plant", {"t0": time.time(), "nonces": {}},

@@ -146,11 +146,23 @@ def test_rogue_process_cannot_inject_or_replay(tmp_path):
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path, clock):
     """Robot 3's process dies at 12 s: its out-neighbours hear nothing for the silence
-    timeout, exclude it, the exclusion travels with the rosters, the four re-form."""
+    timeout, exclude it, the exclusion travels with the rosters, the four re-form. Realtime:
+    restarted with the same keys, it learns from the plant's start that the team started
+    with its earlier process, stays out and says so (exit 4)."""
     path = _short(tmp_path, faults=[], runtime={"silence_timeout": 0.5})
     from swarmftc.runtime.launch import start_team
 
     team = start_team(path, tmp_path / "out", crash={3: 1200}, clock=clock)
+    if clock == "realtime":   # restarted with the same keys while the run goes on
+        import subprocess
+
+        team.procs[3].wait(timeout=120)
+        cmd = team.cmds[3]
+        assert cmd[-2] == "--crash-at"   # the same command, without the crash
+        again = subprocess.run(cmd[:-2], capture_output=True, text=True, timeout=90)
+        assert again.returncode == 4, again.stderr[-2000:]
+        assert "earlier process" in again.stderr and "Traceback" not in again.stderr
+        assert len(list((tmp_path / "out" / "runtime").glob("robot-3.gave-up-*.npz"))) <= 1
     res = team.wait(timeout=300, may_fail=frozenset({3}))
     s = res.summary()
     dropped_3 = {(r["observer"], r["robot"]) for r in s["resizes"] if r["robot"] == 3}

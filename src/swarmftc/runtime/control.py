@@ -83,8 +83,10 @@ def decode_control(data: bytes, kind: str, team: str, sender: int | str, verifie
         _nonce(msg.get("nonce"))
     else:
         t0, nonces = msg.get("t0"), msg.get("nonces")
-        if type(t0) not in (int, float) or not math.isfinite(t0) or abs(t0 - now) > WINDOW:
-            raise WireError("malformed", f"start t0 {t0!r}: a wall time within {WINDOW:g} s")
+        if type(t0) not in (int, float) or not math.isfinite(t0) or t0 - now > WINDOW:
+            # a start re-sent during the run has a t0 in the past; none is far ahead
+            raise WireError("malformed", f"start t0 {t0!r}: a wall time at most {WINDOW:g} "
+                            "s ahead")
         if not isinstance(nonces, dict):
             raise WireError("malformed", f"start nonces {nonces!r}: an object")
         for v in nonces.values():

@@ -84,9 +84,9 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         msg = readies.offer(data, claimed)
         if msg is None:
             return
-        if started and msg["nonce"] == ready.get(claimed):
-            send_start()   # still announcing itself after the start: it missed it
-        elif not started:
+        if started:   # it missed the start, or it was restarted: it hears the start either way
+            send_start()
+        else:
             ready[claimed] = msg["nonce"]
 
     def read() -> bool:

@@ -120,6 +120,7 @@ class _Mailbox:
         self.id, self.nonce = node.id, new_nonce()   # the start must carry this nonce
         self._ids = frozenset(design.ids)
         self._starts = ControlGate("start", design.scenario.name, verifier, inbox.dropped)
+        self.restarted = False   # the plant's start names an earlier process of this robot
         self.arrivals = Arrivals(polled)
         self.cond = self.arrivals.cond
         self.meas: dict[int, tuple[np.ndarray, float]] = {}   # step -> (position, sent)
@@ -179,7 +180,10 @@ class _Mailbox:
         msg = self._starts.offer(data, "plant")
         if msg is None or self.start is not None:
             return
-        if msg["nonces"].get(str(self.id)) != self.nonce:
+        mine = msg["nonces"].get(str(self.id))
+        if mine is not None and mine != self.nonce:   # the team started with another process
+            self.restarted = True                      # of this robot: it stays out
+        if mine != self.nonce:
             drop(self.inbox.dropped, "control_not_for_me", "start message",
                  WireError("not_for_me", f"no nonce of robot {self.id}'s"))
             return
@@ -330,6 +334,10 @@ def _wait_for_start(box: _Mailbox, ready, team: str, robot_id: int, signer) -> N
     end = time.monotonic() + START_TIMEOUT
     with box.cond:
         while box.start is None:
+            if box.restarted:
+                raise GaveUp(f"robot {robot_id}: the team started with an earlier process "
+                             "of this robot; a restarted robot stays out of the run (its "
+                             "teammates exclude it as silent)")
             if time.monotonic() > end:
                 raise GaveUp(f"robot {robot_id}: no start signal from the plant in "
                              f"{START_TIMEOUT:g} s (refused: {dict(box.inbox.dropped)})")
@@ -341,8 +349,12 @@ def _wait_for_start(box: _Mailbox, ready, team: str, robot_id: int, signer) -> N
 
 def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Logs,
           cpu0: float, wall0: float) -> Path:
-    """Write the robot's log (module docstring), also when it gives up; returns its path."""
+    """Write the robot's log (module docstring), also when it gives up; returns its path.
+    A process that ran no period never overwrites another's log (a restarted robot's
+    earlier process may have left one): it writes ``robot-<id>.gave-up-<pid>.npz``."""
     path = Path(out_dir) / f"robot-{robot_id}.npz"
+    if path.exists() and (logs.meas_step < 0).all():
+        path = path.with_name(f"robot-{robot_id}.gave-up-{os.getpid()}.npz")
     np.savez(path, r_norm=logs.r_norm, mu=logs.mu,
              estimate=logs.estimate, command=logs.command,
              events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
