@@ -162,7 +162,8 @@ def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path, clock):
         again = subprocess.run(cmd[:-2], capture_output=True, text=True, timeout=90)
         assert again.returncode == 4, again.stderr[-2000:]
         assert "earlier process" in again.stderr and "Traceback" not in again.stderr
-        assert len(list((tmp_path / "out" / "runtime").glob("robot-3.gave-up-*.npz"))) <= 1
+        written = again.stderr.rsplit("log written to ", 1)[1].split()[0]
+        assert "earlier process" in str(np.load(written)["gave_up"])   # its log says why
     res = team.wait(timeout=300, may_fail=frozenset({3}))
     s = res.summary()
     dropped_3 = {(r["observer"], r["robot"]) for r in s["resizes"] if r["robot"] == 3}

@@ -226,7 +226,7 @@ class _Planner:
 class _Logs:
     """Per-step logs of one robot (what ``assemble`` reads back)."""
 
-    def __init__(self, design: TeamDesign):
+    def __init__(self, design: TeamDesign, clock: str = "lockstep"):
         total, m, dim = design.n_steps + 1, design.m, design.dim
         self.r_norm, self.mu = np.full((total, m), np.nan), np.full((total, m), np.nan)
         self.estimate = np.full((total, m, dim), np.nan)
@@ -243,7 +243,7 @@ class _Logs:
         self.missed = 0    # realtime periods that ended after their deadline
         self.undecided = 0  # realtime periods without FDI decisions (late or stale inputs)
         self.gave_up = ""   # why the robot stopped before the end ("": it did not)
-        self.clock = "lockstep"
+        self.clock = clock   # the run's clock, named in the log
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
@@ -267,8 +267,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     readers = sorted({member(i) for j, i in design.topology.edges if j == robot_id})
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier, polled=clock == "realtime")
-    logs = _Logs(design)
-    logs.clock = clock
+    logs = _Logs(design, clock)
     planner = _Planner(design) if clock == "realtime" else None
     if planner is not None:
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
