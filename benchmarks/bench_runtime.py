@@ -15,7 +15,14 @@ per robot plus the plant, peers over Zenoh on loopback, every message authentica
 - and what the team did (detections, false alarms, final team).
 
     python benchmarks/bench_runtime.py [--robots 20] [--duration 30] [--rate 100]
-                                       [--topology mesh|router]
+                                       [--topology mesh|router] [--runs 1] [--load 0]
+
+``--load K`` starts K competing processes beside the team, each a plain Python loop that
+keeps one core busy from before the team starts until it ends (at the normal scheduling
+priority, like other work on a robot's computer); ``--runs R`` repeats the run R times
+and ends with one line per run: missed and undecided periods, the isolation delay of robot
+2's fault (first and last teammate), false alarms, healthy robots excluded (as silent or
+otherwise) and the final formation error.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -70,6 +79,29 @@ def pct(values, q) -> str:
     return f"{np.percentile(values, q) * 1e3:6.2f}" if len(values) else "   n/a"
 
 
+BUSY = "while True:\n    pass\n"   # one core kept busy
+
+
+def start_load(count: int) -> list[subprocess.Popen]:
+    """``count`` processes that each keep one core busy until killed."""
+    return [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(count)]
+
+
+def stop_load(procs: list[subprocess.Popen]) -> float:
+    """Kill the load; returns the CPU seconds it used (all its processes)."""
+    used = 0.0
+    for p in procs:
+        try:
+            with open(f"/proc/{p.pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            used += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except OSError:
+            pass
+        p.kill()
+        p.wait()
+    return used
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--robots", type=int, default=20)
@@ -78,17 +110,39 @@ def main() -> None:
     ap.add_argument("--topology", choices=["mesh", "router"], default="mesh",
                     help="Zenoh peers in a full mesh, or clients of one router process")
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
+    ap.add_argument("--runs", type=int, default=1, help="repeat the run this many times")
+    ap.add_argument("--load", type=int, default=0,
+                    help="competing processes, each keeping one core busy during the run")
     args = ap.parse_args()
+    lines = []
+    for run in range(args.runs):
+        if args.runs > 1:
+            print(f"=== run {run + 1} of {args.runs} ===")
+        lines.append(one_run(args))
+        print(flush=True)
+    if args.runs > 1:
+        print(f"{args.runs} runs, {args.robots} robots, {args.rate:g} Hz, {args.duration:g} s, "
+              f"competing load: {args.load} busy core(s)")
+        for run, line in enumerate(lines):
+            print(f"run {run + 1}: {line}")
+
+
+def one_run(args) -> str:
     fault_at = round(args.duration / 2, 2)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = args.out or Path(tmp)
         tmp.mkdir(parents=True, exist_ok=True)
         path = Path(tmp) / "team.toml"
         path.write_text(scenario_text(args.robots, args.duration, args.rate, fault_at))
-        t0 = time.perf_counter()
-        team = start_team(path, Path(tmp) / "out", clock="realtime", topology=args.topology)
-        result = team.wait(timeout=args.duration * 4 + 120)
-        wall = time.perf_counter() - t0
+        load = start_load(args.load)
+        try:
+            t0 = time.perf_counter()
+            team = start_team(path, Path(tmp) / "out", clock="realtime",
+                              topology=args.topology)
+            result = team.wait(timeout=args.duration * 4 + 120)
+            wall = time.perf_counter() - t0
+        finally:
+            load_cpu = stop_load(load)
         work = team.work
         logs = [np.load(work / f"robot-{rid}.npz") for rid in team.design.ids]
         plant = np.load(work / "plant.npz")
@@ -101,7 +155,11 @@ def main() -> None:
     print(f"swarmftc runtime benchmark: {args.robots} robot processes + plant, "
           f"{args.rate:g} Hz for {args.duration:g} s (realtime clock, HMAC-authenticated messages, "
           f"Zenoh on loopback, {where}, robots {ROBOT_NICE} nice levels below the plant), "
-          f"{cores} cores; {wall:.1f} s wall in all\n")
+          f"{cores} cores; {wall:.1f} s wall in all")
+    if args.load:
+        print(f"competing load: {args.load} busy process(es), {load_cpu:.1f} CPU s used "
+              f"({load_cpu / wall:.2f} cores over the run)")
+    print()
     missed = np.array([int(z["missed"]) for z in logs])
     print(f"missed periods per robot (of {periods}): median {np.median(missed):.0f}, "
           f"max {missed.max()}, total {missed.sum()} ({missed.sum() / missed.size / periods:.2%})"
@@ -152,6 +210,17 @@ def main() -> None:
           f" last {max((d['time'] for d in det), default=None)} s); false alarms "
           f"{len(s['false_alarms'])}; final team of {len(s['final']['team'])}, formation "
           f"error {s['final']['formation_error']:.4f} m; dropped messages {dropped or 0}")
+    healthy_out = sorted({r["robot"] for r in s["resizes"]} - {2})
+    behind = float(np.median([z["lag"][-1] for z in logs]))
+    times = sorted(d["time"] - fault_at for d in det)
+    delay = (f"isolation delay {times[0]:.2f} to {times[-1]:.2f} s by {len(det)} of "
+             f"{args.robots - 1}" if times else "robot 2 NOT isolated")
+    print(f"the team's last period started {behind:.2f} s after its slot (median over robots)")
+    return (f"missed {missed.sum() / missed.size / periods:.2%}, undecided {share:.2%}, "
+            f"last period {behind:.1f} s behind, "
+            f"{delay}, false alarms {len(s['false_alarms'])}, healthy robots excluded "
+            f"{healthy_out or 'none'}, final formation error "
+            f"{s['final']['formation_error']:.4f} m")
 
 
 if __name__ == "__main__":

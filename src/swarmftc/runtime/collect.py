@@ -107,7 +107,8 @@ def assemble_logs(design: TeamDesign, plant_path: Path, robot_paths: dict[int, P
         avoidance[p] = log["avoidance"]
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
         err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
-        rec.est_err[:, p] = np.nanmax(err, axis=1)
+        ran = ~np.isnan(err).all(axis=1)   # steps the robot ran (none: its process died)
+        rec.est_err[ran, p] = np.nanmax(err[ran], axis=1)
         events += [tuple(e) for e in log["events"].tolist()]
         resizes += [tuple(r) for r in log["resizes"].tolist()]
     events.sort(key=lambda e: (e[0], e[3], e[1], e[2]))

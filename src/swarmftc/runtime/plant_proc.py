@@ -42,7 +42,8 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     """Run the plant (``mode`` and ``peers`` as for :func:`~.robot_proc.run_robot`).
     Lock-step: a robot whose command has not come within ``timeout`` s applies nothing, and
     the plant stops waiting for it until it speaks again. Realtime: the plant waits
-    ``timeout`` s after the last period for late commands. ``plant``: the robot model
+    ``timeout`` s after the last period for late commands (after any robot last moved, if
+    that is later: a team running behind its clock finishes). ``plant``: the robot model
     (:func:`~swarmftc.plants.plant_factory`), stepped through the same interface as in the
     simulators."""
     sc = load_scenario(scenario_path)
@@ -89,11 +90,12 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         else:
             ready[claimed] = msg["nonce"]
 
-    def read() -> bool:
-        """Decode what has arrived (with ``cond`` held); always False (for wait_for)."""
-        for kind, claimed_key, data in arrivals.take():
+    def read() -> int:
+        """Decode what has arrived (with ``cond`` held); returns how many messages came."""
+        items = arrivals.take()
+        for kind, claimed_key, data in items:
             (take_command if kind == "cmd" else take_ready)(claimed_key, data)
-        return False
+        return len(items)
 
     def give_up(why: str) -> GaveUp:
         """The plant's log of a run it could not start, and the error saying why."""
@@ -118,7 +120,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
             raise give_up(f"{exc} within {READY_TIMEOUT:g} s") from None
         with cond:
             end = time.monotonic() + READY_TIMEOUT
-            while not (read() or len(ready) == m) and time.monotonic() < end:
+            while (read(), len(ready))[1] < m and time.monotonic() < end:
                 cond.wait(0.01)
             nonces = {str(r): v for r, v in ready.items()}
         if len(nonces) < m:
@@ -161,6 +163,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
 START_DELAY = 0.5  # s from the start signal to step 0
 READY_TIMEOUT = 60.0  # s the plant waits for its peers, then for every robot's ready
 FIFO_PERIODS = 100  # periods of commands the realtime plant's subscription holds
+POLL = 0.001  # s between the realtime plant's looks for commands between ticks
 
 
 def _warm_up(d, inputs: PlantInputs, plant) -> None:
@@ -193,8 +196,8 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
             publish(s, x[p] + noise[p], rid, near)
         with cond:
             alive = [r for r in d.ids if r not in dead]
-            cond.wait_for(lambda s=s, alive=alive: read() or all(r in cmds.get(s, {})
-                                                                 for r in alive),
+            cond.wait_for(lambda s=s, alive=alive: (read(), all(r in cmds.get(s, {})
+                                                                for r in alive))[1],
                           timeout=timeout)
             got = cmds.pop(s, {})
         dead |= {r for r in alive if r not in got}
@@ -214,50 +217,66 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
 def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     """Ticks at wall time t0 + s dt. Each robot's motion is integrated step by step with
     *its own* commands, in order, as they arrive (its actuators are on board: no command is
-    skipped or applied twice), then each robot's latest position is published, tagged with
-    its own step. A robot that sends no more commands does not move any more."""
+    skipped or applied twice), and its new position is published at once, tagged with its
+    own step; between ticks the plant looks for commands every :data:`POLL` s, so that a
+    robot running behind its clock catches up at the pace of its messages, not of the
+    ticks. At each tick every robot that did not move since the last one is sent its
+    latest position again. A robot that sends no more commands does not move any more."""
     m, n, dt = d.m, d.dim, d.dt
     total = d.n_steps + 1
     x = bodies.positions[0]
-    one_u = np.zeros((1, m, n))   # one robot's command, the others' zero and not stepped
-    one = np.zeros((1, m), dtype=bool)
+    due_u = np.zeros((1, m, n))   # the commands stepped together, the others' zero
+    due_gain, due_bias = np.ones((1, m)), np.zeros((1, m, n))
+    due = np.zeros((1, m), dtype=bool)   # the robots stepped (each on its own next step)
+    wheels = inputs.wheel_faults
+    due_wheels = (np.ones((1, m, 2)), np.zeros((1, m, 2)))
     xs, us = np.full((total, m, n), np.nan), np.zeros((total, m, n))
     k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
     vel = np.zeros((m, n))   # each robot's velocity over its last step (proximity)
+    moved = np.zeros(m, dtype=bool)   # robots that moved since the last tick
     tables = _Tables(inputs, total)
+    safety = d.scenario.safety is not None
     missed = 0
     s = 0
+    last_progress = t0   # wall time a robot last moved
+
+    def send(which) -> None:
+        near = _wire_rows(proximity(d.ids, x, vel)) if safety else None
+        for p in which:
+            q = min(int(k[p]), total - 1)
+            noise, _, _ = tables.at(q)
+            publish(q, x[p] + noise[p], d.ids[p], near)
+
     while True:
-        delay = t0 + s * dt - time.time()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -dt:
+        tick = t0 + s * dt
+        while (now := time.time()) < tick:   # commands between ticks, at once
+            time.sleep(min(POLL, tick - now))
+            with cond:
+                if not read():
+                    continue
+                stepped = _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us,
+                                    vel, due, due_u, due_gain, due_bias, due_wheels, wheels)
+            x = bodies.positions[0]
+            if len(stepped):
+                last_progress = time.time()
+                moved[stepped] = True
+                send(stepped)
+        if now > tick + dt:
             missed += 1
         with cond:
             read()
-            for p, rid in enumerate(d.ids):
-                while k[p] < total and rid in cmds.get(int(k[p]), {}):
-                    q = int(k[p])
-                    u = cmds[q].pop(rid)
-                    _, gain, bias = tables.at(q)
-                    xs[q, p], us[q, p] = x[p], u
-                    one_u[0, p], one[0, p] = u, True
-                    bodies.step(one_u, gain[None], bias[None], active=one,
-                                **inputs.wheels_at(q))
-                    one_u[0, p], one[0, p] = 0.0, False
-                    vel[p] = (bodies.positions[0, p] - x[p]) / dt
-                    x = bodies.positions[0]
-                    k[p] += 1
+            stepped = _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us, vel,
+                                due, due_u, due_gain, due_bias, due_wheels, wheels)
             for q in [q for q, got in cmds.items() if not got or q < k.min()]:
                 del cmds[q]
-        if s >= total and (k.min() >= total or s > total + round(timeout / dt)):
-            break
-        near = (_wire_rows(proximity(d.ids, x, vel)) if d.scenario.safety is not None
-                else None)
-        for p, rid in enumerate(d.ids):
-            q = min(int(k[p]), total - 1)
-            noise, _, _ = tables.at(q)
-            publish(q, x[p] + noise[p], rid, near)
+        x = bodies.positions[0]
+        if len(stepped):
+            last_progress = time.time()
+            moved[stepped] = True
+        if s >= total and (k.min() >= total or time.time() > last_progress + timeout):
+            break   # every command in, or none for timeout s after the last tick
+        send(range(m) if s == 0 else [*stepped, *np.flatnonzero(~moved)])
+        moved[:] = False
         tables.forget(int(k.min()))
         s += 1
     unfinished = [rid for p, rid in enumerate(d.ids) if k[p] < total]
@@ -265,6 +284,37 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
         xs[k[p]:, p] = x[p]
     return xs, us, {"missing": int(np.sum(total - k)), "missed": missed,
                     "unfinished": json.dumps(unfinished)}
+
+
+def _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us, vel, due, due_u,
+              due_gain, due_bias, due_wheels, wheels) -> np.ndarray:
+    """Step, together, every robot whose next command has arrived, until none has; returns
+    the positions of the robots stepped (advances ``k`` and records into ``xs``, ``us``,
+    ``vel``)."""
+    dt = d.dt
+    stepped = np.zeros(len(k), dtype=bool)
+    while True:
+        due[0] = [k[p] < total and rid in cmds.get(int(k[p]), {})
+                  for p, rid in enumerate(d.ids)]
+        if not due.any():
+            return np.flatnonzero(stepped)
+        for p in np.flatnonzero(due[0]):
+            q = int(k[p])
+            u = cmds[q].pop(d.ids[p])
+            _, gain, bias = tables.at(q)
+            xs[q, p], us[q, p] = x[p], u
+            due_u[0, p], due_gain[0, p], due_bias[0, p] = u, gain[p], bias[p]
+            if wheels:
+                w_gain, w_bias = inputs.wheels_at(q)["wheels"]
+                due_wheels[0][0, p], due_wheels[1][0, p] = w_gain[0, p], w_bias[0, p]
+        before = x.copy()
+        bodies.step(due_u, due_gain, due_bias, active=due,
+                    **({"wheels": due_wheels} if wheels else {}))
+        x = bodies.positions[0]
+        vel[due[0]] = (x[due[0]] - before[due[0]]) / dt
+        k += due[0]
+        stepped |= due[0]
+        due_u[:] = 0.0
 
 
 class _Tables:

@@ -18,15 +18,25 @@ Two clocks (``--clock``):
   period that ends after ``t0 + (s + 3/2) dt`` is *missed* (counted; the loop catches up,
   no period is skipped).
 
-  A period that uses a measurement older than one step, or has a late in-neighbour,
-  makes no FDI decision (counted as ``undecided``), nor do the fresh periods after it: at
-  least ``REALTIME_SETTLE`` in a row, and ``SETTLE_PER_STALE`` for every stale period not
-  yet paid for by a fresh one (so stale periods close together add up, to at most
-  ``SETTLE_MAX`` s, which is also what the first periods owe: every process starts at
-  once, and the estimates move fastest then). Residuals of such periods measure the
-  staleness, and an overloaded team would otherwise exclude its own healthy members: a
-  0.3 s stall of the plant, or of every process, raised false alarms with a fixed
-  settling of 5 periods, and none with it scaled
+  A period whose inputs are not all there at its slot waits for them, up to
+  ``REALTIME_WAIT`` periods past its slot (past its start, if it starts late), looking
+  every ``POLL`` s; it does not wait for a sender quiet for over ``WAIT_QUIET`` s. An
+  overloaded team (more work per period than its CPUs do in one) then runs behind its
+  clock, paced by its messages as in lock-step, and keeps deciding on complete inputs;
+  without the wait its robots drifted apart by seconds and made no decision at all
+  (``benchmarks/bench_runtime.py``, 20 robots on 2 cores).
+
+  A period that uses a measurement older than one step, or none that is new (a measurement
+  is used once: such a period has no measurement term, and its own residual is not the one
+  the thresholds are for; this once raised 231 false alarms in a run), or has a late
+  in-neighbour, makes no FDI decision (counted as ``undecided``), nor do the fresh periods
+  after it: at least ``REALTIME_SETTLE`` in a row, and ``SETTLE_PER_STALE`` for every
+  stale period not yet paid for by a fresh one (so stale periods close together add up, to
+  at most ``SETTLE_MAX`` s, which is also what the first periods owe: every process starts
+  at once, and the estimates move fastest then). Residuals of such periods measure the
+  staleness, and an overloaded team would otherwise exclude its own healthy members: a 0.3
+  s stall of the plant, or of every process, raised false alarms with a fixed settling of
+  5 periods, and none with it scaled
   (``tests/test_runtime.py::test_realtime_team_rides_out_stalled_processes``). A period
   that merely starts late still decides: the plant moves each robot by that robot's own
   steps, so a late period has the inputs of an on-time one. (Until this release a start
@@ -103,6 +113,9 @@ REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions r
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
 START_TIMEOUT = 60.0  # s a robot announces itself ready before it gives up on a start
+REALTIME_WAIT = 5.0   # periods past its slot a period waits for inputs still on their way
+WAIT_QUIET = 0.1      # s: a sender quiet for longer is not waited for
+POLL = 0.002          # s between looks at the subscriptions while a period waits
 
 
 def _no_stamp(sample) -> float:
@@ -416,6 +429,15 @@ def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) 
         period(s, z, inbox, near=near)
 
 
+def _inputs_here(box: _Mailbox, senders: list[int], s: int, used: int | None) -> bool:
+    """True if period ``s`` has the message of period ``s - 1`` of each of ``senders``
+    and, unless ``used`` is None, a measurement of step ``s - 1`` or later that is newer
+    than the one of step ``used`` (the last one a period used)."""
+    newest = max(box.meas, default=-1)
+    return ((used is None or newest >= max(s - 1, used + 1))
+            and all(s - 1 in box.history[j] for j in senders))
+
+
 def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
               timeout: float) -> None:
     pos, dt = design.topology.position, design.dt
@@ -447,12 +469,30 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                 while not box.meas and time.time() < end:
                     box.cond.wait(0.001)
                     box.take()
+            heard = [j for j in node.in_neighbours if node.track[pos(j)]]
+            # inputs not all here yet: wait for them, up to REALTIME_WAIT periods past the
+            # slot or, if the period starts late, past its start (an overloaded team then
+            # paces itself by its messages, as in lock-step, and its periods keep deciding;
+            # the plant moves each robot by its own steps)
+            # (only for senders heard lately: one that went quiet is not waited for, so
+            # that its silence is judged by a robot on time)
+            wait_until = max(slot, now) + REALTIME_WAIT * dt
+            if last_meas is not None:
+                awake = [j for j in heard if now - box.heard_at[j] < WAIT_QUIET]
+                plant_awake = now - last_meas[1] < WAIT_QUIET
+                while (not _inputs_here(box, awake, s, used if plant_awake else None)
+                       and time.time() < wait_until):
+                    if box.arrivals.polled:   # nothing notifies cond
+                        time.sleep(POLL)
+                    else:
+                        box.cond.wait(max(0.0, wait_until - time.time()))
+                    box.take()
             if box.meas:
                 newest = max(box.meas)
                 last_meas = (*box.meas[newest], newest)
                 near = box.near.get(newest, near)
-            heard = [j for j in node.in_neighbours if node.track[pos(j)]]
             on_time_run = on_time_run + 1 if now - slot < dt / 2 else 0
+            now = time.time()
             # a robot that is itself behind cannot tell silence from its own starvation
             quiet = ([j for j in heard if now - box.heard_at[j] > silence]
                      if on_time_run > REALTIME_SETTLE else [])
@@ -472,7 +512,9 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
             raise TimeoutError(f"robot {node.id}: no measurement in {timeout} s")
         # residuals of a period using stale data would mostly measure the staleness: such
         # periods, and the next few, update the estimates but decide nothing
-        fresh = last_meas[2] >= s - 1 and not late.difference(quiet)
+        # (a period without a new measurement has no measurement term: its own residual
+        # is not the one the thresholds are for)
+        fresh = last_meas[2] >= s - 1 and last_meas[2] != used and not late.difference(quiet)
         if fresh:
             fresh_run, debt = fresh_run + 1, max(0, debt - 1)
         else:   # the more periods were stale, the longer the estimates take to recover
