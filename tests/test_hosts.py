@@ -5,6 +5,7 @@ by ``collect`` from the logs each host kept. Needs root (CI has it)."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from conftest import base_dict
@@ -32,10 +33,10 @@ def scenario(tmp_path, *, faults=True, duration=20.0, silence=1.0):
     return path
 
 
-def _run(tmp_path, *, faults=True, cut=None, loss=None):
+def _run(tmp_path, *, faults=True, **faults_between_hosts):
     res, codes, events, logs = testbed.hosted_run(scenario(tmp_path, faults=faults),
                                                   [1, 2, 3, 4, 5], tmp_path / "hosts",
-                                                  cut=cut, loss=loss)
+                                                  **faults_between_hosts)
     return res.summary(), codes, events, logs
 
 
@@ -66,3 +67,53 @@ def test_a_longer_cut_excludes_the_robot_as_silent_and_the_rest_reform(tmp_path)
     assert all(6.9 < r["time"] < 11.0 for r in s["resizes"]), s["resizes"]
     assert s["final"]["team"] == [1, 2, 3, 5] and s["final"]["formation_error"] < 0.05
     assert "silent" in logs["robot-5.log"]
+
+
+def excluded_by_each(resizes) -> dict[int, set[int]]:
+    """Each observer's excluded robots, from the summary's resizes."""
+    out: dict[int, set[int]] = {}
+    for r in resizes:
+        out.setdefault(r["observer"], set()).add(r["robot"])
+    return out
+
+
+SIDE_A, SIDE_B = {1, 2}, {3, 4, 5}
+
+
+def test_a_split_leaves_each_side_consistent(tmp_path):
+    """Robots 1, 2 and robots 3, 4, 5 cannot reach each other for 3 s (each still senses
+    its own position: the plant reaches both sides), no fault. Each side excludes, as
+    silent, exactly the robots of the other side that its members hear directly, and the
+    exclusions travel within the side with the rosters, so that every member of a side
+    ends with the same roster; nobody is isolated as faulty, and every robot still tracks
+    its formation slot. After the split heals the sides stay apart (rosters only shrink)."""
+    s, codes, events, logs = _run(tmp_path, faults=False, split=([1, 2], [3, 4, 5], 6.0, 3.0))
+    assert codes == [0] * 6
+    assert [e[1] for e in events] == ["split [1, 2] | [3, 4, 5] on",
+                                      "split [1, 2] | [3, 4, 5] off"]
+    assert s["false_alarms"] == [] and s["detections"] == []
+    each = excluded_by_each(s["resizes"])
+    # ring with chords: 1 hears 4, 5; 2 hears 1, 5; 3 hears 1, 2; 4 hears 2, 3; 5 hears 3, 4
+    assert each == {1: {4, 5}, 2: {4, 5}, 3: {1, 2}, 4: {1, 2}, 5: {1, 2}}, each
+    assert all(6.9 < r["time"] < 12.0 for r in s["resizes"]), s["resizes"]
+    assert "silent" in logs["robot-1.log"] and "silent" in logs["robot-3.log"]
+
+
+def test_the_plant_restarted_resumes_the_run(tmp_path):
+    """The plant's process killed at 6 s and started again 1 s later with the same command
+    line: it resumes from its checkpoint (positions, each robot's step, the clock), the
+    robots re-send the commands it had not acknowledged, and the run goes on as if paused:
+    robot 2's fault (12 s) is isolated by every teammate, nobody else is excluded, and
+    collect builds the team's outputs from the logs (the plant's records complete)."""
+    s, codes, events, logs = _run(tmp_path, restart=(0, 6.0, 1.0))
+    assert codes == [0] * 6
+    assert [e[1] for e in events] == ["host 0 process killed",
+                                      "host 0 process started again"]
+    assert "resuming the run" in logs["plant.log"]
+    assert s["false_alarms"] == [], s["false_alarms"]
+    assert {d["observer"] for d in s["detections"] if d["robot"] == 2} >= {1, 3, 4, 5}
+    assert {r["robot"] for r in s["resizes"]} == {2} and s["final"]["team"] == [1, 3, 4, 5]
+    assert s["final"]["formation_error"] < 0.05
+    plant = np.load(tmp_path / "hosts" / "plant" / "plant.npz")
+    assert bool(plant["resumed"]) and np.isfinite(plant["x"]).all()
+    assert not (tmp_path / "hosts" / "plant" / "plant.checkpoint.npz").exists()

@@ -193,3 +193,59 @@ def test_proximity_readings_are_checked(near, kept):
         np.testing.assert_array_equal(box.near[3][1], [[0.0, 0.0], [0.1, 0.0]])
     else:
         assert inbox.dropped["measurement_malformed"] == 1
+
+
+@pytest.mark.parametrize("model", ["single_integrator", "unicycle"])
+def test_a_plant_restored_from_its_state_steps_as_the_original(model):
+    """Plant.state / restore (what a restarted plant process resumes from): a plant
+    restored from another's state mid-run then steps to the same bits."""
+    from swarmftc.plants import make_plant
+    from swarmftc.scenario import scenario_from_dict
+
+    data = base_dict()
+    if model == "unicycle":
+        data["robot"] = {"model": "unicycle"}
+    d = TeamDesign(scenario_from_dict(data))
+    rng = np.random.default_rng(3)
+    x0 = rng.normal(size=(1, d.m, d.dim))
+    a, b = make_plant(d, x0, None, [1]), make_plant(d, x0 * 0.0, None, [2])
+    gain, bias = np.ones((1, d.m)), np.zeros((1, d.m, d.dim))
+    for _ in range(5):
+        a.step(rng.normal(size=(1, d.m, d.dim)) * 0.1, gain, bias)
+    b.restore(a.state())
+    for _ in range(5):
+        u = rng.normal(size=(1, d.m, d.dim)) * 0.1
+        a.step(u, gain, bias)
+        b.step(u, gain, bias)
+    assert np.array_equal(a.positions, b.positions)
+    for name in a.STATE:
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_the_plant_checkpoint_round_trips_and_refuses_what_it_cannot_resume(tmp_path,
+                                                                            monkeypatch):
+    """runtime.checkpoint: the records survive a process (memory-mapped), the checkpoint
+    reads back; another scenario's or a long-ended run's checkpoint is refused with a
+    message naming the file, and a finished run leaves none."""
+    from swarmftc.errors import GaveUp
+    from swarmftc.runtime import checkpoint as ck
+
+    rec = ck.PlantRecord(tmp_path, (10, 3, 2), resume=False)
+    rec.xs[:4] = 1.5
+    state = {"x": np.arange(6.0).reshape(1, 3, 2)}
+    t0 = time.time()
+    rec.save(3, np.array([4, 4, 3]), np.ones((3, 2)), state, t0, {"1": "ab"}, "{scn}")
+    del rec
+    got = ck.find_checkpoint(tmp_path, "{scn}", run_length=10.0)
+    assert got["tick"] == 3 and got["k"].tolist() == [4, 4, 3] and got["t0"] == t0
+    assert got["nonces"] == {"1": "ab"} and np.array_equal(got["state"]["x"], state["x"])
+    again = ck.PlantRecord(tmp_path, (10, 3, 2), resume=True)
+    assert (again.xs[:4] == 1.5).all() and np.isnan(again.xs[4:]).all()
+    with pytest.raises(GaveUp, match="another scenario"):
+        ck.find_checkpoint(tmp_path, "{other}", run_length=10.0)
+    monkeypatch.setattr(ck.time, "time", lambda: t0 + 10.0 + ck.GRACE + 1.0)
+    with pytest.raises(GaveUp, match=r"ended .* ago"):
+        ck.find_checkpoint(tmp_path, "{scn}", run_length=10.0)
+    again.close()
+    assert ck.find_checkpoint(tmp_path, "{scn}", run_length=10.0) is None
+    assert list(tmp_path.iterdir()) == []

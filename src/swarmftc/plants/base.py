@@ -31,6 +31,9 @@ class Plant(ABC):
 
     compiled: ClassVar[bool] = False
     inline_model: ClassVar[int] = -1
+    #: the attributes (arrays) that are the whole physical state, for :meth:`state` and
+    #: :meth:`restore` (a restarted plant process resumes from them); None: not kept
+    STATE: ClassVar[tuple[str, ...] | None] = None
 
     def __init__(self, design, x0: np.ndarray, seeds=None):
         self.design = design
@@ -50,3 +53,17 @@ class Plant(ABC):
         A plant with wheels also takes ``wheels=(gain, bias)``, (B, m, 2) each: the wheel
         faults' effects (:func:`~swarmftc.faults.wheel_effect`), passed only in runs that
         have wheel faults."""
+
+    def state(self) -> dict[str, np.ndarray]:
+        """A copy of the physical state (:attr:`STATE`), for :meth:`restore`."""
+        if self.STATE is None:
+            raise NotImplementedError(f"{type(self).__name__} keeps no restorable state")
+        return {name: np.array(getattr(self, name)) for name in self.STATE}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        """Set the physical state to one :meth:`state` returned (arrays copied in place)."""
+        if self.STATE is None:
+            raise NotImplementedError(f"{type(self).__name__} keeps no restorable state")
+        for name in self.STATE:
+            getattr(self, name)[...] = state[name]
+

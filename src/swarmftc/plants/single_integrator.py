@@ -24,6 +24,7 @@ class SingleIntegrator(Plant):
     """Robots that are ideal points (the paper's model), B trials: state ``x`` (B, m, n) m."""
 
     compiled = True
+    STATE = ("x",)
     inline_model = 0   # plants.inline.SINGLE_INTEGRATOR
 
     def __init__(self, design, x0: np.ndarray, seeds=None):

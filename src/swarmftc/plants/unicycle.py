@@ -110,6 +110,7 @@ class Unicycle(Plant):
     Python (the plant process, the nodes backend)."""
 
     compiled = True
+    STATE = ("x", "heading", "clipped")
     inline_model = 1   # plants.inline.UNICYCLE
 
     def __init__(self, design, x0: np.ndarray, seeds=None):

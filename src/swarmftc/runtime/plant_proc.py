@@ -12,6 +12,7 @@ import logging
 import resource
 import time
 from collections import Counter
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ from ..plants import make_plant
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs, ProximitySensor, proximity
 from .auth import load_credentials, member
+from .checkpoint import PlantRecord, find_checkpoint
 from .control import ControlGate, encode_control
 from .messages import claimed_id, decode_command
 from .transport import (
@@ -105,6 +107,16 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         return GaveUp(f"plant: {why}; log written to {path}")
 
     bodies = make_plant(d, inputs.x0, plant, [inputs.seed])
+    resume = None
+    if clock == "realtime":   # a restarted plant resumes its run (runtime.checkpoint)
+        resume = find_checkpoint(out_dir, sc.model_dump_json(), (d.n_steps + 1) * d.dt)
+        if resume is not None and bodies.STATE is None:
+            raise GaveUp(f"plant: {type(bodies).__name__} cannot resume a run")
+        if resume is not None:
+            bodies.restore(resume["state"])
+            log.warning("plant: resuming the run of t0 = %.3f from the checkpoint in %s "
+                        "(robots at steps %d to %d)", resume["t0"], out_dir,
+                        resume["k"].min(), resume["k"].max())
     _warm_up(d, inputs, plant)   # compile now: a plant that stalls after the start starves
     session = open_session(listen, connect, mode)   # every robot of measurements
     try:
@@ -117,26 +129,32 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         try:
             wait_for_peers(session, peers, READY_TIMEOUT, mode)
         except TimeoutError as exc:
-            raise give_up(f"{exc} within {READY_TIMEOUT:g} s") from None
-        with cond:
-            end = time.monotonic() + READY_TIMEOUT
-            while (read(), len(ready))[1] < m and time.monotonic() < end:
-                cond.wait(0.01)
-            nonces = {str(r): v for r, v in ready.items()}
-        if len(nonces) < m:
-            missing = [r for r in d.ids if r not in ready]
-            raise give_up(f"robots {missing} not ready within {READY_TIMEOUT:g} s "
-                          f"(refused: {dict(dropped)})")
-        t0 = time.time() + START_DELAY
+            if resume is None:
+                raise give_up(f"{exc} within {READY_TIMEOUT:g} s") from None
+            log.warning("plant: %s; resuming with those there are", exc)
+        if resume is None:
+            with cond:
+                end = time.monotonic() + READY_TIMEOUT
+                while (read(), len(ready))[1] < m and time.monotonic() < end:
+                    cond.wait(0.01)
+                nonces = {str(r): v for r, v in ready.items()}
+            if len(nonces) < m:
+                missing = [r for r in d.ids if r not in ready]
+                raise give_up(f"robots {missing} not ready within {READY_TIMEOUT:g} s "
+                              f"(refused: {dict(dropped)})")
+            t0 = time.time() + START_DELAY
+        else:
+            t0, nonces = resume["t0"], resume["nonces"]
 
         def send_start() -> None:   # freshly stamped each time: a repeat is not a replay
             start.put(encode_control("start", team, "plant", {"t0": t0, "nonces": nonces},
                                      signer, [member(r) for r in d.ids]))
 
-        send_start()
         started = True
-        (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
-        time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
+        if resume is None:
+            send_start()
+            (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
+            time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
         def publish(s: int, pos: np.ndarray, rid: int, near: list | None = None) -> None:
             msg = {"step": s, "pos": pos.tolist(), "wall": time.time()}
@@ -144,16 +162,26 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                 msg["near"] = near
             pubs[rid].put(sign_json(msg, signer, (member(rid),)))
 
-        run = _lockstep if clock == "lockstep" else _realtime
         cpu0 = time.process_time()
-        xs, us, stats = run(d, inputs, bodies, publish, cond, read, cmds, timeout, t0)
+        record = None
+        if clock == "lockstep":
+            xs, us, stats = _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout,
+                                      t0)
+        else:
+            record = PlantRecord(out_dir, (d.n_steps + 1, m, n), resume is not None)
+            checkpoint = partial(record.save, t0=t0, nonces=nonces,
+                                 scenario_json=sc.model_dump_json())
+            xs, us, stats = _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout,
+                                      t0, (record, checkpoint, resume))
         wheels = {} if getattr(bodies, "clipped", None) is None else {
             "clipped": bodies.clipped[0]}   # periods with a wheel clipped, per robot
-        np.savez(Path(out_dir) / "plant.npz", x=xs, u=us, dropped=json.dumps(dict(dropped)),
-                 t0=t0, clock=clock, scenario_json=sc.model_dump_json(),
-                 cpu=time.process_time() - cpu0,
+        np.savez(Path(out_dir) / "plant.npz", x=np.array(xs), u=np.array(us),
+                 dropped=json.dumps(dict(dropped)), t0=t0, clock=clock,
+                 scenario_json=sc.model_dump_json(), cpu=time.process_time() - cpu0,
                  max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-                 **wheels, **stats)
+                 resumed=resume is not None, **wheels, **stats)
+        if record is not None:
+            record.close()
         for sub in subs:
             sub.undeclare()
     finally:
@@ -214,14 +242,16 @@ def _lockstep(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     return xs, us, {"missing": missing, "missed": 0}
 
 
-def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
+def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0, keep):
     """Ticks at wall time t0 + s dt. Each robot's motion is integrated step by step with
     *its own* commands, in order, as they arrive (its actuators are on board: no command is
     skipped or applied twice), and its new position is published at once, tagged with its
     own step; between ticks the plant looks for commands every :data:`POLL` s, so that a
     robot running behind its clock catches up at the pace of its messages, not of the
     ticks. At each tick every robot that did not move since the last one is sent its
-    latest position again. A robot that sends no more commands does not move any more."""
+    latest position again. A robot that sends no more commands does not move any more.
+    ``keep``: the records (:class:`~swarmftc.runtime.checkpoint.PlantRecord`), the
+    checkpoint writer and the checkpoint resumed from (or None)."""
     m, n, dt = d.m, d.dim, d.dt
     total = d.n_steps + 1
     x = bodies.positions[0]
@@ -230,7 +260,8 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     due = np.zeros((1, m), dtype=bool)   # the robots stepped (each on its own next step)
     wheels = inputs.wheel_faults
     due_wheels = (np.ones((1, m, 2)), np.zeros((1, m, 2)))
-    xs, us = np.full((total, m, n), np.nan), np.zeros((total, m, n))
+    record, checkpoint, resume = keep
+    xs, us = record.xs, record.us
     k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
     vel = np.zeros((m, n))   # each robot's velocity over its last step (proximity)
     moved = np.zeros(m, dtype=bool)   # robots that moved since the last tick
@@ -239,6 +270,11 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
     missed = 0
     s = 0
     last_progress = t0   # wall time a robot last moved
+    if resume is not None:   # the ticks of the outage are gone; each robot resumes its steps
+        k[:], vel[:] = resume["k"], resume["vel"]
+        s = max(resume["tick"] + 1, int((time.time() - t0) / dt))
+        last_progress = time.time()
+    first = s
 
     def send(which) -> None:
         near = _wire_rows(proximity(d.ids, x, vel)) if safety else None
@@ -275,9 +311,11 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0):
             moved[stepped] = True
         if s >= total and (k.min() >= total or time.time() > last_progress + timeout):
             break   # every command in, or none for timeout s after the last tick
-        send(range(m) if s == 0 else [*stepped, *np.flatnonzero(~moved)])
+        send(range(m) if s == first else [*stepped, *np.flatnonzero(~moved)])
         moved[:] = False
         tables.forget(int(k.min()))
+        if bodies.STATE is not None:
+            checkpoint(s, k, vel, bodies.state())
         s += 1
     unfinished = [rid for p, rid in enumerate(d.ids) if k[p] < total]
     for p in range(m):  # a robot that stopped holds its last position

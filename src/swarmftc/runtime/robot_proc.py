@@ -115,6 +115,10 @@ SETTLE_MAX = 1.0      # s, the most that can be owed
 START_TIMEOUT = 60.0  # s a robot announces itself ready before it gives up on a start
 REALTIME_WAIT = 5.0   # periods past its slot a period waits for inputs still on their way
 WAIT_QUIET = 0.1      # s: a sender quiet for longer is not waited for
+RESEND_BEHIND = 20    # periods the plant's measurements lag before commands are re-sent
+RESEND_EVERY = 0.25   # s the plant's measurements stay at one step before they are
+RESEND_MAX = 500      # commands re-sent at once
+KEEP_COMMANDS = 6000  # periods of commands a robot keeps for re-sending (60 s at 100 Hz)
 POLL = 0.002          # s between looks at the subscriptions while a period waits
 
 
@@ -141,6 +145,8 @@ class _Mailbox:
         self.history: dict[int, dict[int, object]] = {j: {} for j in node.in_neighbours}
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
         self.latency: list[float] = []   # s from sending to arrival, estimates
+        self.meas_heard: int | None = None   # the step of the measurement that came last
+        self.commands: dict[int, bytes] = {}   # step -> the command sent (for re-sending)
         self.start: dict | None = None
         self.seed = design.scenario.sim.seed
         self.me = design.topology.position(node.id)
@@ -184,6 +190,7 @@ class _Mailbox:
             drop(self.inbox.dropped, f"measurement_{exc.reason}", "measurement", exc)
             return
         self.meas.setdefault(step, (pos, sent))
+        self.meas_heard = step
         if near is not None:
             self.near.setdefault(step, near)
 
@@ -310,8 +317,9 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             pub_est.put(encode_estimate(out.message, team, design.dt, signer=signer,
                                         wall=time.time(), to=readers),
                         timestamp_instrumentation=stamped())
-            pub_cmd.put(sign_json({"step": s, "sender": robot_id,
-                                   "u": out.command.tolist()}, signer, PLANT))
+            box.commands[s] = sign_json({"step": s, "sender": robot_id,
+                                         "u": out.command.tolist()}, signer, PLANT)
+            pub_cmd.put(box.commands[s])
             logs.cpu[s, 1:] = c1 - c0, time.thread_time() - c1
             logs.r_norm[s], logs.mu[s] = out.residual_norm, out.threshold
             logs.estimate[s], logs.command[s] = out.estimate, out.command
@@ -322,10 +330,16 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             if out.isolated and planner is not None:
                 planner.ahead(node)
 
+        def resend(first: int, last: int) -> None:   # the commands of steps first..last-1
+            for q in range(first, last):
+                if q in box.commands:
+                    pub_cmd.put(box.commands[q])
+
         if clock == "lockstep":
             _lockstep(design, node, box, logs, period, timeout)
         else:
-            _realtime(design, node, box, logs, period, float(box.start["t0"]), timeout)
+            _realtime(design, node, box, logs, period, float(box.start["t0"]), timeout,
+                      resend)
         _save(out_dir, robot_id, node, box, logs, cpu0, wall0)
         for sub in subs:
             sub.undeclare()
@@ -439,7 +453,7 @@ def _inputs_here(box: _Mailbox, senders: list[int], s: int, used: int | None) ->
 
 
 def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
-              timeout: float) -> None:
+              timeout: float, resend) -> None:
     pos, dt = design.topology.position, design.dt
     silence = design.scenario.runtime.silence_timeout
     last_meas = None
@@ -453,6 +467,8 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
     near = None   # the latest proximity reading
     used = -1   # the step of the last measurement a period used
     behind = 0  # periods with stale inputs so far
+    resent = -math.inf   # wall time commands were last re-sent
+    heard_step, heard_since = None, t0   # the plant's last measurement step, and since when
     with box.cond:
         box.heard_at = dict.fromkeys(node.in_neighbours, t0)
     for s in range(design.n_steps + 1):
@@ -505,6 +521,19 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                     continue
                 late.add(j)   # not here yet: lost for this period, which decides nothing
             box.prune(s)
+        # the plant acknowledges commands by the step of its measurements: one that stays
+        # far behind (a restarted plant resuming from its checkpoint waits for commands
+        # it never got) gets the commands since again, RESEND_MAX at a time
+        if box.meas_heard != heard_step:
+            heard_step, heard_since = box.meas_heard, now
+        if (heard_step is not None and heard_step < s - RESEND_BEHIND
+                and now - max(heard_since, resent) > RESEND_EVERY):
+            first = max(heard_step, s - KEEP_COMMANDS)
+            resend(first, min(s, first + RESEND_MAX))
+            resent = now
+        if s % KEEP_COMMANDS == 0:
+            for q in [q for q in box.commands if q < s - KEEP_COMMANDS]:
+                del box.commands[q]
         if quiet:
             _exclude_silent(design, node, logs, s, quiet)
             inbox = {j: msg for j, msg in inbox.items() if j not in quiet}

@@ -9,6 +9,8 @@ Faults between hosts, each bounded in time:
 
 - :meth:`Testbed.cut`: a host's interface down for a while (a cable pulled, a radio out
   of range), then up again;
+- :meth:`Testbed.split`: two groups of hosts that cannot reach each other for a while
+  (each keeps its own links, and both the hosts in neither group), with iptables;
 - :meth:`Testbed.loss`: a share of the packets a host receives dropped (iptables'
   ``statistic`` match: ``random`` draws from the kernel, not seedable; ``nth`` drops every
   ``1/p``-th packet, the same in every run).
@@ -134,6 +136,27 @@ class Testbed:
         self._later(at - time.time(), self._link, k, "down")
         self._later(at + duration - time.time(), self._link, k, "up")
 
+    def split(self, one: list[int], other: list[int], at: float, duration: float) -> None:
+        """Hosts ``one`` and hosts ``other`` cannot reach each other from wall time ``at``
+        for ``duration`` s (each drops what it receives from across the split); within a
+        side, and to any host in neither (the plant: each robot's own sensors), every
+        link stays. Needs iptables."""
+        if shutil.which("iptables") is None:
+            raise TestbedError("a split needs iptables (Debian package iptables)")
+        one, other = sorted(set(one)), sorted(set(other))
+        if set(one) & set(other):
+            raise TestbedError(f"split {one} | {other}: a host on both sides")
+        rules = [(k, ["INPUT", "-i", "eth0", "-s", self.address(q), "-j", "DROP"])
+                 for a, b in ((one, other), (other, one)) for k in a for q in b]
+
+        def apply(flag: str, what: str) -> None:
+            for k, rule in rules:
+                self._exec(self.host(k), "iptables", flag, *rule)
+            self.events.append((time.time(), f"split {one} | {other} {what}"))
+
+        self._later(at - time.time(), apply, "-A", "on")
+        self._later(at + duration - time.time(), apply, "-D", "off")
+
     def loss(self, k: int, probability: float, at: float | None = None,
              duration: float | None = None, mode: str = "random") -> None:
         """Drop ``probability`` of the packets host k receives (``mode`` ``"random"`` or
@@ -176,8 +199,25 @@ class Testbed:
 class HostedTeam:
     """The plant (host 0) and the robots (hosts 1..m) of :func:`start_hosted_team`."""
 
-    def __init__(self, procs, logs, dirs):
-        self.procs, self.logs, self.dirs = procs, logs, dirs
+    def __init__(self, testbed: Testbed, procs, logs, dirs, cmds):
+        self.testbed, self.procs, self.logs, self.dirs = testbed, procs, logs, dirs
+        self.cmds = cmds   # each process's command line
+        self.events: list[tuple[float, str]] = []   # (wall time, what happened)
+
+    def kill_one(self, k: int) -> None:
+        """Kill host k's process (SIGKILL: no goodbye, no log of its own)."""
+        self.procs[k].kill()
+        self.procs[k].wait()
+        self.events.append((time.time(), f"host {k} process killed"))
+
+    def start_again(self, k: int) -> None:
+        """Start host k's process again with the same command line (its output appended
+        to the same log file)."""
+        with open(self.logs[k], "ab") as fh:
+            self.procs[k] = subprocess.Popen(["ip", "netns", "exec", self.testbed.host(k),
+                                              *self.cmds[k]], stdout=fh,
+                                             stderr=subprocess.STDOUT)
+        self.events.append((time.time(), f"host {k} process started again"))
 
     def wait(self, timeout: float = 600.0) -> list[int]:
         """Every process's exit status (plant first), killing what outlives ``timeout``."""
@@ -209,7 +249,7 @@ def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], ou
     generate_team_keys(ids, keys)
     base = [sys.executable, "-m", "swarmftc.cli"]
     members = [None, *ids]
-    procs, logs, dirs = [], [], []
+    procs, logs, dirs, cmds = [], [], [], []
     for k, rid in enumerate(members):
         name = member(rid)
         home = out / name
@@ -227,14 +267,18 @@ def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], ou
         procs.append(testbed.popen(k, cmd, log))
         logs.append(log)
         dirs.append(home)
-    return HostedTeam(procs, logs, dirs)
+        cmds.append(cmd)
+    return HostedTeam(testbed, procs, logs, dirs, cmds)
 
 
 def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
-               loss: float | None = None, timeout: float = 180.0, clock: str = "realtime"):
+               split=None, loss: float | None = None, restart=None,
+               timeout: float = 180.0, clock: str = "realtime"):
     """One run of :func:`start_hosted_team` on a fresh :class:`Testbed`: ``cut`` (host,
-    start s after ``t0``, duration s) takes a host's interface down, ``loss`` drops that
-    share of the packets every host receives. Returns the collected
+    start s after ``t0``, duration s) takes a host's interface down, ``split`` (hosts,
+    other hosts, start, duration) parts two groups of hosts, ``loss`` drops that share of the
+    packets every host receives, ``restart`` (host, start, seconds down) kills the
+    process on that host and starts it again with the same command line. Returns the collected
     :class:`~swarmftc.sim.result.Result`, every process's exit status (plant first), the
     testbed's events and each process's log text by file name."""
     import json
@@ -247,16 +291,25 @@ def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
                 bed.loss(k, loss)
         team = start_hosted_team(bed, scenario, ids, out, clock=clock)
         try:
-            if cut:
+            if cut or split or restart:
                 start = team.dirs[0] / "start.json"
                 end = time.monotonic() + 120
                 while not start.exists() and time.monotonic() < end:
                     time.sleep(0.02)
                 t0 = json.loads(start.read_text())["t0"]
-                bed.cut(cut[0], t0 + cut[1], cut[2])
+                if cut:
+                    bed.cut(cut[0], t0 + cut[1], cut[2])
+                if split:
+                    bed.split(list(split[0]), list(split[1]), t0 + split[2], split[3])
+                if restart:
+                    bed._later(t0 + restart[1] - time.time(), team.kill_one, restart[0])
+                    bed._later(t0 + restart[1] + restart[2] - time.time(), team.start_again,
+                               restart[0])
+                    while len(team.events) < 2 and time.time() < t0 + timeout:
+                        time.sleep(0.05)   # the process is started again before the wait
             codes = team.wait(timeout=timeout)
         finally:
             team.kill()
-        events = list(bed.events)
+        events = sorted(bed.events + team.events)
     logs = {log.name: log.read_text(errors="replace") for log in team.logs}
     return collect(team.dirs), codes, events, logs
