@@ -3,11 +3,14 @@ in a row (root only: network namespaces), one line per run with what decides it:
 alarms, healthy robots excluded, who isolated the faulty robot and when, the undecided
 periods per robot and the final formation error.
 
-    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,loss]
+    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,split,restart,loss]
 
 Behaviours: ``cut`` (robot 3's interface down 0.5 s at 6 s, silence_timeout 1 s: nobody
-excluded), ``long`` (robot 4 down 3 s, no fault: it alone excluded, as silent), ``loss``
-(5 % packet loss at every host: no false alarm, no healthy robot excluded).
+excluded), ``long`` (robot 4 down 3 s, no fault: it alone excluded, as silent), ``split``
+(robots 1, 2 and robots 3, 4, 5 apart for 3 s, no fault: each side excludes the other's
+robots it hears, and agrees on its roster), ``restart`` (the plant's process killed at 6 s
+and started again 1 s later: it resumes, and the run goes on as ``cut``'s), ``loss`` (5 %
+packet loss at every host: no false alarm, no healthy robot excluded).
 """
 
 from __future__ import annotations
@@ -23,10 +26,13 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
 
-BEHAVIOURS = {   # name: (faults, cut, loss, robots the team must exclude)
-    "cut": (True, (3, 6.0, 0.5), None, {2}),
-    "long": (False, (4, 6.0, 3.0), None, {4}),
-    "loss": (True, None, 0.05, {2}),
+SPLIT_EXCLUSIONS = {1: {4, 5}, 2: {4, 5}, 3: {1, 2}, 4: {1, 2}, 5: {1, 2}}
+BEHAVIOURS = {   # name: (faults, faults between hosts, robots the team must exclude)
+    "cut": (True, {"cut": (3, 6.0, 0.5)}, {2}),
+    "long": (False, {"cut": (4, 6.0, 3.0)}, {4}),
+    "split": (False, {"split": ([1, 2], [3, 4, 5], 6.0, 3.0)}, None),
+    "restart": (True, {"restart": (0, 6.0, 1.0)}, {2}),
+    "loss": (True, {"loss": 0.05}, {2}),
 }
 
 
@@ -35,18 +41,27 @@ def one(name: str, work: Path) -> tuple[bool, str]:
     from swarmftc.sim.result import excluded_by_team
     from test_hosts import scenario
 
-    faults, cut, loss, expected = BEHAVIOURS[name]
+    faults, between, expected = BEHAVIOURS[name]
     res, codes, _, _ = testbed.hosted_run(scenario(work, faults=faults), [1, 2, 3, 4, 5],
-                                          work / "hosts", cut=cut, loss=loss)
+                                          work / "hosts", **between)
     s = res.summary()
     gone = {res.ids[p] for p in excluded_by_team(res.resizes)}
     isolators = sorted({d["observer"] for d in s["detections"] if d["robot"] == 2})
     undecided = [int(np.load(work / "hosts" / f"robot-{r}" / f"robot-{r}.npz")["undecided"])
                  for r in [1, 2, 3, 4, 5]]
-    ok = codes == [0] * 6 and not s["false_alarms"] and gone == expected
-    if name == "cut":
+    ok = codes == [0] * 6 and not s["false_alarms"]
+    if expected is not None:
+        ok = ok and gone == expected
+    else:   # the split: each observer's own exclusions
+        each: dict[int, set[int]] = {}
+        for r in s["resizes"]:
+            each.setdefault(r["observer"], set()).add(r["robot"])
+        ok = ok and each == SPLIT_EXCLUSIONS and not s["detections"]
+        gone = each
+    if faults:
         ok = ok and set(isolators) >= {1, 3, 4, 5}
-    line = (f"exit {codes} false alarms {len(s['false_alarms'])} excluded {sorted(gone)} "
+    line = (f"exit {codes} false alarms {len(s['false_alarms'])} excluded "
+            f"{gone if isinstance(gone, dict) else sorted(gone)} "
             f"robot 2 isolated by {isolators} "
             f"at {[round(d['time'], 2) for d in s['detections'] if d['robot'] == 2]} "
             f"undecided {undecided} formation error {s['final']['formation_error']:.4f} m")
@@ -58,7 +73,7 @@ def main() -> None:
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--only", default=",".join(BEHAVIOURS))
+    ap.add_argument("--only", default="cut,long,split,restart")
     args = ap.parse_args()
     why = testbed.available()
     if why is not None:

@@ -18,8 +18,9 @@ per robot plus the plant, peers over Zenoh on loopback, every message authentica
                                        [--topology mesh|router] [--runs 1] [--load 0]
 
 ``--load K`` starts K competing processes beside the team, each a plain Python loop that
-keeps one core busy from before the team starts until it ends (at the normal scheduling
-priority, like other work on a robot's computer); ``--runs R`` repeats the run R times
+keeps one core busy from before the team starts until it ends (as root at nice -15, so
+that it holds its core whatever the team does; the line it prints says how many cores it
+used); ``--runs R`` repeats the run R times
 and ends with one line per run: missed and undecided periods, the isolation delay of robot
 2's fault (first and last teammate), false alarms, healthy robots excluded (as silent or
 otherwise) and the final formation error.
@@ -80,11 +81,19 @@ def pct(values, q) -> str:
 
 
 BUSY = "while True:\n    pass\n"   # one core kept busy
+LOAD_NICE = -15   # the load's nice level (root only): above the team's, so it takes its core
 
 
 def start_load(count: int) -> list[subprocess.Popen]:
-    """``count`` processes that each keep one core busy until killed."""
-    return [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(count)]
+    """``count`` processes that each keep one core busy until killed. As root they run
+    at nice :data:`LOAD_NICE`, so that the team's processes cannot take the core back
+    (at the normal level 21 team processes leave one busy loop a quarter of a core)."""
+    def raise_priority() -> None:
+        if os.geteuid() == 0:
+            os.nice(LOAD_NICE)
+
+    return [subprocess.Popen([sys.executable, "-c", BUSY], preexec_fn=raise_priority)
+            for _ in range(count)]
 
 
 def stop_load(procs: list[subprocess.Popen]) -> float:
@@ -204,12 +213,14 @@ def one_run(args) -> str:
     for z in logs:
         for k, v in json.loads(str(z["dropped"])).items():
             dropped[k] = dropped.get(k, 0) + v
+    lost = sum(sum(json.loads(str(z["gaps"])).values()) for z in logs if "gaps" in z)
     det = [d for d in s["detections"] if d["robot"] == 2 and d["observer"] != 2]
     print(f"\nteam: robot 2 faulty at {fault_at:g} s isolated by {len(det)} of "
           f"{args.robots - 1} teammates (first {min((d['time'] for d in det), default=None)} s,"
           f" last {max((d['time'] for d in det), default=None)} s); false alarms "
           f"{len(s['false_alarms'])}; final team of {len(s['final']['team'])}, formation "
-          f"error {s['final']['formation_error']:.4f} m; dropped messages {dropped or 0}")
+          f"error {s['final']['formation_error']:.4f} m; dropped messages {dropped or 0}; "
+          f"estimates lost in transit {lost}")
     healthy_out = sorted({r["robot"] for r in s["resizes"]} - {2})
     behind = float(np.median([z["lag"][-1] for z in logs]))
     times = sorted(d["time"] - fault_at for d in det)

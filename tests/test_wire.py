@@ -87,6 +87,17 @@ def test_inbox_keeps_the_latest_and_counts_drops(caplog):
     assert inbox.dropped == {"old_sequence": 3, "unknown_sender": 1, "malformed": 1,
                              "not_finite": 1}
     assert sum("dropped message" in r.message for r in caplog.records) == 6
+    assert inbox.gaps == {3: 1}   # 4, 5, 7 taken: 6 (refused) counts as lost
+
+
+def test_the_inbox_counts_the_messages_that_never_came():
+    """gaps: per sender, the sequence numbers skipped and not filled later (a late
+    message fills its gap; a replay or a refused message fills none)."""
+    inbox = Inbox("paper", 2, IDS, senders=[3, 4])
+    for seq in (10, 11, 14, 12, 12, 17):
+        inbox.offer(encode_estimate(_msg(seq=seq), "paper", 0.01))
+    inbox.offer(encode_estimate(_msg(sender=4, seq=3), "paper", 0.01))
+    assert inbox.gaps == {3: 3, 4: 0}   # 13, 15 and 16 never came
 
 
 def test_the_replay_window_forgets_only_what_has_fallen_out_of_it():

@@ -30,6 +30,7 @@ from .transport import (
     Arrivals,
     key,
     open_session,
+    publisher,
     sign_json,
     wait_for_peers,
 )
@@ -124,7 +125,7 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         # command is lost; if the plant stalls for longer, Zenoh waits
         subs = [arrivals.subscribe(session, key(team, "cmd", "*"), "cmd", fifo=FIFO_PERIODS * m),
                 arrivals.subscribe(session, key(team, "ctl", "ready", "*"), "ready")]
-        pubs = {rid: session.declare_publisher(key(team, "meas", rid)) for rid in d.ids}
+        pubs = {rid: publisher(session, key(team, "meas", rid)) for rid in d.ids}
         start = session.declare_publisher(key(team, "ctl", "start"))
         try:
             wait_for_peers(session, peers, READY_TIMEOUT, mode)

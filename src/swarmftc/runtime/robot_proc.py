@@ -98,6 +98,7 @@ from .transport import (
     arrival_time,
     key,
     open_session,
+    publisher,
     sign_json,
     stamped,
     wait_for_peers,
@@ -298,8 +299,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         subs = [box.subscribe(session, key(team, "est", j), "est") for j in node.in_neighbours]
         subs.append(box.subscribe(session, key(team, "meas", robot_id), "meas"))
         subs.append(box.subscribe(session, key(team, "ctl", "start"), "start"))
-        pub_est = session.declare_publisher(key(team, "est", robot_id))
-        pub_cmd = session.declare_publisher(key(team, "cmd", robot_id))
+        pub_est = publisher(session, key(team, "est", robot_id))
+        pub_cmd = publisher(session, key(team, "cmd", robot_id))
         ready = session.declare_publisher(key(team, "ctl", "ready", robot_id))
         wait_for_peers(session, peers, 60.0, mode)
         _wait_for_start(box, ready, team, robot_id, signer)
@@ -387,6 +388,7 @@ def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Lo
              resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
              late=logs.late, missed=logs.missed, avoidance=node.avoidance,
              undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
+             gaps=json.dumps({str(j): n for j, n in box.inbox.gaps.items()}),
              latency=np.array(box.latency), age=logs.age,
              meas_age=logs.meas_age, meas_used=logs.meas_used, meas_step=logs.meas_step,
              lag=logs.lag, cpu=time.process_time() - cpu0,

@@ -157,6 +157,10 @@ def drop(dropped, reason: str, what: str, exc: Exception) -> None:
 class Inbox:
     """The latest valid message of each in-neighbour, with counts of what was dropped.
 
+    :attr:`gaps` counts, per sender, the messages that never came (Zenoh drops a sample
+    when a link's queue is full rather than stall the sender, and a best-effort link loses
+    packets), so that no loss is silent.
+
     Replays are refused with a sliding window (as IPsec and DTLS do): a sequence number
     already taken, or ``REPLAY_WINDOW`` or more below the sender's newest, is *old*. A
     genuine message overtaken by a newer one (a replay of it can arrive first on another
@@ -171,7 +175,14 @@ class Inbox:
         self.senders = set(senders)
         self.latest: dict[int, EstimateMessage] = {}
         self._seen: dict[int, set[int]] = {}   # sequence numbers taken within the window
+        self._span: dict[int, list[int]] = {}   # sender -> [lowest, highest, taken]
         self.dropped: Counter[str] = Counter()
+
+    @property
+    def gaps(self) -> dict[int, int]:
+        """Per sender, the sequence numbers between its first and its newest message taken
+        that never came: the messages the network lost."""
+        return {j: hi - lo + 1 - taken for j, (lo, hi, taken) in self._span.items()}
 
     def offer(self, data: bytes) -> EstimateMessage | None:
         """Take a message if it is valid and new; otherwise count, log and drop it."""
@@ -188,6 +199,8 @@ class Inbox:
             drop(self.dropped, exc.reason, "message", exc)
             return None
         seen.add(msg.seq)
+        span = self._span.setdefault(msg.sender, [msg.seq, msg.seq, 0])
+        span[0], span[1], span[2] = min(span[0], msg.seq), max(span[1], msg.seq), span[2] + 1
         if last is None or msg.seq > last.seq:
             self.latest[msg.sender] = msg
             if len(seen) > 2 * REPLAY_WINDOW:
