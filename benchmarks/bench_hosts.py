@@ -3,13 +3,15 @@ in a row (root only: network namespaces), one line per run with what decides it:
 alarms, healthy robots excluded, who isolated the faulty robot and when, the undecided
 periods per robot and the final formation error.
 
-    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,split,restart,loss]
+    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,split,restart,robot_restart,loss]
 
 Behaviours: ``cut`` (robot 3's interface down 0.5 s at 6 s, silence_timeout 1 s: nobody
 excluded), ``long`` (robot 4 down 3 s, no fault: it alone excluded, as silent), ``split``
 (robots 1, 2 and robots 3, 4, 5 apart for 3 s, no fault: each side excludes the other's
 robots it hears, and agrees on its roster), ``restart`` (the plant's process killed at 6 s
-and started again 1 s later: it resumes, and the run goes on as ``cut``'s), ``loss`` (5 %
+and started again 1 s later: it resumes, and the run goes on as ``cut``'s),
+``robot_restart`` (robot 3's process killed at 6 s and started again 1 s later: the new
+process stays out and exits 4, its teammates exclude robot 3 as silent), ``loss`` (5 %
 packet loss at every host: no false alarm, no healthy robot excluded).
 """
 
@@ -32,6 +34,7 @@ BEHAVIOURS = {   # name: (faults, faults between hosts, robots the team must exc
     "long": (False, {"cut": (4, 6.0, 3.0)}, {4}),
     "split": (False, {"split": ([1, 2], [3, 4, 5], 6.0, 3.0)}, None),
     "restart": (True, {"restart": (0, 6.0, 1.0)}, {2}),
+    "robot_restart": (True, {"restart": (3, 6.0, 1.0)}, {2, 3}),
     "loss": (True, {"loss": 0.05}, {2}),
 }
 
@@ -49,7 +52,9 @@ def one(name: str, work: Path) -> tuple[bool, str]:
     isolators = sorted({d["observer"] for d in s["detections"] if d["robot"] == 2})
     undecided = [int(np.load(work / "hosts" / f"robot-{r}" / f"robot-{r}.npz")["undecided"])
                  for r in [1, 2, 3, 4, 5]]
-    ok = codes == [0] * 6 and not s["false_alarms"]
+    # a robot process started again during a run stays out and exits 4 (runtime.control)
+    want = [0, 0, 0, 4, 0, 0] if name == "robot_restart" else [0] * 6
+    ok = codes == want and not s["false_alarms"]
     if expected is not None:
         ok = ok and gone == expected
     else:   # the split: each observer's own exclusions
@@ -59,7 +64,7 @@ def one(name: str, work: Path) -> tuple[bool, str]:
         ok = ok and each == SPLIT_EXCLUSIONS and not s["detections"]
         gone = each
     if faults:
-        ok = ok and set(isolators) >= {1, 3, 4, 5}
+        ok = ok and set(isolators) >= ({1, 4, 5} if name == "robot_restart" else {1, 3, 4, 5})
     line = (f"exit {codes} false alarms {len(s['false_alarms'])} excluded "
             f"{gone if isinstance(gone, dict) else sorted(gone)} "
             f"robot 2 isolated by {isolators} "
@@ -73,7 +78,7 @@ def main() -> None:
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--only", default="cut,long,split,restart")
+    ap.add_argument("--only", default="cut,long,split,restart,robot_restart")
     args = ap.parse_args()
     why = testbed.available()
     if why is not None:

@@ -24,7 +24,11 @@ Two clocks (``--clock``):
   overloaded team (more work per period than its CPUs do in one) then runs behind its
   clock, paced by its messages as in lock-step, and keeps deciding on complete inputs;
   without the wait its robots drifted apart by seconds and made no decision at all
-  (``benchmarks/bench_runtime.py``, 20 robots on 2 cores).
+  (``benchmarks/bench_runtime.py``, 20 robots on 2 cores), and with waits of at most 5
+  periods and 0.1 s, a busy loop holding one of the two cores left so many periods with a
+  late input early in the run, while the estimates still converged, that healthy robots
+  were isolated (8 to 43 false alarms per run): a missing message lets an observer's
+  estimates drift from its neighbours', and the thresholds assume they stay together.
 
   A period that uses a measurement older than one step, or none that is new (a measurement
   is used once: such a period has no measurement term, and its own residual is not the one
@@ -114,8 +118,8 @@ REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions r
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
 START_TIMEOUT = 60.0  # s a robot announces itself ready before it gives up on a start
-REALTIME_WAIT = 5.0   # periods past its slot a period waits for inputs still on their way
-WAIT_QUIET = 0.1      # s: a sender quiet for longer is not waited for
+REALTIME_WAIT = 20.0  # periods past its slot a period waits for inputs still on their way
+WAIT_QUIET = 0.3      # s: a sender quiet for longer is not waited for
 RESEND_BEHIND = 20    # periods the plant's measurements lag before commands are re-sent
 RESEND_EVERY = 0.25   # s the plant's measurements stay at one step before they are
 RESEND_MAX = 500      # commands re-sent at once
