@@ -113,20 +113,20 @@ class Arrivals:
         return items
 
 
-def publisher(session, key_expr: str, express: bool = True):
-    """A publisher of the team's data (estimates, measurements, commands): priority
-    ``REAL_TIME`` (ahead of anything else the session sends), ``express`` (sent at once,
-    not held back for a batch: at 100 Hz a batch fills with one or two messages anyway)
-    and congestion control ``DROP``: a link whose queue is full (its receiver stalled for
-    long) loses samples instead of stalling the sender, since one stopped robot must not
-    stop its in-neighbours; receivers count what is lost by the sequence numbers
-    (:attr:`~swarmftc.runtime.wire.Inbox.gaps`), and the plant's measurements
-    acknowledge commands, which robots send again when they are not
-    (:mod:`~swarmftc.runtime.checkpoint`)."""
+def publisher(session, key_expr: str):
+    """A publisher of the team's data (estimates, measurements, commands), congestion
+    control ``DROP`` (Zenoh's default for publications, named here as a choice): a link
+    whose queue is full (its receiver stalled for long) loses samples instead of stalling
+    the sender, since one stopped robot must not stop its in-neighbours; receivers count
+    what is lost by the sequence numbers (:attr:`~swarmftc.runtime.wire.Inbox.gaps`), and
+    the plant's measurements acknowledge commands, which robots send again when they are
+    not (:mod:`~swarmftc.runtime.checkpoint`). Priority and batching stay Zenoh's
+    defaults: ``REAL_TIME`` with ``express`` measured no faster on loopback, and that
+    priority's queue holds one batch, so a burst (the lock-step plant's measurements,
+    through a router) had samples dropped and a robot gave up waiting for one."""
     import zenoh
 
-    return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.DROP,
-                                     priority=zenoh.Priority.REAL_TIME, express=express)
+    return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.DROP)
 
 
 def key(team: str, *parts) -> str:
