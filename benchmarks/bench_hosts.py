@@ -3,7 +3,7 @@ in a row (root only: network namespaces), one line per run with what decides it:
 alarms, healthy robots excluded, who isolated the faulty robot and when, the undecided
 periods per robot and the final formation error.
 
-    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,split,restart,robot_restart,loss]
+    python benchmarks/bench_hosts.py [--runs 10] [--only cut,long,...,lossy_delay] [--paper]
 
 Behaviours: ``cut`` (robot 3's interface down 0.5 s at 6 s, silence_timeout 1 s: nobody
 excluded), ``long`` (robot 4 down 3 s, no fault: it alone excluded, as silent), ``split``
@@ -12,7 +12,15 @@ robots it hears, and agrees on its roster), ``restart`` (the plant's process kil
 and started again 1 s later: it resumes, and the run goes on as ``cut``'s),
 ``robot_restart`` (robot 3's process killed at 6 s and started again 1 s later: the new
 process stays out and exits 4, its teammates exclude robot 3 as silent), ``loss`` (5 %
-packet loss at every host: no false alarm, no healthy robot excluded).
+packet loss at every host: no false alarm, no healthy robot excluded), ``lossy_delay``
+(5 % loss at every host and 20 ms added each way between the robots' hosts, TCP's
+``rto_min`` 10 ms: no false alarm, robot 2 isolated by every teammate).
+
+The runs use ``tests/test_hosts.py``'s 20 s scenario (robot 2 faulty from 12 s); ``--paper``
+runs ``scenarios/paper.toml`` itself (120 s, robot 2 faulty from 60 s) for the behaviours
+whose faults between hosts do not depend on the run's times (``loss``, ``lossy_delay``).
+Each line also gives how long the run took on the wall clock (start-up included): a team
+whose periods wait for inputs runs behind its clock when the network is slow.
 """
 
 from __future__ import annotations
@@ -36,17 +44,22 @@ BEHAVIOURS = {   # name: (faults, faults between hosts, robots the team must exc
     "restart": (True, {"restart": (0, 6.0, 1.0)}, {2}),
     "robot_restart": (True, {"restart": (3, 6.0, 1.0)}, {2, 3}),
     "loss": (True, {"loss": 0.05}, {2}),
+    "lossy_delay": (True, {"loss": 0.05, "delay": 0.02, "rto_min": 0.01}, {2}),
 }
+PAPER = HERE.parent / "scenarios" / "paper.toml"
 
 
-def one(name: str, work: Path) -> tuple[bool, str]:
+def one(name: str, work: Path, paper: bool = False) -> tuple[bool, str]:
     from swarmftc.runtime import testbed
     from swarmftc.sim.result import excluded_by_team
     from test_hosts import scenario
 
     faults, between, expected = BEHAVIOURS[name]
-    res, codes, _, _ = testbed.hosted_run(scenario(work, faults=faults), [1, 2, 3, 4, 5],
-                                          work / "hosts", **between)
+    if paper and name not in ("loss", "lossy_delay"):
+        raise SystemExit(f"bench_hosts: --paper runs loss and lossy_delay only, not {name}")
+    path = PAPER if paper else scenario(work, faults=faults)
+    res, codes, _, _ = testbed.hosted_run(path, [1, 2, 3, 4, 5], work / "hosts",
+                                          timeout=1800.0 if paper else 180.0, **between)
     s = res.summary()
     gone = {res.ids[p] for p in excluded_by_team(res.resizes)}
     isolators = sorted({d["observer"] for d in s["detections"] if d["robot"] == 2})
@@ -79,6 +92,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--only", default="cut,long,split,restart,robot_restart")
+    ap.add_argument("--paper", action="store_true", help="scenarios/paper.toml (module doc)")
     args = ap.parse_args()
     why = testbed.available()
     if why is not None:
@@ -88,7 +102,7 @@ def main() -> None:
         for run in range(args.runs):
             with tempfile.TemporaryDirectory() as tmp:
                 t = time.monotonic()
-                ok, line = one(name, Path(tmp))
+                ok, line = one(name, Path(tmp), args.paper)
                 passed += ok
                 print(f"{name} run {run + 1}: {'PASS' if ok else 'FAIL'} "
                       f"({time.monotonic() - t:.0f} s) {line}", flush=True)

@@ -117,3 +117,18 @@ def test_the_plant_restarted_resumes_the_run(tmp_path):
     plant = np.load(tmp_path / "hosts" / "plant" / "plant.npz")
     assert bool(plant["resumed"]) and np.isfinite(plant["x"]).all()
     assert not (tmp_path / "hosts" / "plant" / "plant.checkpoint.npz").exists()
+
+
+def test_loss_and_delay_between_hosts_raise_no_false_alarm(tmp_path):
+    """5 % of the packets each host receives dropped and 20 ms added each way between the
+    robots' hosts (the delay proxy; TCP's least retransmission timeout 10 ms, as the README
+    advises for lossy links): every period still waits for its inputs, so the team runs
+    behind its clock and decides on complete inputs only: no false alarm, nobody but robot
+    2 excluded, robot 2 isolated by every teammate."""
+    s, codes, events, _ = _run(tmp_path, loss=0.05, delay=0.02, rto_min=0.01)
+    assert codes == [0] * 6
+    assert any("delay 0.02 s" in e[1] for e in events)
+    assert s["false_alarms"] == [], s["false_alarms"]
+    assert {d["observer"] for d in s["detections"] if d["robot"] == 2} >= {1, 3, 4, 5}
+    assert {r["robot"] for r in s["resizes"]} == {2} and s["final"]["team"] == [1, 3, 4, 5]
+    assert s["final"]["formation_error"] < 0.05

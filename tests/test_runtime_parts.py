@@ -9,6 +9,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import swarmftc
 from conftest import base_dict
@@ -249,3 +251,72 @@ def test_the_plant_checkpoint_round_trips_and_refuses_what_it_cannot_resume(tmp_
     again.close()
     assert ck.find_checkpoint(tmp_path, "{scn}", run_length=10.0) is None
     assert list(tmp_path.iterdir()) == []
+
+
+@given(delay=st.floats(0.0, 0.1), jitter=st.floats(0.0, 0.05),
+       reads=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=30))
+def test_the_proxy_holds_each_chunk_for_the_delay_and_never_reorders(delay, jitter, reads):
+    """Inside the window a chunk read at ``now`` leaves at ``now + delay`` plus at most
+    ``jitter``, and never before the chunk read before it; outside it, at once (unless an
+    earlier chunk is still held)."""
+    from swarmftc.runtime.delay_proxy import Latency
+
+    lat = Latency(delay, jitter, seed=1, start=0.2, end=0.7)
+    previous = 0.0
+    for now in np.cumsum(reads):
+        release = lat.release(float(now), previous)
+        assert release >= previous and release >= now
+        if 0.2 <= now < 0.7:
+            assert release <= max(previous, now + delay + jitter) + 1e-12
+            assert release >= now + delay
+        else:
+            assert release == max(now, previous)
+        previous = release
+
+
+def test_the_proxy_delays_a_loopback_round_trip_by_twice_its_delay(tmp_path):
+    """A TCP echo through the proxy (20 ms each way): every round trip takes 40 ms and a
+    little more, and a megabyte comes back whole and in order."""
+    import subprocess
+    import sys
+
+    echo = socket.socket()
+    echo.bind(("127.0.0.1", 0))
+    echo.listen()
+
+    def serve():
+        conn, _ = echo.accept()
+        with conn:
+            while data := conn.recv(65536):
+                conn.sendall(data)
+
+    threading.Thread(target=serve, daemon=True).start()
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    proxy = subprocess.Popen([sys.executable, "-m", "swarmftc.runtime.delay_proxy", "--route",
+                              f"127.0.0.1:{port}=127.0.0.1:{echo.getsockname()[1]}",
+                              "--delay", "0.02"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proxy.stdout.readline().strip() == "ready"
+        with socket.create_connection(("127.0.0.1", port)) as c:
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            trips = []
+            for _ in range(10):
+                t = time.perf_counter()
+                c.sendall(b"x")
+                assert c.recv(1) == b"x"
+                trips.append(time.perf_counter() - t)
+            assert min(trips) >= 0.040
+            assert np.median(trips) < 0.040 + 0.05   # a shared machine: generous
+            blob = np.random.default_rng(0).bytes(1 << 20)
+            c.sendall(blob)
+            back = bytearray()
+            while len(back) < len(blob):
+                back += c.recv(65536)
+            assert bytes(back) == blob
+    finally:
+        proxy.kill()
+        proxy.wait()
+        echo.close()

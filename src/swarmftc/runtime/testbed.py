@@ -15,9 +15,14 @@ Faults between hosts, each bounded in time:
   ``statistic`` match: ``random`` draws from the kernel, not seedable; ``nth`` drops every
   ``1/p``-th packet, the same in every run).
 
-This kernel has no ``netem`` (``tc qdisc ... netem`` is refused), so there is no added delay
-at the packet level here; where the kernel has it, ``ip netns exec <host> tc qdisc add dev
-eth0 root netem delay 20ms`` adds it to a host.
+- :meth:`Testbed.delay`: latency added between hosts. This kernel has no ``netem`` (``tc
+  qdisc ... netem`` is refused), so the delay is added above the packets: a forwarding proxy
+  (:mod:`~swarmftc.runtime.delay_proxy`) in the switch namespace holds every byte of every
+  TCP connection between the chosen hosts for the delay, and ``iptables`` DNAT rules on each
+  host send its connections to the others through it (the command lines keep the hosts' real
+  addresses). Loss then still acts on the packets (each host's input), and TCP repairs it
+  as it would on a real link. Where the kernel has netem, ``ip netns exec <host> tc qdisc
+  add dev eth0 root netem delay 20ms`` does it at the packet level.
 
 :func:`start_hosted_team` starts a plant and one robot per host with the command lines the
 README gives for separate machines (``swarmftc plant`` / ``swarmftc robot``, explicit
@@ -40,6 +45,7 @@ from ..errors import SwarmFTCError
 from .auth import generate_team_keys, member
 
 PORT = 7447   # every host listens on the same port: each has an address of its own
+PROXY_PORT = 9000   # the delay proxy forwards port PROXY_PORT + k to host k's PORT
 
 
 class TestbedError(SwarmFTCError):
@@ -72,14 +78,16 @@ class Testbed:
 
     __test__ = False   # not a pytest class
 
-    def __init__(self, hosts: int, tag: str | None = None):
+    def __init__(self, hosts: int, tag: str | None = None, rto_min: float | None = None):
         tag = tag or f"{os.getpid() % 100000}"
         self.count, self.tag = hosts, tag
+        self.rto_min = rto_min   # s, TCP's least retransmission timeout on the subnet
         self.net = 40 + os.getpid() % 200   # 10.<net>.0.0/24, private
         self.switch = f"sw{tag}s"
         self.events: list[tuple[float, str]] = []   # (wall time, what happened)
         self._timers: list[threading.Timer] = []
         self._made: list[str] = []
+        self._proxy: subprocess.Popen | None = None
         try:
             self._build()
         except BaseException:
@@ -92,11 +100,17 @@ class Testbed:
     def address(self, k: int) -> str:
         return f"10.{self.net}.0.{k + 1}"
 
+    @property
+    def switch_address(self) -> str:
+        """The switch namespace's own address on the bridge (where the delay proxy listens)."""
+        return f"10.{self.net}.0.254"
+
     def _build(self) -> None:
         _ip("netns", "add", self.switch)
         self._made.append(self.switch)
         self._exec(self.switch, "ip", "link", "add", "br0", "type", "bridge")
         self._exec(self.switch, "ip", "link", "set", "br0", "up")
+        self._exec(self.switch, "ip", "addr", "add", f"{self.switch_address}/24", "dev", "br0")
         for k in range(self.count):
             ns = self.host(k)
             _ip("netns", "add", ns)
@@ -109,6 +123,17 @@ class Testbed:
             self._exec(ns, "ip", "addr", "add", f"{self.address(k)}/24", "dev", "eth0")
             self._exec(ns, "ip", "link", "set", "eth0", "up")
             self._exec(ns, "ip", "link", "set", "lo", "up")
+            if self.rto_min is not None:
+                self._rto_min(ns, "eth0", self.address(k))
+        if self.rto_min is not None:
+            self._rto_min(self.switch, "br0", self.switch_address)
+
+    def _rto_min(self, ns: str, dev: str, src: str) -> None:
+        """The subnet's route in ``ns`` with TCP's least retransmission timeout set to
+        :attr:`rto_min` (Linux's default is 200 ms)."""
+        self._exec(ns, "ip", "route", "change", f"10.{self.net}.0.0/24", "dev", dev, "proto",
+                   "kernel", "scope", "link", "src", src, "rto_min",
+                   f"{max(1, round(self.rto_min * 1000))}ms")
 
     def _exec(self, ns: str, *cmd: str) -> None:
         res = subprocess.run(["ip", "netns", "exec", ns, *cmd], capture_output=True, text=True)
@@ -182,9 +207,59 @@ class Testbed:
         if duration is not None:
             self._later((time.time() if at is None else at) + duration - time.time(), remove)
 
+    def delay(self, hosts: list[int], seconds: float, jitter: float = 0.0, seed: int = 0,
+              at: float | None = None, duration: float | None = None) -> None:
+        """Every TCP connection between two of ``hosts`` (each way) delayed by ``seconds``
+        plus a uniform jitter in ``[0, jitter]`` s drawn from ``seed``, from wall time ``at``
+        (now) for ``duration`` s (to the end); outside that, bytes pass without added delay
+        but still through the proxy. Call before the processes start: connections made
+        earlier bypass it. Needs iptables (module docstring). A :meth:`split` judges
+        packets by their source address, which the proxy replaces with its own: do not
+        combine the two."""
+        if shutil.which("iptables") is None:
+            raise TestbedError("a delay needs iptables (Debian package iptables)")
+        if self._proxy is not None:
+            raise TestbedError("delay: this testbed already has one")
+        hosts = sorted(set(hosts))
+        if len(hosts) < 2 or not all(0 <= k < self.count for k in hosts):
+            raise TestbedError(f"delay between hosts {hosts}: at least two of 0..{self.count - 1}")
+        routes = [f"{self.switch_address}:{PROXY_PORT + q}={self.address(q)}:{PORT}"
+                  for q in hosts]
+        start = time.time() if at is None else at
+        cmd = [sys.executable, "-m", "swarmftc.runtime.delay_proxy", "--delay", str(seconds),
+               "--jitter", str(jitter), "--seed", str(seed), "--from", repr(start),
+               *(["--until", repr(start + duration)] if duration is not None else []),
+               *(arg for r in routes for arg in ("--route", r))]
+        try:
+            self._proxy = subprocess.Popen(["ip", "netns", "exec", self.switch, *cmd],
+                                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                           text=True)
+        except OSError as exc:
+            raise TestbedError(f"delay proxy: {exc}") from None
+        line = self._proxy.stdout.readline().strip()
+        if line != "ready":
+            self._proxy.kill()
+            rest = self._proxy.communicate()[0].strip()
+            self._proxy = None
+            raise TestbedError(f"delay proxy did not start: {line} {rest}".strip())
+        threading.Thread(target=self._proxy.stdout.read, daemon=True).start()   # drain
+        for k in hosts:
+            for q in hosts:
+                if q != k:
+                    self._exec(self.host(k), "iptables", "-t", "nat", "-A", "OUTPUT", "-p",
+                               "tcp", "-d", self.address(q), "--dport", str(PORT), "-j",
+                               "DNAT", "--to-destination",
+                               f"{self.switch_address}:{PROXY_PORT + q}")
+        self.events.append((time.time(), f"hosts {hosts} delay {seconds:g} s "
+                                         f"jitter {jitter:g} s on"))
+
     def close(self) -> None:
         for timer in self._timers:
             timer.cancel()
+        if self._proxy is not None:
+            self._proxy.kill()
+            self._proxy.wait()
+            self._proxy = None
         for ns in reversed(self._made):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         self._made.clear()
@@ -273,22 +348,30 @@ def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], ou
 
 def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
                split=None, loss: float | None = None, restart=None,
-               timeout: float = 180.0, clock: str = "realtime"):
+               delay: float | None = None, delay_plant: bool = False,
+               rto_min: float | None = None, timeout: float = 180.0,
+               clock: str = "realtime"):
     """One run of :func:`start_hosted_team` on a fresh :class:`Testbed`: ``cut`` (host,
     start s after ``t0``, duration s) takes a host's interface down, ``split`` (hosts,
     other hosts, start, duration) parts two groups of hosts, ``loss`` drops that share of the
     packets every host receives, ``restart`` (host, start, seconds down) kills the
-    process on that host and starts it again with the same command line. Returns the collected
+    process on that host and starts it again with the same command line, ``delay`` (s)
+    adds that latency each way between the robots' hosts (and the plant's too if
+    ``delay_plant``: the plant stands for the physics and each robot's own sensors, which
+    no network delays on a real team), ``rto_min`` (s) sets TCP's least retransmission
+    timeout on every host (:class:`Testbed`). Returns the collected
     :class:`~swarmftc.sim.result.Result`, every process's exit status (plant first), the
     testbed's events and each process's log text by file name."""
     import json
 
     from .collect import collect
 
-    with Testbed(len(ids) + 1) as bed:
+    with Testbed(len(ids) + 1, rto_min=rto_min) as bed:
         if loss:
             for k in range(len(ids) + 1):
                 bed.loss(k, loss)
+        if delay:
+            bed.delay(list(range(0 if delay_plant else 1, len(ids) + 1)), delay)
         team = start_hosted_team(bed, scenario, ids, out, clock=clock)
         try:
             if cut or split or restart:
