@@ -173,6 +173,16 @@ def test_a_crashed_robot_is_excluded_and_the_team_reforms(tmp_path, clock):
     assert s["false_alarms"] == [] and s["final"]["team"] == [1, 2, 4, 5]
     assert s["final"]["formation_error"] < 0.05
     assert "silent" in "".join(team.outputs)
+    # the killed process's log, recovered from its live record: every step it ran is there
+    work = tmp_path / "out" / "runtime"
+    crashed = np.load(work / "robot-3.npz")
+    assert "ended without writing its log" in str(crashed["gave_up"])
+    assert "after step 1199" in str(crashed["gave_up"])
+    ran = np.isfinite(crashed["estimate"]).any(axis=(1, 2))
+    assert ran[:1200].all() and not ran[1200:].any()
+    assert np.isfinite(res.r_norm[1:1200, 2]).any(axis=1).all()
+    assert np.isnan(res.r_norm[1200:, 2]).all()
+    assert not list(work.glob("*.live-*"))   # every live record gone
 
 
 def test_lockstep_processes_lose_the_same_messages_as_the_simulation(tmp_path):

@@ -320,3 +320,43 @@ def test_the_proxy_delays_a_loopback_round_trip_by_twice_its_delay(tmp_path):
         proxy.kill()
         proxy.wait()
         echo.close()
+
+
+def test_a_dead_process_live_record_becomes_its_log(tmp_path):
+    """What a killed robot process left (its live record and JSON) is written as its log,
+    with every step it ran and its events; a live process's record is left alone; a
+    record without its JSON (killed before its first period) is removed."""
+    import subprocess
+    import sys
+
+    from swarmftc.runtime.robot_record import (
+        LiveJSON,
+        live_paths,
+        new_steps,
+        npz_fields,
+        recover_logs,
+    )
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    rec, side = live_paths(tmp_path, 3, dead.pid)
+    rows = new_steps(50, 5, 2, rec)
+    rows["estimate"][:20] = 1.5
+    rows["r_norm"][:20] = np.arange(20)[:, None]
+    rows.flush()
+    small = {"events": [[12, 0, 1, 0]], "resizes": [], "late": 0, "missed": 2,
+             "avoidance": [0, 0], "undecided": 7, "dropped": "{}", "gaps": "{}", "cpu": 1.0,
+             "wall": 2.0, "gave_up": "", "t0": 5.0, "clock": "realtime", "scenario_json": "{}"}
+    LiveJSON(side).write(small)
+    mine = live_paths(tmp_path, 4)   # this (living) process's
+    new_steps(50, 5, 2, mine[0])
+    orphan = live_paths(tmp_path, 5, dead.pid)[0]
+    new_steps(50, 5, 2, orphan)
+    assert recover_logs(tmp_path) == [tmp_path / "robot-3.npz"]
+    log = np.load(tmp_path / "robot-3.npz")
+    assert "after step 19" in str(log["gave_up"]) and int(log["undecided"]) == 7
+    np.testing.assert_array_equal(log["r_norm"][:20, 0], np.arange(20))
+    assert np.isnan(log["r_norm"][20:]).all() and log["events"].tolist() == [[12, 0, 1, 0]]
+    assert set(npz_fields(small)) <= set(log.files)
+    assert not rec.exists() and not side.exists() and not orphan.exists()
+    assert mine[0].exists()   # alive: untouched

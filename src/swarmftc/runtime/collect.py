@@ -6,7 +6,9 @@ A run started by hand across machines leaves each process's log on its own host:
 they lie, on a shared disk), :func:`collect` checks that they are of one run (the same
 scenario, clock and start time ``t0``; each member once) and assembles the same
 :class:`~swarmftc.sim.result.Result` that ``swarmftc launch`` gives, so ``collect`` writes
-the same ``summary.json``, ``timeseries.nc`` and figures. A robot whose log is missing (its
+the same ``summary.json``, ``timeseries.nc`` and figures. A robot process that was killed
+left a live record instead of its log: collect writes its log from it first
+(:func:`~swarmftc.runtime.robot_record.recover_logs`). A robot whose log is missing (its
 host died with it) has NaN rows, as in ``launch``.
 """
 
@@ -23,6 +25,7 @@ from ..errors import SwarmFTCError
 from ..scenario import scenario_from_dict
 from ..sim.recorder import Recorder
 from ..sim.result import Result
+from .robot_record import recover_logs
 
 
 class CollectError(SwarmFTCError):
@@ -36,6 +39,7 @@ def _logs(dirs) -> tuple[Path, dict[int, Path]]:
         if not d.is_dir():
             raise CollectError(f"{d}: not a directory (give the directories the processes "
                                "wrote their logs to, with --out)")
+        recover_logs(d)
         plants += sorted(d.glob("plant.npz"))
         for path in sorted(d.glob("robot-*.npz")):
             tail = path.stem.split("-", 1)[1]

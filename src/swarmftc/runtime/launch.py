@@ -193,7 +193,9 @@ def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
     """A Result from the plant's and every robot's logs in ``work``
     (:func:`~swarmftc.runtime.collect.assemble_logs`)."""
     from .collect import assemble_logs
+    from .robot_record import recover_logs
 
+    recover_logs(work)   # what a killed robot process left
     robots = {rid: work / f"robot-{rid}.npz" for rid in design.ids
               if (work / f"robot-{rid}.npz").exists()}
     return assemble_logs(design, work / "plant.npz", robots, clock)

@@ -69,7 +69,9 @@ of the roster a pending resize will leave on a thread of its own (:class:`_Plann
 
 Lossy links (``[links]``) are emulated at the receiver: a message the link loses
 (:func:`~swarmftc.core.links.delivered`) is received, then discarded, so a lock-step run
-loses exactly the messages the simulators lose. At the end the robot writes its log
+loses exactly the messages the simulators lose. While it runs, the robot keeps its log on
+disk as it happens (:mod:`~swarmftc.runtime.robot_record`: a killed process loses
+nothing); at the end it writes its log
 (``robot-<id>.npz``: residuals, thresholds, estimates, commands, events, and timing:
 ``latency`` (s, send to arrival, per estimate message), ``age`` (steps x m, s from send
 to use by sender position, NaN where none was used), ``meas_age`` and ``lag`` (per step:
@@ -97,6 +99,14 @@ from ..scenario import load_scenario
 from .auth import load_credentials, member
 from .control import ControlGate, encode_control, new_nonce
 from .messages import decode_measurement
+from .robot_record import (
+    STEP_FIELDS,
+    LiveJSON,
+    live_paths,
+    new_steps,
+    npz_fields,
+    recover_logs,
+)
 from .transport import (
     Arrivals,
     arrival_time,
@@ -249,26 +259,59 @@ class _Planner:
 
 
 class _Logs:
-    """Per-step logs of one robot (what ``assemble`` reads back)."""
+    """Per-step logs of one robot (what ``assemble`` reads back), kept as they happen in a
+    live record in ``out_dir`` unless it is None (:mod:`~swarmftc.runtime.robot_record`)."""
 
-    def __init__(self, design: TeamDesign, clock: str = "lockstep"):
+    def __init__(self, design: TeamDesign, clock: str = "lockstep",
+                 out_dir: str | Path | None = None, robot_id: int = 0):
         total, m, dim = design.n_steps + 1, design.m, design.dim
-        self.r_norm, self.mu = np.full((total, m), np.nan), np.full((total, m), np.nan)
-        self.estimate = np.full((total, m, dim), np.nan)
-        self.command = np.zeros((total, dim))
+        self.live = None if out_dir is None else live_paths(out_dir, robot_id)
+        self.rows = new_steps(total, m, dim, None if self.live is None else self.live[0])
+        self._json = None if self.live is None else LiveJSON(self.live[1])
+        rows = self.rows   # views of the record's fields:
+        self.r_norm, self.mu, self.estimate = rows["r_norm"], rows["mu"], rows["estimate"]
+        self.command = rows["command"]
+        self.age = rows["age"]              # s from sending to use, by sender position
+        self.meas_age = rows["meas_age"]    # s from sending to use, measurement
+        self.meas_used = rows["meas_used"]  # m: the position a period used
+        self.meas_step = rows["meas_step"]  # the step it was measured at
+        self.lag = rows["lag"]       # realtime: s from a period's slot to its start
+        self.cpu = rows["cpu_period"]   # main-thread CPU s per period: read, step, send
         self.events: list[tuple[int, int, int, int]] = []
         self.resizes: list[tuple[int, int, int]] = []
-        self.age = np.full((total, m), np.nan)    # s from sending to use, by sender position
-        self.meas_age = np.full(total, np.nan)    # s from sending to use, measurement
-        self.meas_used = np.full((total, dim), np.nan)   # m: the position a period used
-        self.meas_step = np.full(total, -1, dtype=np.int64)   # the step it was measured at
-        self.lag = np.full(total, np.nan)   # realtime: s from a period's slot to its start
-        self.cpu = np.zeros((total, 3))   # main-thread CPU s per period: read, step, send
         self.late = 0      # lock-step periods run without every message
         self.missed = 0    # realtime periods that ended after their deadline
         self.undecided = 0  # realtime periods without FDI decisions (late or stale inputs)
         self.gave_up = ""   # why the robot stopped before the end ("": it did not)
         self.clock = clock   # the run's clock, named in the log
+        self.scenario_json = design.scenario.model_dump_json()
+        self.sources = None   # (node, box, cpu0, wall0), once the robot runs
+
+    def small(self) -> dict:
+        """The log's fields that are not per step (JSON types)."""
+        node, box, cpu0, wall0 = self.sources
+        return {"events": self.events, "resizes": self.resizes, "late": self.late,
+                "missed": self.missed, "avoidance": node.avoidance.tolist(),
+                "undecided": self.undecided, "dropped": json.dumps(dict(box.inbox.dropped)),
+                "gaps": json.dumps({str(j): n for j, n in box.inbox.gaps.items()}),
+                "cpu": time.process_time() - cpu0, "wall": time.time() - wall0,
+                "gave_up": self.gave_up, "t0": box.start["t0"] if box.start else math.nan,
+                "clock": self.clock, "scenario_json": self.scenario_json}
+
+    def flush(self, urgent: bool = False) -> None:
+        """Rewrite the live JSON (now if ``urgent``: an event or resize was logged)."""
+        if self._json is not None and self.sources is not None:
+            self._json.write(self.small(), urgent)
+
+    def remove_live(self) -> None:
+        """The log is written: the live record goes."""
+        if self.live is not None:
+            del self.r_norm, self.mu, self.estimate, self.command, self.age, self.meas_age
+            del self.meas_used, self.meas_step, self.lag, self.cpu
+            self.rows = np.array(self.rows)   # off the file
+            for path in self.live:
+                path.unlink(missing_ok=True)
+            self.live = self._json = None
 
 
 def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: list[str],
@@ -292,13 +335,17 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     readers = sorted({member(i) for j, i in design.topology.edges if j == robot_id})
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier, polled=clock == "realtime")
-    logs = _Logs(design, clock)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    for path in recover_logs(out_dir, robot_id):   # an earlier process's, killed
+        log.warning("robot %d: recovered the log of an earlier process: %s", robot_id, path)
+    logs = _Logs(design, clock, out_dir, robot_id)
     planner = _Planner(design) if clock == "realtime" else None
     if planner is not None:
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})  # load compiled kernels now,
     session = open_session(listen, connect, mode)                          # not in the first period
     cpu0, wall0 = time.process_time(), time.time()
+    logs.sources = (node, box, cpu0, wall0)
     try:
         subs = [box.subscribe(session, key(team, "est", j), "est") for j in node.in_neighbours]
         subs.append(box.subscribe(session, key(team, "meas", robot_id), "meas"))
@@ -332,6 +379,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             logs.events += [(s, me, pos(l), 0) for l in out.isolated]
             logs.events += [(s, me, pos(l), 1) for l in out.recovered]
             logs.resizes += [(s, me, pos(l)) for l in out.resized]
+            logs.flush(urgent=bool(out.isolated or out.recovered or out.resized))
             if out.isolated and planner is not None:
                 planner.ahead(node)
 
@@ -345,13 +393,13 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         else:
             _realtime(design, node, box, logs, period, float(box.start["t0"]), timeout,
                       resend)
-        _save(out_dir, robot_id, node, box, logs, cpu0, wall0)
+        _save(out_dir, logs, robot_id, box)
         for sub in subs:
             sub.undeclare()
     except (TimeoutError, GaveUp) as exc:   # the log first, then one line and exit status 4
         why = str(exc) if str(exc).startswith("robot ") else f"robot {robot_id}: {exc}"
         logs.gave_up = why
-        path = _save(out_dir, robot_id, node, box, logs, cpu0, wall0)
+        path = _save(out_dir, logs, robot_id, box)
         raise GaveUp(f"{why}; log written to {path}") from None
     finally:
         if planner is not None:
@@ -378,28 +426,19 @@ def _wait_for_start(box: _Mailbox, ready, team: str, robot_id: int, signer) -> N
             box.take()
 
 
-def _save(out_dir: str, robot_id: int, node: RobotNode, box: _Mailbox, logs: _Logs,
-          cpu0: float, wall0: float) -> Path:
-    """Write the robot's log (module docstring), also when it gives up; returns its path.
-    A process that ran no period never overwrites another's log (a restarted robot's
-    earlier process may have left one): it writes ``robot-<id>.gave-up-<pid>.npz``."""
+def _save(out_dir: str, logs: _Logs, robot_id: int, box: _Mailbox) -> Path:
+    """Write the robot's log (module docstring), also when it gives up, and remove its
+    live record; returns its path. A process that ran no period never overwrites another's
+    log (a restarted robot's earlier process may have left one): it writes
+    ``robot-<id>.gave-up-<pid>.npz``."""
     path = Path(out_dir) / f"robot-{robot_id}.npz"
     if path.exists() and (logs.meas_step < 0).all():
         path = path.with_name(f"robot-{robot_id}.gave-up-{os.getpid()}.npz")
-    np.savez(path, r_norm=logs.r_norm, mu=logs.mu,
-             estimate=logs.estimate, command=logs.command,
-             events=np.array(logs.events, dtype=np.int64).reshape(-1, 4),
-             resizes=np.array(logs.resizes, dtype=np.int64).reshape(-1, 3),
-             late=logs.late, missed=logs.missed, avoidance=node.avoidance,
-             undecided=logs.undecided, dropped=json.dumps(dict(box.inbox.dropped)),
-             gaps=json.dumps({str(j): n for j, n in box.inbox.gaps.items()}),
-             latency=np.array(box.latency), age=logs.age,
-             meas_age=logs.meas_age, meas_used=logs.meas_used, meas_step=logs.meas_step,
-             lag=logs.lag, cpu=time.process_time() - cpu0,
-             wall=time.time() - wall0, cpu_period=logs.cpu, gave_up=logs.gave_up,
-             t0=box.start["t0"] if box.start else np.nan, clock=logs.clock,
-             scenario_json=node.design.scenario.model_dump_json(),
-             max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+    np.savez(path, **{name: logs.rows[name] for name in STEP_FIELDS},
+             latency=np.array(box.latency),
+             max_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+             **npz_fields(logs.small()))
+    logs.remove_live()
     return path
 
 
@@ -410,6 +449,7 @@ def _exclude_silent(design, node, logs: _Logs, s: int, quiet: list[int]) -> None
             log.warning("robot %d: robot %d silent for %.2f s at step %d: excluded",
                         node.id, j, silence, s)
             logs.resizes.append((s, node.col, design.topology.position(j)))
+            logs.flush(urgent=True)
 
 
 def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) -> None:
