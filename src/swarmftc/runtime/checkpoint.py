@@ -49,15 +49,18 @@ class PlantRecord:
             self.us[...] = 0.0
         self._saved = -np.inf
 
-    def save(self, tick: int, k: np.ndarray, vel: np.ndarray, state: dict, t0: float,
+    def save(self, tick: int, k: np.ndarray, vel: np.ndarray, state, t0: float,
              nonces: dict, scenario_json: str, force: bool = False) -> None:
         """Write the checkpoint (at most every :data:`EVERY` s unless ``force``): the
         tick, each robot's next step ``k`` (m,), velocities ``vel`` (m, n), the plant's
-        physical ``state`` (:meth:`~swarmftc.plants.Plant.state`), ``t0`` and ``nonces``."""
+        physical ``state`` (:meth:`~swarmftc.plants.Plant.state`: the dict, or the method,
+        called only when a checkpoint is written), ``t0`` and ``nonces``."""
         now = time.monotonic()
         if not force and now - self._saved < EVERY:
             return
         self._saved = now   # (the records need no flush: a killed process's pages stay)
+        if callable(state):
+            state = state()
         tmp = self.dir / (CHECKPOINT + ".tmp.npz")
         np.savez(tmp, tick=tick, k=k, vel=vel, t0=t0, nonces=json.dumps(nonces),
                  scenario_json=scenario_json, state_names=json.dumps(sorted(state)),

@@ -253,20 +253,12 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0, keep):
     latest position again. A robot that sends no more commands does not move any more.
     ``keep``: the records (:class:`~swarmftc.runtime.checkpoint.PlantRecord`), the
     checkpoint writer and the checkpoint resumed from (or None)."""
-    m, n, dt = d.m, d.dim, d.dt
+    m, dt = d.m, d.dt
     total = d.n_steps + 1
-    x = bodies.positions[0]
-    due_u = np.zeros((1, m, n))   # the commands stepped together, the others' zero
-    due_gain, due_bias = np.ones((1, m)), np.zeros((1, m, n))
-    due = np.zeros((1, m), dtype=bool)   # the robots stepped (each on its own next step)
-    wheels = inputs.wheel_faults
-    due_wheels = (np.ones((1, m, 2)), np.zeros((1, m, 2)))
     record, checkpoint, resume = keep
-    xs, us = record.xs, record.us
-    k = np.zeros(m, dtype=np.int64)   # each robot's next step to integrate
-    vel = np.zeros((m, n))   # each robot's velocity over its last step (proximity)
+    stepper = _Stepper(d, bodies, inputs, cmds, record.xs, record.us)
+    k, vel = stepper.k, stepper.vel
     moved = np.zeros(m, dtype=bool)   # robots that moved since the last tick
-    tables = _Tables(inputs, total)
     safety = d.scenario.safety is not None
     missed = 0
     s = 0
@@ -278,82 +270,100 @@ def _realtime(d, inputs, bodies, publish, cond, read, cmds, timeout, t0, keep):
     first = s
 
     def send(which) -> None:
+        x = bodies.positions[0]
         near = _wire_rows(proximity(d.ids, x, vel)) if safety else None
         for p in which:
             q = min(int(k[p]), total - 1)
-            noise, _, _ = tables.at(q)
+            noise, _, _ = stepper.tables.at(q)
             publish(q, x[p] + noise[p], d.ids[p], near)
+
+    def step(forget: bool) -> np.ndarray:
+        """Step every robot whose commands are in; returns those stepped."""
+        nonlocal last_progress
+        with cond:
+            if not read() and not forget:
+                return np.zeros(0, dtype=np.int64)
+            stepped = stepper.step_due()
+            if forget:   # commands of steps every robot has passed, and empty steps
+                for q in [q for q, got in cmds.items() if not got or q < k.min()]:
+                    del cmds[q]
+        if len(stepped):
+            last_progress = time.time()
+            moved[stepped] = True
+        return stepped
 
     while True:
         tick = t0 + s * dt
         while (now := time.time()) < tick:   # commands between ticks, at once
             time.sleep(min(POLL, tick - now))
-            with cond:
-                if not read():
-                    continue
-                stepped = _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us,
-                                    vel, due, due_u, due_gain, due_bias, due_wheels, wheels)
-            x = bodies.positions[0]
+            stepped = step(forget=False)
             if len(stepped):
-                last_progress = time.time()
-                moved[stepped] = True
                 send(stepped)
         if now > tick + dt:
             missed += 1
-        with cond:
-            read()
-            stepped = _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us, vel,
-                                due, due_u, due_gain, due_bias, due_wheels, wheels)
-            for q in [q for q, got in cmds.items() if not got or q < k.min()]:
-                del cmds[q]
-        x = bodies.positions[0]
-        if len(stepped):
-            last_progress = time.time()
-            moved[stepped] = True
+        stepped = step(forget=True)
         if s >= total and (k.min() >= total or time.time() > last_progress + timeout):
             break   # every command in, or none for timeout s after the last tick
         send(range(m) if s == first else [*stepped, *np.flatnonzero(~moved)])
         moved[:] = False
-        tables.forget(int(k.min()))
+        stepper.tables.forget(int(k.min()))
         if bodies.STATE is not None:
-            checkpoint(s, k, vel, bodies.state())
+            checkpoint(s, k, vel, bodies.state)
         s += 1
     unfinished = [rid for p, rid in enumerate(d.ids) if k[p] < total]
+    x, xs = bodies.positions[0], record.xs
     for p in range(m):  # a robot that stopped holds its last position
         xs[k[p]:, p] = x[p]
-    return xs, us, {"missing": int(np.sum(total - k)), "missed": missed,
-                    "unfinished": json.dumps(unfinished)}
+    return xs, record.us, {"missing": int(np.sum(total - k)), "missed": missed,
+                           "unfinished": json.dumps(unfinished)}
 
 
-def _step_due(d, bodies, tables, inputs, cmds, k, total, x, xs, us, vel, due, due_u,
-              due_gain, due_bias, due_wheels, wheels) -> np.ndarray:
-    """Step, together, every robot whose next command has arrived, until none has; returns
-    the positions of the robots stepped (advances ``k`` and records into ``xs``, ``us``,
-    ``vel``)."""
-    dt = d.dt
-    stepped = np.zeros(len(k), dtype=bool)
-    while True:
-        due[0] = [k[p] < total and rid in cmds.get(int(k[p]), {})
-                  for p, rid in enumerate(d.ids)]
-        if not due.any():
-            return np.flatnonzero(stepped)
-        for p in np.flatnonzero(due[0]):
-            q = int(k[p])
-            u = cmds[q].pop(d.ids[p])
-            _, gain, bias = tables.at(q)
-            xs[q, p], us[q, p] = x[p], u
-            due_u[0, p], due_gain[0, p], due_bias[0, p] = u, gain[p], bias[p]
-            if wheels:
-                w_gain, w_bias = inputs.wheels_at(q)["wheels"]
-                due_wheels[0][0, p], due_wheels[1][0, p] = w_gain[0, p], w_bias[0, p]
-        before = x.copy()
-        bodies.step(due_u, due_gain, due_bias, active=due,
-                    **({"wheels": due_wheels} if wheels else {}))
-        x = bodies.positions[0]
-        vel[due[0]] = (x[due[0]] - before[due[0]]) / dt
-        k += due[0]
-        stepped |= due[0]
-        due_u[:] = 0.0
+class _Stepper:
+    """The realtime plant's integration: each robot on its own next step ``k`` (m,), with
+    its velocity over its last step ``vel`` (m, n) (for proximity), recording true
+    positions and applied commands into ``xs``, ``us`` (steps, m, n)."""
+
+    def __init__(self, d, bodies, inputs, cmds: dict, xs: np.ndarray, us: np.ndarray):
+        m, n = d.m, d.dim
+        self.d, self.bodies, self.inputs, self.cmds = d, bodies, inputs, cmds
+        self.xs, self.us = xs, us
+        self.total = d.n_steps + 1
+        self.tables = _Tables(inputs, self.total)
+        self.k = np.zeros(m, dtype=np.int64)
+        self.vel = np.zeros((m, n))
+        self._u = np.zeros((1, m, n))   # the commands stepped together, the others' zero
+        self._gain, self._bias = np.ones((1, m)), np.zeros((1, m, n))
+        self._due = np.zeros((1, m), dtype=bool)   # the robots stepped
+        self._wheels = (np.ones((1, m, 2)), np.zeros((1, m, 2))) if inputs.wheel_faults else None
+
+    def step_due(self) -> np.ndarray:
+        """Step, together, every robot whose next command has arrived, until none has;
+        returns the positions of the robots stepped."""
+        d, k, cmds, due = self.d, self.k, self.cmds, self._due
+        stepped = np.zeros(len(k), dtype=bool)
+        while True:
+            due[0] = [k[p] < self.total and rid in cmds.get(int(k[p]), {})
+                      for p, rid in enumerate(d.ids)]
+            if not due.any():
+                return np.flatnonzero(stepped)
+            x = self.bodies.positions[0]
+            for p in np.flatnonzero(due[0]):
+                q = int(k[p])
+                u = cmds[q].pop(d.ids[p])
+                _, gain, bias = self.tables.at(q)
+                self.xs[q, p], self.us[q, p] = x[p], u
+                self._u[0, p], self._gain[0, p], self._bias[0, p] = u, gain[p], bias[p]
+                if self._wheels is not None:
+                    w_gain, w_bias = self.inputs.wheels_at(q)["wheels"]
+                    self._wheels[0][0, p], self._wheels[1][0, p] = w_gain[0, p], w_bias[0, p]
+            before = x.copy()
+            self.bodies.step(self._u, self._gain, self._bias, active=due,
+                             **({"wheels": self._wheels} if self._wheels is not None else {}))
+            x = self.bodies.positions[0]
+            self.vel[due[0]] = (x[due[0]] - before[due[0]]) / d.dt
+            k += due[0]
+            stepped |= due[0]
+            self._u[:] = 0.0
 
 
 class _Tables:

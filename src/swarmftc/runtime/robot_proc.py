@@ -161,6 +161,7 @@ class _Mailbox:
         self.heard_at = dict.fromkeys(node.in_neighbours, time.time())   # wall, delivered
         self.latency: list[float] = []   # s from sending to arrival, estimates
         self.meas_heard: int | None = None   # the step of the measurement that came last
+        self.meas_at = -math.inf   # wall time it was taken from the subscription
         self.commands: dict[int, bytes] = {}   # step -> the command sent (for re-sending)
         self.start: dict | None = None
         self.seed = design.scenario.sim.seed
@@ -206,6 +207,7 @@ class _Mailbox:
             return
         self.meas.setdefault(step, (pos, sent))
         self.meas_heard = step
+        self.meas_at = time.time()
         if near is not None:
             self.near.setdefault(step, near)
 
@@ -498,6 +500,20 @@ def _inputs_here(box: _Mailbox, senders: list[int], s: int, used: int | None) ->
             and all(s - 1 in box.history[j] for j in senders))
 
 
+def _silent(box: _Mailbox, heard: list[int], now: float, silence: float,
+            on_time: bool) -> list[int]:
+    """The in-neighbours among ``heard`` that nothing came from for ``silence`` s, judged
+    only by a robot whose own receiving works: it is on time, or other inputs (the plant's
+    measurements, other in-neighbours) still arrive, within :data:`WAIT_QUIET` s (a team
+    behind its clock, paced by its messages, is never on time; a robot that was itself
+    stopped, or cut off, hears nobody and judges nobody)."""
+    quiet = [j for j in heard if now - box.heard_at[j] > silence]
+    if not quiet or on_time:
+        return quiet
+    recent = max([box.meas_at, *(box.heard_at[q] for q in heard if q not in quiet)])
+    return quiet if now - recent < WAIT_QUIET else []
+
+
 def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
               timeout: float, resend) -> None:
     pos, dt = design.topology.position, design.dt
@@ -555,9 +571,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                 near = box.near.get(newest, near)
             on_time_run = on_time_run + 1 if now - slot < dt / 2 else 0
             now = time.time()
-            # a robot that is itself behind cannot tell silence from its own starvation
-            quiet = ([j for j in heard if now - box.heard_at[j] > silence]
-                     if on_time_run > REALTIME_SETTLE else [])
+            quiet = _silent(box, heard, now, silence, on_time_run > REALTIME_SETTLE)
             inbox, late = {}, set()
             for j in heard:
                 hist = box.history[j]
