@@ -6,6 +6,8 @@ import subprocess
 import sys
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import swarmftc
@@ -185,3 +187,64 @@ def test_every_example_scenario_and_sweep_loads():
         swarmftc.TeamDesign(swarmftc.load_scenario(path))
     for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.toml")):
         load_sweep(path)
+
+
+def _leaf_tables(d, path=()):
+    """(path, table) of every table in a scenario dict (lists of tables by index)."""
+    if isinstance(d, dict):
+        yield path, d
+        for k, v in d.items():
+            yield from _leaf_tables(v, (*path, k))
+    elif isinstance(d, list):
+        for q, v in enumerate(d):
+            if isinstance(v, dict):
+                yield from _leaf_tables(v, (*path, q))
+
+
+def _misspell(name: str, how: int, at: int) -> str:
+    at %= len(name)
+    if how == 0:   # a letter dropped
+        return name[:at] + name[at + 1:]
+    if how == 1 and len(name) > 1:   # two neighbours swapped
+        at = min(at, len(name) - 2)
+        return name[:at] + name[at + 1] + name[at] + name[at + 2:]
+    return name[:at] + "x" + name[at:]   # a letter added
+
+
+@settings(max_examples=60, deadline=None)
+@given(pick=st.integers(0, 10_000), how=st.integers(0, 2), at=st.integers(0, 50))
+def test_a_misspelt_key_is_named_as_unknown_with_the_key_it_misspells(pick, how, at):
+    """Any key of the base scenario, renamed by one typo (a letter dropped, swapped or
+    added): the error is the unknown key, not the missing key it causes, and names the
+    nearest valid key, which for keys of four letters or more is the key misspelt."""
+    d = base_dict()
+    keys = [(path, table, k) for path, table in _leaf_tables(d) for k in list(table)
+            if k != "kind"]
+    path, table, key = keys[pick % len(keys)]
+    typo = _misspell(key, how, at)
+    if typo in table or typo == key:
+        return
+    table[typo] = table.pop(key)
+    with pytest.raises(swarmftc.ScenarioError) as err:
+        swarmftc.scenario_from_dict(d, "s.toml")
+    e = err.value
+    assert e.problem == "unknown key" and e.key.endswith(typo), str(e)
+    if len(key) >= 4:
+        assert f"did you mean '{key}'?" in str(e), str(e)
+
+
+def test_a_misspelt_sweep_key_is_named_with_the_key_it_misspells(tmp_path):
+    from swarmftc.sweep.spec import sweep_from_dict
+
+    base = tmp_path / "s.toml"
+    base.write_text(PAPER.read_text())
+    cases = [({"base": "s.toml", "trails": 5}, "trails", "trials"),
+             ({"base": "s.toml", "axes": [{"key": "noise.std", "vals": [0.1]}]},
+              "axes.0.vals", "values"),
+             ({"base": "s.toml", "random": {"faults[0].start": {"unifrm": [40, 80]}}},
+              "random.faults[0].start.unifrm", "uniform")]
+    for data, key, meant in cases:
+        with pytest.raises(swarmftc.ScenarioError) as err:
+            sweep_from_dict(data, str(tmp_path / "w.toml"))
+        assert err.value.key == key and err.value.problem == "unknown key"
+        assert f"did you mean '{meant}'?" in str(err.value)

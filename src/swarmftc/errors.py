@@ -43,3 +43,13 @@ class DesignError(SwarmFTCError, ValueError):
 def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def did_you_mean(name: str, options) -> str:
+    """``"; did you mean 'X'?"`` for the option nearest to a misspelt ``name`` (difflib's
+    ratio at least 0.6), else ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [str(o) for o in options], n=1, cutoff=0.6)
+    return f"; did you mean '{close[0]}'?" if close else ""
+

@@ -23,7 +23,7 @@ from pydantic import (
     model_validator,
 )
 
-from .errors import ScenarioError
+from .errors import ScenarioError, did_you_mean
 from .faults import WHEEL_FAULT_KINDS
 
 try:  # Python >= 3.11
@@ -411,7 +411,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
 
 
 def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> ScenarioError:
-    err = exc.errors(include_url=False)[0]
+    """The error a user should fix first: an unknown key (a typo, which also causes the
+    "missing" error of the key it misspells) before anything else."""
+    errors = exc.errors(include_url=False)
+    err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
     loc = [p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS)]
     key = _dotted(loc)
     kind = err["type"]
@@ -420,8 +423,9 @@ def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> Sce
     if kind == "extra_forbidden":
         parent = _dotted(loc[:-1]) or "<root>"
         allowed = _allowed_keys(loc[:-1], data)
+        hint = did_you_mean(loc[-1], allowed.split(", "))
         return ScenarioError(source, key, err.get("input"),
-                             f"known keys of '{parent}': {allowed}", "unknown key")
+                             f"known keys of '{parent}': {allowed}{hint}", "unknown key")
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tags = err.get("ctx", {}).get("expected_tags", "")
         given = err.get("input", {})

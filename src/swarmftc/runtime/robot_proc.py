@@ -268,7 +268,13 @@ class _Logs:
                  out_dir: str | Path | None = None, robot_id: int = 0):
         total, m, dim = design.n_steps + 1, design.m, design.dim
         self.live = None if out_dir is None else live_paths(out_dir, robot_id)
-        self.rows = new_steps(total, m, dim, None if self.live is None else self.live[0])
+        try:
+            self.rows = new_steps(total, m, dim, None if self.live is None else self.live[0])
+        except OSError as exc:   # (a full disk): run on, the log only at the end
+            log.warning("robot %d: no live record (%s); its log is written at the end only",
+                        robot_id, exc)
+            self.live = None
+            self.rows = new_steps(total, m, dim, None)
         self._json = None if self.live is None else LiveJSON(self.live[1])
         rows = self.rows   # views of the record's fields:
         self.r_norm, self.mu, self.estimate = rows["r_norm"], rows["mu"], rows["estimate"]
@@ -560,10 +566,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
                 plant_awake = now - last_meas[1] < WAIT_QUIET
                 while (not _inputs_here(box, awake, s, used if plant_awake else None)
                        and time.time() < wait_until):
-                    if box.arrivals.polled:   # nothing notifies cond
-                        time.sleep(POLL)
-                    else:
-                        box.cond.wait(max(0.0, wait_until - time.time()))
+                    time.sleep(POLL)   # polled subscriptions: nothing notifies cond
                     box.take()
             if box.meas:
                 newest = max(box.meas)

@@ -19,11 +19,14 @@ period).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 EVERY = 0.25   # s between rewrites of the live JSON when nothing else asks for one
 
@@ -69,13 +72,19 @@ class LiveJSON:
         self.path, self._at = path, -float("inf")
 
     def write(self, fields: dict, urgent: bool = False) -> None:
+        """(A write that fails, e.g. on a full disk, is logged once; the robot runs on.)"""
         now = time.monotonic()
-        if not urgent and now - self._at < EVERY:
+        if self.path is None or (not urgent and now - self._at < EVERY):
             return
         self._at = now
         tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(fields))
-        os.replace(tmp, self.path)
+        try:
+            tmp.write_text(json.dumps(fields))
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            log.warning("%s: not written (%s); no more live JSON from this process",
+                        self.path, exc)
+            self.path = None
 
 
 def npz_fields(small: dict) -> dict:

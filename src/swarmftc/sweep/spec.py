@@ -23,7 +23,7 @@ from typing import Annotated, Any, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, did_you_mean
 
 try:
     import tomllib
@@ -82,19 +82,31 @@ def load_sweep(path: str | Path) -> SweepSpec:
     return sweep_from_dict(data, source)
 
 
+def _known_keys(parent: list) -> list[str]:
+    """The keys a sweep file's table at ``parent`` (a validation location) may have."""
+    if not parent:
+        return [name for name in SweepSpec.model_fields if name != "source"]
+    if parent[0] == "axes":
+        return list(Axis.model_fields)
+    return [*Choice.model_fields, *Uniform.model_fields]   # a [random] draw
+
+
 def sweep_from_dict(data: dict, source: str = "<dict>") -> SweepSpec:
     try:
         spec = SweepSpec.model_validate({**data, "source": source})
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        key = ".".join(str(p) for p in err["loc"] if p not in ("Choice", "Uniform"))
+        errors = exc.errors(include_url=False)   # an unknown key (a typo) first
+        err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+        loc = [p for p in err["loc"] if p not in ("Choice", "Uniform")]
+        key = ".".join(str(p) for p in loc)
         if err["type"] == "missing":
             raise ScenarioError(source, key, "<missing>", "this key is required",
                                 "missing") from None
         if err["type"] == "extra_forbidden":
-            raise ScenarioError(source, key, err.get("input"), "a known sweep key (base, "
-                                "trials, seed, chunk, record_every, axes, random)",
-                                "unknown key") from None
+            known = _known_keys(loc[:-1])
+            raise ScenarioError(source, key, err.get("input"),
+                                f"a known key ({', '.join(known)})"
+                                f"{did_you_mean(loc[-1], known)}", "unknown key") from None
         raise ScenarioError(source, key, err.get("input"), err["msg"]) from None
     for key in spec.random:
         if not FAULT_KEY.match(key):
