@@ -5,7 +5,10 @@ variable of its ``timeseries.nc`` as written by :meth:`Result.to_netcdf` (read b
 that the NetCDF writer's own header bytes do not matter). The digests were taken on the
 code before the records / step-order / plant refactor; any change to any number any
 command produces changes them. If a later change *means* to change numbers, regenerate
-them with ``python tests/test_golden.py`` and say why in the commit.
+them with ``python tests/test_golden.py`` and say why in the commit. (Regenerated once:
+issue 13, when every robot came to drop an isolated robot at the step the team agrees on,
+``core.agreement``, instead of at its own detection time plus ``Delta_d_max``, and held
+the thresholds derived for that switch, ``TeamDesign.transition``.)
 """
 
 from __future__ import annotations
@@ -101,27 +104,27 @@ CASES = {
 }
 
 BATCH = [  # trial by trial; the lanes and the per-trial loops give the same numbers
-    'f2b78bc194f981440315e237',
-    '1c9fb4cd7945d183f427bf32',
-    '359ed9eaf7f8acc4681fe8b3',
-    '8a3a399f1c3c4cff478bf5a5',
-    '60b4e8d4f4afbf8a2b466ec9',
-    '3dd6bb25d258eff3fded9cda',
-    'db225918338f8aad0c733a28',
-    '67f21f0ceffcd84d00158187',
-    '03f58eebbbd312f2cd07b046',
-    '899f09aeb8e020a8cbce8be3',
+    'b3fce4c8e56196ad26a19242',
+    '404f94fa0198627f65b54083',
+    '9f7419df55f9929973cfe1b2',
+    '4498220161aa5eb1f1290419',
+    '57a8841ce860b47667af4492',
+    '070a983662becf532bbfd8f9',
+    '1eb25df8bb08a411cbf0da1a',
+    '0377912e355ca9f5eec62f82',
+    '43cb43b282bdeac9a3737811',
+    '28285eaccbe64ae06d1cfa91',
 ]
 GOLDEN = {
     'batch_lanes': BATCH,
     'batch_loops': BATCH,
     'large_threads': ['e2f55bda541572f593d31f35'],
     'large_threads_lossy': ['aaf0cce9d1bc5b890dec15c9'],
-    'lossy_grace': ['320e39b44405db4fa7e6cc9f'],
-    'lossy_grace_nodes': ['70570e500a2577ef9bbd26a4'],
-    'paper': ['2c0f8e278544009d0a73ac99'],
-    'short': ['c2cde0f32c1e5478c6f3037f'],
-    'short_nodes': ['d5eafbba5ff8fe86ebc157d6'],
+    'lossy_grace': ['f9c0528615208bbe4cf11fb7'],
+    'lossy_grace_nodes': ['6e3c119fdb0af391a012e3ca'],
+    'paper': ['325c77b3adf848c6e30452d7'],
+    'short': ['055b0429db338952b16d0b31'],
+    'short_nodes': ['bcad82e9acd58f6b65130e56'],
 }
 
 

@@ -27,11 +27,12 @@ def test_resize_protocol_eq_29(paper_result):
     s = paper_result.summary()
     t_d = {d["observer"]: d["time"] for d in s["detections"] if d["observer"] != 2}
     assert s["exclusions"] == [{"robot": 2, "time": pytest.approx(min(t_d.values()) + 6.0)}]
-    # each robot starts sending the reduced vector at its own t_d + Delta_d_max
+    # every robot starts sending the reduced vector at the step the team agreed on through
+    # its messages, t_r = min t_d + Delta_d_max (core.agreement), though their own t_d differ
     resizes = {r["observer"]: r["time"] for r in s["resizes"]}
-    assert set(resizes) == {1, 3, 4, 5}
-    for obs, t in resizes.items():
-        assert t == pytest.approx(t_d[obs] + 6.0)
+    assert set(resizes) == {1, 3, 4, 5} and len(set(t_d.values())) > 1
+    for t in resizes.values():
+        assert t == pytest.approx(min(t_d.values()) + 6.0)
 
 
 def test_team_reforms_a_square(paper_result):

@@ -23,10 +23,11 @@ def _msg(sender=3, seq=10, roster=(1, 3, 4, 5), values=None):
 def test_round_trip_keys_components_by_id():
     msg = _msg()
     data = encode_estimate(EstimateMessage(3, 10, 9, (1, 3, 4, 5), msg.estimates,
-                                           ((2, 600, "isolated"),)), "paper", 0.01)
+                                           ((2, 600, "isolated"),), drops=((4, 612),)),
+                           "paper", 0.01)
     back = decode_estimate(data, "paper", 2, IDS)
     assert (back.sender, back.seq, back.step, back.roster) == (3, 10, 9, (1, 3, 4, 5))
-    assert back.excluded == ((2, 600, "isolated"),)
+    assert back.excluded == ((2, 600, "isolated"),) and back.drops == ((4, 612),)
     np.testing.assert_array_equal(back.estimates, msg.estimates)
     header = json.loads(data[8:8 + struct.unpack_from("<I", data, 4)[0]])
     assert header["v"] == 1 and header["excluded"][0]["robot"] == 2 and header["time"] == 0.09
@@ -51,6 +52,11 @@ def _corrupt(data: bytes, **changes) -> bytes:
     (lambda d: _corrupt(d, seq="10"), "malformed"),
     (lambda d: d[:-8], "wrong_length"),
     (lambda d: _corrupt(d, n=3), "wrong_length"),
+    (lambda d: _corrupt(d, drops=[{"robot": 9, "step": 40}]), "unknown_sender"),
+    (lambda d: _corrupt(d, drops=[{"robot": 2, "step": -1}]), "malformed"),
+    (lambda d: _corrupt(d, drops=[{"robot": 2, "step": "40"}]), "malformed"),
+    (lambda d: _corrupt(d, drops=[{"robot": 2}]), "malformed"),
+    (lambda d: _corrupt(d, drops={"robot": 2}), "malformed"),
 ])
 def test_bad_messages_raise_with_their_reason(mutate, reason):
     data = mutate(encode_estimate(_msg(), "paper", 0.01))

@@ -35,7 +35,8 @@ class RosterPlan:
     offsets (m, n): ``xd_k = sigma_1d + offsets[k]``; steady (m, m) and decay (S, m, m):
     thresholds as [observer, robot], NaN outside live x live. hold_steps: how long an
     observer that has just resized to this roster keeps its previous thresholds where they
-    are larger (five time constants of the roster's slowest error mode).
+    are larger (five time constants of the roster's slowest error mode), where the switch
+    is not derived exactly (:meth:`TeamDesign.transition`).
     """
 
     live: np.ndarray
@@ -239,6 +240,62 @@ class TeamDesign:
         steady = np.where(np.outer(live, live), np.inf, np.nan)
         offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
         self._plans[excluded] = RosterPlan(live, offsets, steady, np.zeros((0, self.m, self.m)))
+
+    def transition(self, old: frozenset[int], new: frozenset[int],
+                   step: int) -> tuple[np.ndarray, int]:
+        """Thresholds (m, m) [observer, robot] every observer holds after the team drops
+        robots at ``step`` (one step for all: :mod:`~swarmftc.core.agreement`), switching
+        from the roster without ``old`` to the one without ``new``, and the step until which
+        it holds them where they are above the new roster's.
+
+        Statistical thresholds on lossless links: derived for the switch
+        (:func:`~swarmftc.core.errordynamics.transition_excess`): the new roster's quantile
+        times the largest standard deviation the residual has after the switch, plus the
+        old roster's initial-error term at ``step``, for as long as the variance carried over
+        is above 1e-3 of the new one. Otherwise (the paper's or constant thresholds, lossy
+        links, a roster that is no longer strongly connected, or too large a roster for the
+        dense computation), the rule of :attr:`RosterPlan.hold_steps`: the old roster's
+        thresholds at ``step`` for five time constants."""
+        before, after = self.plan(old), self.plan(new)
+        rows = np.arange(self.m)
+        held = np.stack([before.thresholds_at(step, i) for i in rows])
+        excess = self._transition_excess(old, new)
+        if excess is None:
+            return held, step + after.hold_steps
+        var, steps = excess
+        live = np.flatnonzero(after.live)
+        fdi = self.scenario.fdi
+        q = th.chi_quantile(fdi.false_alarm_rate, self.dt, len(live), self.dim)
+        out = np.full((self.m, self.m), np.nan)
+        out[np.ix_(live, live)] = q * np.sqrt(var)
+        decay = held - before.steady   # the old roster's initial-error term at step
+        return out + np.where(np.isnan(decay), 0.0, decay), step + steps
+
+    TRANSITION_MAX_M = 64   # largest roster whose switch is computed (dense, m^4 per step)
+
+    def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
+        """(variance (m_n, m_n) after the switch at its largest, steps) or None where the
+        exact switch is not computed (see :meth:`transition`)."""
+        key = ("transition", old, new)
+        if key in self._analysis:
+            return self._analysis[key]
+        fdi = self.scenario.fdi
+        live_old, live_new = self._live(old), self._live(new)
+        if (fdi.thresholds != "statistical" or np.any(self.edge_loss > 0)
+                or self.scenario.noise.std <= 0 or not old <= new
+                or live_old.sum() > self.TRANSITION_MAX_M
+                or not self.topology.is_strongly_connected(live_new)):
+            result = None
+        else:
+            a_old, a_new = self.analysis(old), self.analysis(new)
+            keep = np.flatnonzero(live_new[live_old])
+            excess, steps = ed.transition_excess(a_old["lap"], a_new["lap"], keep, self.ko,
+                                                 self.dt, self.scenario.noise.std,
+                                                 process=self.model_error * self.dt)
+            result = (a_new["variance"] + excess, steps)
+        with self._lock:
+            self._analysis[key] = result
+        return result
 
     def _hold_steps(self, excluded: frozenset[int]) -> int:
         if not excluded or self.scenario.fdi.thresholds == "constant":

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .core.agreement import take_drops
 from .core.period import desired_positions, observer_period, observer_schedule
 from .core.records import (
     NO_STEP,
@@ -60,7 +61,8 @@ class EstimateMessage:
     ``roster``: the IDs it still tracks, in formation order; ``estimates`` (len(roster), n):
     its ``yh`` for each of them, m. A receiver maps components by ID, never by position.
     ``excluded``: the sender's exclusions with their step and reason (``"isolated"``,
-    ``"silent"``).
+    ``"silent"``). ``drops``: the drops it has scheduled, (robot ID, step), which receivers
+    take (:mod:`swarmftc.core.agreement`).
     """
 
     sender: int
@@ -70,6 +72,7 @@ class EstimateMessage:
     estimates: np.ndarray
     excluded: tuple[tuple[int, int, str], ...] = ()   # (robot ID, step, reason)
     sent: float = float("nan")   # sender's wall clock at sending (s since the epoch), if known
+    drops: tuple[tuple[int, int], ...] = ()   # (robot ID, step of its scheduled drop)
 
 
 @dataclass
@@ -84,6 +87,7 @@ class NodeStep:
     isolated: list[int] = field(default_factory=list)   # robot IDs isolated this period
     resized: list[int] = field(default_factory=list)    # robot IDs dropped this period
     recovered: list[int] = field(default_factory=list)  # robot IDs cleared after a grace time
+    adopted: list[int] = field(default_factory=list)    # drops taken from teammates' messages
 
 
 class RobotNode:
@@ -148,12 +152,19 @@ class RobotNode:
         self._plans = Plans(plan.offsets[None], plan.decay[None])
         self._ros.steady[0] = plan.steady[self.col]
 
-    def _hold_from(self, step: int) -> None:
-        """Keep the current plan's thresholds at ``step`` where they are larger, for the
-        hold time of the plan of ``self.excluded`` (which becomes the plan in use)."""
-        self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
+    def _hold_from(self, step: int, before: frozenset[int], agreed: bool) -> None:
+        """Switch from the plan without ``before`` to the plan of ``self.excluded`` at
+        ``step``, holding the thresholds of the switch where they are larger
+        (:meth:`~swarmftc.design.TeamDesign.transition` if the team switched at this step
+        together, ``agreed``; else, as for a silent robot, which each robot judges on its
+        own, the old plan's thresholds at ``step`` for the new plan's hold time)."""
+        if agreed:
+            held, until = self.design.transition(before, self.excluded, step)
+            self._ros.hold[0] = np.nan_to_num(held[self.col], nan=0.0)
+        else:
+            self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
         self._use_plan(self.design.plan(self.excluded))
-        self._ros.hold_until[0] = step + self.plan.hold_steps
+        self._ros.hold_until[0] = until if agreed else step + self.plan.hold_steps
         self._resize_hold = self._ros.hold[0].copy()
         self._resize_until = int(self._ros.hold_until[0])
 
@@ -190,7 +201,24 @@ class RobotNode:
         pos = self._roster[2]
         # yh is replaced, never changed in place, after a period: the whole row can be shared
         est = self.yh if len(pos) == self.design.m else self.yh[pos]
-        return EstimateMessage(self.id, self.seq, step, roster, est, tuple(self.exclusions))
+        ids = self.design.ids
+        drops = tuple((ids[k], int(self.resize_at[k])) for k in np.flatnonzero(self.resize_at >= 0))
+        return EstimateMessage(self.id, self.seq, step, roster, est, tuple(self.exclusions),
+                               drops=drops)
+
+    def _take_drops(self, step: int, inbox: Mapping[int, EstimateMessage]) -> list[int]:
+        """The drops the heard messages carry (:mod:`swarmftc.core.agreement`); returns the
+        IDs whose drop step this changed."""
+        pos, before = self.design.topology.position, self.resize_at.copy()
+        offer = np.empty(self.design.m, dtype=np.int64)
+        for rid, msg in inbox.items():
+            if not msg.drops or not self.track[self._nbr_pos[rid]]:
+                continue
+            offer[:] = -1
+            for k_id, at in msg.drops:
+                offer[pos(k_id)] = at
+            take_drops(self.resize_at, self.track, self.col, offer, step)
+        return [self.design.ids[k] for k in np.flatnonzero(self.resize_at != before)]
 
     def exclude(self, robot_id: int, step: int, reason: str) -> bool:
         """Drop a robot now (e.g. ``"silent"``: nothing heard from it); False if already
@@ -198,8 +226,9 @@ class RobotNode:
         l = self.design.topology.position(robot_id)
         if not self.track[l] or l == self.col:
             return False
+        before = self.excluded
         self._dropped(l)
-        self._hold_from(step)
+        self._hold_from(step, before, agreed=False)
         self.exclusions.append((robot_id, step, reason))
         return True
 
@@ -242,17 +271,18 @@ class RobotNode:
         d = self.design
         if d.scenario.safety is not None:
             self._sense(proximity or {})
-        resized = []
+        resized, before = [], self.excluded
         for l in np.flatnonzero(self.resize_at == step):
             self._dropped(int(l))
             resized.append(d.ids[l])
             self.exclusions.append((d.ids[l], step, "isolated"))
+        if resized:
+            self._hold_from(step, before, agreed=True)
         for msg in inbox.values():  # a silent robot's exclusion travels with the rosters
             for rid, _, reason in msg.excluded:
                 if reason == "silent" and self.exclude(rid, step, "silent"):
                     resized.append(rid)
-        if resized:
-            self._hold_from(step)
+        adopted = self._take_drops(step, inbox)
         estimate = np.where(self.track[:, None], self.yh + self.ui, np.nan)
         stack, sends, nbr_rows, nbr_cols = self._stack(inbox)
         yh_out = np.empty((1, d.m, d.dim))
@@ -272,4 +302,4 @@ class RobotNode:
         self.yh = yh_out[0]
         self.seq += 1
         return NodeStep(u[0], self.message(step), estimate, r_norm[0], scr.mu[0].copy(),
-                        isolated, resized, recovered)
+                        isolated, resized, recovered, adopted)

@@ -345,3 +345,54 @@ def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: f
     if not ok:
         raise RuntimeError("observer error does not decay: the graph or dt is not stable")
     return acc
+
+
+def _stationary(f: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``P = F P F^T + Q`` (m, m) for a stable ``F``."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    return solve_discrete_lyapunov(f, q)
+
+
+def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray, ko: float,
+                      dt: float, std: float, process: float = 0.0, rtol: float = 1e-3,
+                      max_steps: int = 1_000_000) -> tuple[np.ndarray, int]:
+    """What the residuals' variance carries over when every observer switches at one step
+    from the roster of ``lap_old`` (m_o, m_o) to the one of ``lap_new`` (m_n, m_n), the
+    robots at positions ``keep`` (m_n,) of the old roster (:mod:`~swarmftc.core.agreement`).
+
+    At the switch each error ``z_k`` has the old roster's stationary covariance, restricted
+    to the observers kept: ``P_0 = P_old[keep, keep]``; then ``P_{t+1} = F P_t F^T + Q`` under
+    the new roster, so ``P_t = P + F^t (P_0 - P) F^tT`` with ``P`` its stationary covariance,
+    and the per-axis variance of ``r[i, k]`` at ``t`` steps after the switch is the new
+    roster's stationary one plus ``E_t[i, k] = (A_k F^t (P_0 - P) F^tT A_k^T)_ii``. Returns
+    the largest ``E_t`` over ``t`` (m_n, m_n) m^2, [observer, robot] (at least 0) and the
+    number of steps after which ``E_t`` stays below ``rtol`` times the new stationary
+    variance. Dense (m^3 per component and step): for rosters of tens of robots."""
+    m_n = lap_new.shape[0]
+    dtko = dt * ko
+    excess = np.zeros((m_n, m_n))
+    steps = 0
+    steady = residual_variance(lap_new, ko, dt, std, process=process)
+    for k in range(m_n):
+        k_old = int(keep[k])
+        f_old = np.eye(lap_old.shape[0]) - dtko * a_matrix(lap_old, k_old)
+        q_old = np.zeros_like(f_old)
+        q_old[k_old, k_old] = (dtko * std) ** 2
+        q_old += process ** 2
+        a_new = a_matrix(lap_new, k)
+        f_new = np.eye(m_n) - dtko * a_new
+        q_new = np.zeros_like(f_new)
+        q_new[k, k] = (dtko * std) ** 2
+        q_new += process ** 2
+        d = _stationary(f_old, q_old)[np.ix_(keep, keep)] - _stationary(f_new, q_new)
+        for t in range(max_steps):
+            e = np.einsum("ij,jl,il->i", a_new, d, a_new)
+            np.maximum(excess[:, k], e, out=excess[:, k])
+            if np.all(np.abs(e) <= rtol * steady[:, k]):
+                steps = max(steps, t)
+                break
+            d = f_new @ d @ f_new.T
+        else:
+            raise RuntimeError("the switched observer error does not settle")
+    return excess, steps

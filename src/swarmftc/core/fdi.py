@@ -4,7 +4,8 @@ Observer i *isolates* robot l at a step where ``||r[i, l]|| > mu[i, l]`` while e
 residual of i is at or under its threshold; robots i already suspects are left out of that
 "every other", so several faults are isolated one by one (Remark 3.1). An isolation event
 is the first step of such a run. The first isolation of l makes i suspect l and, for
-``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later; with the ``grace``
+``l != i``, schedules i's resize (dropping l) ``Delta_d_max`` later, unless a teammate's
+message has already brought an earlier one (:mod:`swarmftc.core.agreement`); with the ``grace``
 strategy it first waits the grace time and clears l if its residual is back under the
 threshold. A robot never drops
 itself: it mostly learns of its own fault from the others. A robot that hears a roster
@@ -83,8 +84,16 @@ def register_isolation(self_col, l, step, suspect, resize_at, delay_steps, decid
     if grace_steps >= 0:
         decide_at[l] = step + grace_steps
         return -1
-    resize_at[l] = step + delay_steps
-    return step + delay_steps
+    return _schedule_drop(resize_at, l, step + delay_steps)
+
+
+@njit(cache=True, inline="always")
+def _schedule_drop(resize_at, l, at):  # pragma: no cover
+    """Schedule the drop of ``l`` at step ``at`` unless an earlier one is scheduled (one a
+    teammate's message brought: :mod:`swarmftc.core.agreement`); returns the step."""
+    if resize_at[l] < 0 or at < resize_at[l]:
+        resize_at[l] = at
+    return resize_at[l]
 
 
 @njit(cache=True, inline="always")
@@ -100,9 +109,9 @@ def grace_decisions(step, r_norm, mu, suspect, decide_at, resize_at, delay_steps
             continue
         decide_at[l] = -1
         if r_norm[l] > mu[l]:
-            resize_at[l] = step + delay_steps
-            if earliest < 0 or resize_at[l] < earliest:
-                earliest = resize_at[l]
+            at = _schedule_drop(resize_at, l, step + delay_steps)
+            if earliest < 0 or at < earliest:
+                earliest = at
         else:
             suspect[l] = False
             out[cleared] = l

@@ -25,6 +25,12 @@ and its part of the residual is ``W[s, i, k] e_k`` (``W`` from
 
 ``"constant"``: one value for every residual, no decay (a baseline, and the only mode whose
 design costs nothing for very large teams).
+
+After a resize, which the whole team makes at one step (:mod:`~swarmftc.core.agreement`),
+the stationary covariance of the old roster no longer bounds the residuals: the error
+carries the old roster's covariance into the new dynamics. The variance it carries over is
+exact (:func:`~swarmftc.core.errordynamics.transition_excess`) and each observer holds the
+thresholds of the switch until it has died down (:meth:`~swarmftc.design.TeamDesign.transition`).
 """
 
 from __future__ import annotations

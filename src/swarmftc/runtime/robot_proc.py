@@ -388,7 +388,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             logs.events += [(s, me, pos(l), 1) for l in out.recovered]
             logs.resizes += [(s, me, pos(l)) for l in out.resized]
             logs.flush(urgent=bool(out.isolated or out.recovered or out.resized))
-            if out.isolated and planner is not None:
+            if (out.isolated or out.adopted) and planner is not None:
                 planner.ahead(node)
 
         def resend(first: int, last: int) -> None:   # the commands of steps first..last-1

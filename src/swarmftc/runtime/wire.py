@@ -6,11 +6,13 @@ UTF-8 JSON header, then the estimates as little-endian ``float64``, row-major
 
     header = {"v": 1, "team": "paper", "sender": 3, "seq": 1207, "step": 1206,
               "time": 12.06, "roster": [1, 2, 3, 4, 5],
-              "excluded": [{"robot": 2, "step": 6616, "reason": "isolated"}], "n": 2,
-              "wall": 1765670400.123456}
+              "excluded": [{"robot": 2, "step": 6616, "reason": "isolated"}],
+              "drops": [{"robot": 4, "step": 7013}], "n": 2, "wall": 1765670400.123456}
 
-``time`` is the scenario time of the step (s); ``wall`` (optional) the sender's wall clock
-at sending (s since the Unix epoch), from which receivers measure message age.
+``drops`` (optional) are the drops the sender has scheduled, each robot's step
+(:mod:`swarmftc.core.agreement`). ``time`` is the scenario time of the step (s); ``wall``
+(optional) the sender's wall clock at sending (s since the Unix epoch), from which
+receivers measure message age.
 
 ``roster`` are the IDs the sender still tracks, in formation order; row ``r`` of the
 estimates is its ``yh`` for ``roster[r]`` (m). A receiver always knows whose component is
@@ -64,6 +66,8 @@ def encode_estimate(msg: EstimateMessage, team: str, dt: float, signer=None,
               "excluded": [{"robot": int(r), "step": int(s), "reason": str(why)}
                            for r, s, why in msg.excluded],
               "n": int(est.shape[1]) if est.ndim == 2 else 0}
+    if msg.drops:
+        header["drops"] = [{"robot": int(r), "step": int(s)} for r, s in msg.drops]
     if wall is not None:
         header["wall"] = float(wall)
     raw = json.dumps(header, separators=(",", ":")).encode()
@@ -117,8 +121,19 @@ def decode_estimate(data: bytes, team: str, dim: int, ids: Iterable[int],
         raise WireError("malformed", f"excluded {header.get('excluded')!r}") from None
     if not {r for r, _, _ in excluded} <= known:
         raise WireError("unknown_sender", f"excluded robots {excluded} not in the team")
+    drops = header.get("drops", [])
+    try:
+        drops = tuple((e["robot"], e["step"]) for e in drops) if isinstance(drops, list) \
+            else None
+    except (KeyError, TypeError):
+        drops = None
+    if drops is None or not all(type(r) is int and type(s) is int and s >= 0
+                                for r, s in drops):
+        raise WireError("malformed", f"drops {header.get('drops')!r}")
+    if not {r for r, _ in drops} <= known:
+        raise WireError("unknown_sender", f"drops of robots {drops} not in the team")
     return EstimateMessage(sender, seq, step, tuple(roster), est, excluded,
-                           float(header.get("wall", math.nan)))
+                           float(header.get("wall", math.nan)), drops)
 
 
 def _header(data: bytes) -> tuple[dict, int]:

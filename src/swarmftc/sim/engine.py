@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import get_num_threads, get_thread_id, njit, prange
 
+from ..core.agreement import agree
 from ..core.links import delivered
 from ..core.period import desired_positions, observer_period, observer_schedule
 from ..core.records import (
@@ -151,8 +152,8 @@ def _bookkeeping(s, fdi, scr, events):  # pragma: no cover - compiled
             n_ev[0] = record_event(ev, n_ev[0], s, i, l, ISOLATED)
             if decide_at[i, l] >= 0:
                 due[1] = min(due[1], decide_at[i, l])
-        if scheduled[i] >= 0 and scheduled[i] < due[0]:
-            due[0] = scheduled[i]
+        if scheduled[i] >= 0:   # a drop scheduled: its step goes out with the messages,
+            due[0] = min(due[0], s + 1)   # which Python lets teammates take next period
     for i in range(m):
         for c in range(n_clr[i]):
             n_ev[0] = record_event(ev, n_ev[0], s, i, clr[i, c], CLEARED)
@@ -272,6 +273,10 @@ class BatchState:
     def x(self) -> np.ndarray:
         """(B, m, n) m: the positions the loops integrate (and measure)."""
         return self.plant.x
+
+    def scheduled(self) -> np.ndarray:
+        """(B,) bool: the trials with a drop scheduled (their messages carry it)."""
+        return (self.fdi.resize_at >= 0).any(axis=(1, 2))
 
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials that may have a resize due at their step ``steps`` (B,),
@@ -414,6 +419,8 @@ class BatchRunner:
         self.events: list[list[tuple[int, ...]]] = [[] for _ in range(trials)]
         self.resizes: list[list[tuple[int, int, int]]] = [[] for _ in range(trials)]
         self.steps = np.zeros(trials, dtype=np.int64)
+        self._agreeing = np.zeros(trials, dtype=bool)   # a drop still spreading (agreement)
+        self._agreed_at = np.full(trials, -1, dtype=np.int64)   # step of the last pass
         self._chunk = None
         self._batch_entry: CompiledEntry | None = None
         self._wheels = None
@@ -513,6 +520,8 @@ class BatchRunner:
             sc = st.fdi
             _due_steps(sc.resize_at[..., None], sc.decide_at[..., None], self.steps,
                        sc.due[:, None])
+            spreading = self._agreeing
+            sc.due[spreading, 0] = np.minimum(sc.due[spreading, 0], self.steps[spreading] + 1)
             if self._scr is None or self._scr.xd.shape[1] != len(plans.keys):
                 self._scr = new_scratch(self.design, len(plans.keys), self.threads,
                                         (len(self.steps),))
@@ -537,6 +546,10 @@ class BatchRunner:
         while np.any(self._block_steps < end):
             sc = st.fdi
             _due_steps(sc.resize_at, sc.decide_at, self._block_steps, sc.due)
+            spreading = self._agreeing.reshape(-1, L)
+            sc.due[..., 0] = np.where(spreading, np.minimum(sc.due[..., 0],
+                                                            self._block_steps[:, None] + 1),
+                                      sc.due[..., 0])
             run_blocks(self._block_steps, end, st.plant, st.obs, st.ros, sc, self.plans.tables,
                        self.team, inputs, effects, st.lane_view(self.recording),
                        st.lane_view(self.events_rec))
@@ -544,11 +557,20 @@ class BatchRunner:
             self._collect()
 
     def _collect(self) -> None:
-        """Events the loops wrote, and the resizes due now (applied here, in Python)."""
+        """Events the loops wrote, the scheduled drops the messages carry
+        (:func:`~swarmftc.core.agreement.agree`, once per period, before the resizes of the
+        period, as a robot's message of the period before carried them) and the resizes due
+        now (applied here, in Python)."""
         n_ev = self.events_rec.count[:, 0]
         for b in np.flatnonzero(n_ev) if n_ev.any() else ():
             self.events[b].extend(map(tuple, self.events_rec.rows[b, : n_ev[b]].tolist()))
             n_ev[b] = 0
+        d = self.design
+        for b in np.flatnonzero(self.state.scheduled() & (self._agreed_at != self.steps)):
+            v, s = self.state.trial(b), int(self.steps[b])
+            self._agreeing[b] = agree(v.resize_at, v.rosters.track, d.nbr_ptr, d.nbr_idx,
+                                      d.edge_loss, int(self._seeds[b]), s)
+            self._agreed_at[b] = s
         for b in np.flatnonzero(self.state.resizing(self.steps)):
             self._apply_resizes(b)
 
@@ -560,12 +582,13 @@ class BatchRunner:
             return
         rows, cols = rows.tolist(), cols.tolist()
         ros = v.rosters
-        for i in sorted(set(rows)):  # thresholds held through the transition
-            old = d.plan(st.excluded[b][i])
-            key = st.excluded[b][i].union(c for r, c in zip(rows, cols) if r == i)
+        for i in sorted(set(rows)):  # thresholds held through the switch (design.transition)
+            before = st.excluded[b][i]
+            key = before.union(c for r, c in zip(rows, cols) if r == i)
             new = d.plan(key)
-            ros.hold[i] = _finite(old.thresholds_at(s, i))
-            ros.hold_until[i] = s + new.hold_steps
+            held, until = d.transition(before, key, s)
+            ros.hold[i] = _finite(held[i])
+            ros.hold_until[i] = until
             st.excluded[b][i] = key
             ros.pid[i] = self.plans.id(key)
             ros.steady[i] = new.steady[i]

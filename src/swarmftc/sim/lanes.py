@@ -266,8 +266,8 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                     d = register_isolation(i, lk, s, suspect[i, :, l], fdi.resize_at[i, :, l],
                                            team.delay_steps, fdi.decide_at[i, :, l],
                                            team.grace_steps)
-                    if d >= 0 and d < due[l, 0]:
-                        due[l, 0] = d
+                    if d >= 0:   # its step goes out with the messages (as in run_team)
+                        due[l, 0] = min(due[l, 0], s + 1)
                     if d < 0 and team.grace_steps >= 0 and fdi.decide_at[i, lk, l] >= 0:
                         due[l, 1] = min(due[l, 1], fdi.decide_at[i, lk, l])
         for l in range(L):
@@ -308,8 +308,8 @@ def _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l):  # pragma: no cover 
     for c in range(cleared):
         events.count[l, 0] = record_event(events.rows[l], events.count[l, 0], s, i,
                                           out_l[i, c, l], CLEARED)
-    if due >= 0 and due < fdi.due[l, 0]:
-        fdi.due[l, 0] = due
+    if due >= 0:   # its step goes out with the messages (as in run_team)
+        fdi.due[l, 0] = min(fdi.due[l, 0], s + 1)
 
 
 @njit(cache=True)
@@ -393,6 +393,10 @@ class LaneState:
     def lane_inputs(self, seeds: np.ndarray, fpos: np.ndarray, egrp: np.ndarray) -> LaneInputs:
         """Each trial's seed (B,), fault positions (B, F) and effect row (B,) by block."""
         return self.lane_view(LaneInputs(seeds, fpos, egrp))
+
+    def scheduled(self) -> np.ndarray:
+        """(B,) bool: the trials with a drop scheduled (their messages carry it)."""
+        return (self.fdi.resize_at >= 0).any(axis=(1, 2)).reshape(-1)
 
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
