@@ -278,6 +278,11 @@ class BatchState:
         """(B,) bool: the trials with a drop scheduled (their messages carry it)."""
         return (self.fdi.resize_at >= 0).any(axis=(1, 2))
 
+    def requested(self, steps: np.ndarray) -> np.ndarray:
+        """(B,) bool: the trials whose loop stopped at their step ``steps`` (B,) for them
+        (a resize due, a drop just scheduled or still spreading)."""
+        return self.fdi.due[:, 0] == steps
+
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials that may have a resize due at their step ``steps`` (B,),
         those whose earliest scheduled resize (``fdi.due[:, 0]``, kept by the loops) is
@@ -566,7 +571,8 @@ class BatchRunner:
             self.events[b].extend(map(tuple, self.events_rec.rows[b, : n_ev[b]].tolist()))
             n_ev[b] = 0
         d = self.design
-        for b in np.flatnonzero(self.state.scheduled() & (self._agreed_at != self.steps)):
+        asked = self.state.requested(self.steps) & (self._agreed_at != self.steps)
+        for b in np.flatnonzero(asked & self.state.scheduled()) if asked.any() else ():
             v, s = self.state.trial(b), int(self.steps[b])
             self._agreeing[b] = agree(v.resize_at, v.rosters.track, d.nbr_ptr, d.nbr_idx,
                                       d.edge_loss, int(self._seeds[b]), s)

@@ -398,6 +398,11 @@ class LaneState:
         """(B,) bool: the trials with a drop scheduled (their messages carry it)."""
         return (self.fdi.resize_at >= 0).any(axis=(1, 2)).reshape(-1)
 
+    def requested(self, steps: np.ndarray) -> np.ndarray:
+        """(B,) bool: the trials whose lane stopped its block at their step ``steps`` (B,)
+        (a resize due, a drop just scheduled or still spreading)."""
+        return self.fdi.due[..., 0].reshape(-1) == steps
+
     def resizing(self, steps: np.ndarray) -> np.ndarray:
         """(B,) bool: the trials with a resize due at their step ``steps`` (B,)."""
         resize_at = self.fdi.resize_at
