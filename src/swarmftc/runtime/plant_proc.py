@@ -154,7 +154,9 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
         started = True
         if resume is None:
             send_start()
-            (Path(out_dir) / "start.json").write_text(json.dumps({"t0": t0}))
+            tmp = Path(out_dir) / "start.json.tmp"   # whole or absent: readers poll it
+            tmp.write_text(json.dumps({"t0": t0}))
+            tmp.replace(Path(out_dir) / "start.json")
             time.sleep(START_DELAY)  # let every robot's initial estimate reach its neighbours
 
         def publish(s: int, pos: np.ndarray, rid: int, near: list | None = None) -> None:

@@ -346,6 +346,21 @@ def start_hosted_team(testbed: Testbed, scenario: str | Path, ids: list[int], ou
     return HostedTeam(testbed, procs, logs, dirs, cmds)
 
 
+def _started(path: Path, plant: subprocess.Popen, timeout: float = 120.0) -> float:
+    """The run's ``t0`` from the plant's ``start.json`` once it is there (whole)."""
+    import json
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            return float(json.loads(path.read_text())["t0"])
+        except (OSError, ValueError, KeyError):
+            if plant.poll() is not None:
+                break
+            time.sleep(0.02)
+    raise TestbedError(f"{path}: the plant sent no start signal within {timeout:g} s")
+
+
 def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
                split=None, loss: float | None = None, restart=None,
                delay: float | None = None, delay_plant: bool = False,
@@ -362,7 +377,6 @@ def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
     timeout on every host (:class:`Testbed`). Returns the collected
     :class:`~swarmftc.sim.result.Result`, every process's exit status (plant first), the
     testbed's events and each process's log text by file name."""
-    import json
 
     from .collect import collect
 
@@ -375,11 +389,7 @@ def hosted_run(scenario: str | Path, ids: list[int], out: Path, *, cut=None,
         team = start_hosted_team(bed, scenario, ids, out, clock=clock)
         try:
             if cut or split or restart:
-                start = team.dirs[0] / "start.json"
-                end = time.monotonic() + 120
-                while not start.exists() and time.monotonic() < end:
-                    time.sleep(0.02)
-                t0 = json.loads(start.read_text())["t0"]
+                t0 = _started(team.dirs[0] / "start.json", team.procs[0])
                 if cut:
                     bed.cut(cut[0], t0 + cut[1], cut[2])
                 if split:
