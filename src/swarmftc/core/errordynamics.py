@@ -374,17 +374,16 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
     excess = np.zeros((m_n, m_n))
     steps = 0
     steady = residual_variance(lap_new, ko, dt, std, process=process)
+    def model(lap: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A_k``, ``F_k`` and the noise covariance ``Q_k`` of the ``z_k`` recursion."""
+        a = a_matrix(lap, k)
+        q = np.full(a.shape, process ** 2)
+        q[k, k] += (dtko * std) ** 2
+        return a, np.eye(len(a)) - dtko * a, q
+
     for k in range(m_n):
-        k_old = int(keep[k])
-        f_old = np.eye(lap_old.shape[0]) - dtko * a_matrix(lap_old, k_old)
-        q_old = np.zeros_like(f_old)
-        q_old[k_old, k_old] = (dtko * std) ** 2
-        q_old += process ** 2
-        a_new = a_matrix(lap_new, k)
-        f_new = np.eye(m_n) - dtko * a_new
-        q_new = np.zeros_like(f_new)
-        q_new[k, k] = (dtko * std) ** 2
-        q_new += process ** 2
+        _, f_old, q_old = model(lap_old, int(keep[k]))
+        a_new, f_new, q_new = model(lap_new, k)
         d = _stationary(f_old, q_old)[np.ix_(keep, keep)] - _stationary(f_new, q_new)
         for t in range(max_steps):
             e = np.einsum("ij,jl,il->i", a_new, d, a_new)
