@@ -309,7 +309,7 @@ class _Logs:
     def flush(self, urgent: bool = False) -> None:
         """Rewrite the live JSON (now if ``urgent``: an event or resize was logged)."""
         if self._json is not None and self.sources is not None:
-            self._json.write(self.small(), urgent)
+            self._json.write(self.small, urgent)   # built only when a write is due
 
     def remove_live(self) -> None:
         """The log is written: the live record goes."""

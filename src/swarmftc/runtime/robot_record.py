@@ -71,15 +71,17 @@ class LiveJSON:
     def __init__(self, path: Path):
         self.path, self._at = path, -float("inf")
 
-    def write(self, fields: dict, urgent: bool = False) -> None:
-        """(A write that fails, e.g. on a full disk, is logged once; the robot runs on.)"""
+    def write(self, fields, urgent: bool = False) -> None:
+        """``fields``: the dict, or a function that gives it, called only when a write is
+        due (a robot asks every period). A write that fails, e.g. on a full disk, is logged
+        once; the robot runs on."""
         now = time.monotonic()
         if self.path is None or (not urgent and now - self._at < EVERY):
             return
         self._at = now
         tmp = self.path.with_suffix(".tmp")
         try:
-            tmp.write_text(json.dumps(fields))
+            tmp.write_text(json.dumps(fields() if callable(fields) else fields))
             os.replace(tmp, self.path)
         except OSError as exc:
             log.warning("%s: not written (%s); no more live JSON from this process",
