@@ -241,9 +241,9 @@ class TeamDesign:
         offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
         self._plans[excluded] = RosterPlan(live, offsets, steady, np.zeros((0, self.m, self.m)))
 
-    def transition(self, old: frozenset[int], new: frozenset[int],
-                   step: int) -> tuple[np.ndarray, int]:
-        """Thresholds (m, m) [observer, robot] every observer holds after the team drops
+    def transition(self, old: frozenset[int], new: frozenset[int], step: int,
+                   row: int) -> tuple[np.ndarray, int]:
+        """Thresholds (m,) the observer at roster position ``row`` holds after the team drops
         robots at ``step`` (one step for all: :mod:`~swarmftc.core.agreement`), switching
         from the roster without ``old`` to the one without ``new``, and the step until which
         it holds them where they are above the new roster's.
@@ -257,8 +257,7 @@ class TeamDesign:
         dense computation), the rule of :attr:`RosterPlan.hold_steps`: the old roster's
         thresholds at ``step`` for five time constants."""
         before, after = self.plan(old), self.plan(new)
-        rows = np.arange(self.m)
-        held = np.stack([before.thresholds_at(step, i) for i in rows])
+        held = before.thresholds_at(step, row)
         excess = self._transition_excess(old, new)
         if excess is None:
             return held, step + after.hold_steps
@@ -266,9 +265,10 @@ class TeamDesign:
         live = np.flatnonzero(after.live)
         fdi = self.scenario.fdi
         q = th.chi_quantile(fdi.false_alarm_rate, self.dt, len(live), self.dim)
-        out = np.full((self.m, self.m), np.nan)
-        out[np.ix_(live, live)] = q * np.sqrt(var)
-        decay = held - before.steady   # the old roster's initial-error term at step
+        out = np.full(self.m, np.nan)
+        if after.live[row]:
+            out[live] = q * np.sqrt(var[np.searchsorted(live, row)])
+        decay = held - before.steady[row]   # the old roster's initial-error term at step
         return out + np.where(np.isnan(decay), 0.0, decay), step + steps
 
     TRANSITION_MAX_M = 64   # largest roster whose switch is computed (dense, m^4 per step)

@@ -159,8 +159,8 @@ class RobotNode:
         together, ``agreed``; else, as for a silent robot, which each robot judges on its
         own, the old plan's thresholds at ``step`` for the new plan's hold time)."""
         if agreed:
-            held, until = self.design.transition(before, self.excluded, step)
-            self._ros.hold[0] = np.nan_to_num(held[self.col], nan=0.0)
+            held, until = self.design.transition(before, self.excluded, step, self.col)
+            self._ros.hold[0] = np.nan_to_num(held, nan=0.0)
         else:
             self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
         self._use_plan(self.design.plan(self.excluded))

@@ -592,8 +592,8 @@ class BatchRunner:
             before = st.excluded[b][i]
             key = before.union(c for r, c in zip(rows, cols) if r == i)
             new = d.plan(key)
-            held, until = d.transition(before, key, s)
-            ros.hold[i] = _finite(held[i])
+            held, until = d.transition(before, key, s, i)
+            ros.hold[i] = _finite(held)
             ros.hold_until[i] = until
             st.excluded[b][i] = key
             ros.pid[i] = self.plans.id(key)
