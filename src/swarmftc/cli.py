@@ -18,6 +18,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from .errors import SwarmFTCError
+from .extras import require
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Decentralized fault-tolerant control of multi-robot teams.")
@@ -196,9 +197,10 @@ def launch(
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """One process per robot and a plant process over Zenoh on loopback; same outputs as run."""
-    from .runtime.launch import launch as run_processes
-
     try:
+        require("runtime", "swarmftc launch")
+        from .runtime.launch import launch as run_processes
+
         result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
                                topology=topology.value)
         summary = _write_outputs(result, out, figures)
@@ -264,9 +266,10 @@ def robot(
 ) -> None:
     """Run one robot (RobotNode + Zenoh transport); every process of a team needs the same
     --clock."""
-    from .runtime.robot_proc import run_robot
-
     try:
+        require("runtime", "swarmftc robot")
+        from .runtime.robot_proc import run_robot
+
         run_robot(str(scenario), id, listen or [], connect, str(out), peers,
                   keys=_keys(keys), crash_at=crash_at, clock=clock.value, mode=mode.value)
     except SwarmFTCError as exc:
@@ -285,9 +288,10 @@ def plant(
     mode: ModeOpt = Mode.peer,
 ) -> None:
     """Run the plant: physics, measurement noise and faults of every robot."""
-    from .runtime.plant_proc import run_plant
-
     try:
+        require("runtime", "swarmftc plant")
+        from .runtime.plant_proc import run_plant
+
         run_plant(str(scenario), listen or [], connect, str(out), peers, keys=_keys(keys),
                   clock=clock.value, mode=mode.value)
     except SwarmFTCError as exc:
@@ -302,6 +306,10 @@ def router(
 ) -> None:
     """Run a Zenoh router (for robots and the plant started with --mode client) until
     stopped (SIGTERM or Ctrl-C); it routes in Zenoh's own threads."""
+    try:
+        require("runtime", "swarmftc router")
+    except SwarmFTCError as exc:
+        _fail(exc)
     from .runtime.transport import run_router
 
     run_router(listen, connect or [])

@@ -36,6 +36,22 @@ class GaveUp(SwarmFTCError, RuntimeError):
     exit_code = 4
 
 
+class MissingExtra(SwarmFTCError, ImportError):
+    """A command needs an optional dependency ("extra") that is not installed. One line
+    names the extra, what needs it and the install command; exit status 2."""
+
+    exit_code = 2
+
+    def __init__(self, extra: str, needed_by: str, absent: list[str]):
+        self.extra = extra
+        self.needed_by = needed_by
+        self.absent = list(absent)
+        super().__init__(
+            f"{needed_by} needs the '{extra}' extra, which is not installed (missing: "
+            f"{', '.join(self.absent)}): pip install 'swarmftc[{extra}]' (make run installs "
+            f"every extra)")
+
+
 class DesignError(SwarmFTCError, ValueError):
     """A quantity the scheme needs cannot be derived (e.g. eq. 36 has no solution)."""
 

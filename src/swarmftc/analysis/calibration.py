@@ -91,10 +91,14 @@ def calibrate(scenario, trials: int = 4, duration: float | None = None, seed: in
         raise ScenarioError(scenario.source, "fdi.thresholds", scenario.fdi.thresholds,
                             "'statistical' (calibration widens the statistical design)")
     settle = _settle_time(design, design.threshold_set())
-    duration = scenario.sim.duration if duration is None else float(duration)
+    given = duration is not None
+    duration = float(duration) if given else scenario.sim.duration
     if duration <= settle + 10.0:
-        raise ValueError(f"duration = {duration} s: longer than the settling time "
-                         f"{settle:.3g} s plus 10 s")
+        where, key = ("<command line>", "--duration") if given else (scenario.source,
+                                                                     "sim.duration")
+        raise ScenarioError(where, key, duration, f"more than {settle + 10.0:.3g} s (the "
+                            f"design's settling time {settle:.3g} s plus 10 s of samples)",
+                            "too short to measure the steady residuals")
     runs = scenario.replace(faults=[], fdi={"thresholds": "constant",
                                             "constant": NO_DECISIONS, "model_error": 0.0},
                             sim={"duration": duration, "record_every": 1,

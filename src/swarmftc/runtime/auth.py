@@ -35,11 +35,18 @@ import struct
 from collections.abc import Iterable
 from pathlib import Path
 
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import (
-    Ed25519PrivateKey,
-    Ed25519PublicKey,
-)
+from ..errors import MissingExtra
+from ..extras import missing
+
+try:
+    from cryptography.exceptions import InvalidSignature
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import (
+        Ed25519PrivateKey,
+        Ed25519PublicKey,
+    )
+except ImportError:
+    raise MissingExtra("runtime", "swarmftc.runtime (message authentication)",
+                       missing("runtime") or ["cryptography"]) from None
 
 SIG_BYTES = 64
 

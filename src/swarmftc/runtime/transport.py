@@ -21,12 +21,21 @@ MODES = ("peer", "client", "router")
 RING = 64   # samples a polled subscription keeps (the newest; older ones are dropped)
 
 
+@cache
+def _zenoh():
+    """The ``zenoh`` module, or :class:`~swarmftc.errors.MissingExtra` naming the
+    ``runtime`` extra."""
+    from ..extras import import_from
+
+    return import_from("runtime", "zenoh", "the Zenoh transport (swarmftc.runtime)")
+
+
 def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
     """A Zenoh session listening on ``listen`` and connecting to ``connect`` endpoints
     (``tcp/127.0.0.1:7447``); multicast scouting is off, so nothing is discovered except
     what is named. ``mode``: ``"peer"`` (the full mesh), ``"client"`` (everything through
     the routers it connects to) or ``"router"`` (:func:`run_router`)."""
-    import zenoh
+    zenoh = _zenoh()
 
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}: one of {MODES}")
@@ -42,7 +51,7 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
 def stamped():
     """What a publisher passes as ``timestamp_instrumentation``: Zenoh then records, in the
     receiving session's own thread, when each sample arrived (:func:`arrival_time`)."""
-    import zenoh
+    zenoh = _zenoh()
 
     return zenoh.TimestampInstrumentationBuilder().set_receive(True).build()
 
@@ -50,7 +59,7 @@ def stamped():
 def arrival_time(sample) -> float:
     """When ``sample`` reached this session (s since the epoch): Zenoh's receive record if
     the publisher asked for one (:func:`stamped`), else now."""
-    import zenoh
+    zenoh = _zenoh()
 
     stack = sample.timestamp_stack
     if stack is not None:
@@ -85,7 +94,7 @@ class Arrivals:
         """Subscribe to ``key_expr``, whose samples are tagged ``kind``. Polled, the
         channel keeps the newest ``RING`` samples, or with ``fifo`` > 0 up to that many in
         order (Zenoh then waits rather than drop one)."""
-        import zenoh
+        zenoh = _zenoh()
 
         if self.polled:
             channel = (zenoh.handlers.FifoChannel(fifo) if fifo
@@ -124,7 +133,7 @@ def publisher(session, key_expr: str):
     defaults: ``REAL_TIME`` with ``express`` measured no faster on loopback, and that
     priority's queue holds one batch, so a burst (the lock-step plant's measurements,
     through a router) had samples dropped and a robot gave up waiting for one."""
-    import zenoh
+    zenoh = _zenoh()
 
     return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.DROP)
 

@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ScenarioError
+from ..extras import require
 from ..scenario import load_scenario, scenario_from_dict
 from .points import grid, point_scenario, trials
 from .spec import SweepSpec
@@ -70,6 +71,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
     workers: local processes (1: in this process); scheduler: the address of a Dask
     distributed scheduler (``tcp://host:port``) whose workers run the units instead.
     """
+    if scheduler is not None:
+        require("dask", "swarmftc sweep --scheduler")
     out = Path(out)
     parts = out / "parts"
     if parts.exists() and any(parts.iterdir()) and not resume:
@@ -117,13 +120,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
 
 def _run_dask(address: str, jobs, parts: Path, done: int, total: int, progress,
               timeout: float) -> None:
-    try:
-        from dask.distributed import Client
-        from dask.distributed import as_completed as completed
-    except ImportError:
-        raise ScenarioError("<command line>", "--scheduler", address, "a Dask scheduler with "
-                            "the 'dask' extra installed (pip install 'swarmftc[dask]')",
-                            "dask.distributed is not installed") from None
+    from dask.distributed import Client
+    from dask.distributed import as_completed as completed
+
     try:
         client = Client(address, timeout=f"{timeout}s")
     except OSError as exc:
