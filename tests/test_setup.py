@@ -83,6 +83,7 @@ def _without(tmp_path: Path, modules: str, *args: str) -> subprocess.CompletedPr
     (["sweep", "scenarios/sweeps/link_loss.toml", "--out", "{tmp}/s", "--scheduler",
       "tcp://127.0.0.1:1"], "distributed,dask", "dask"),
     (["run", "scenarios/paper_mujoco.toml", "--out", "{tmp}/m"], "mujoco", "physics"),
+    (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--animate"], "av", "video"),
 ])
 def test_a_missing_extra_ends_in_one_line_and_exit_2(tmp_path, command, modules, extra):
     args = [a.format(tmp=tmp_path) for a in command]
@@ -161,7 +162,8 @@ def test_every_readme_command_works_after_make_run(tmp_path):
 
     short = _short_scenario(repo)
     assert "strongly connected" in sh("check", short)
-    sh("run", short, "--out", "out/short", "--quiet")
+    sh("run", short, "--out", "out/short", "--quiet", "--animate")
+    assert (repo / "out" / "short" / "animation.mp4").stat().st_size > 10_000
     sh("launch", short, "--out", "out/launch", "--quiet", "--no-figures")   # plant + robots
     assert (repo / "out" / "launch" / "summary.json").exists()
     sh("collect", "out/launch/runtime", "--out", "out/collect", "--quiet", "--no-figures")

@@ -44,6 +44,7 @@ def run(
     thresholds: Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Override fdi.thresholds: statistical | paper | constant")] = None,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    animate: AnimateOpt = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
 ) -> None:
     """Simulate a scenario; write summary.json, timeseries.nc and the paper's figures."""
@@ -51,6 +52,8 @@ def run(
     from .simulate import simulate
 
     try:
+        if animate:
+            require("video", "swarmftc run --animate")
         sc = load_scenario(scenario)
         if thresholds is not None:
             sc = sc.replace(fdi={"thresholds": thresholds})
@@ -60,15 +63,22 @@ def run(
             task = bar.add_task(f"simulating {sc.name}", total=sc.n_steps + 1)
             result = simulate(sc, backend=backend,
                               progress=lambda done, total: bar.update(task, completed=done))
-        summary = _write_outputs(result, out, figures)
+        summary = _write_outputs(result, out, figures, animate, quiet)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
         _print_summary(summary, out)
 
 
-def _write_outputs(result, out: Path, figures: bool) -> dict:
-    """summary.json, timeseries.nc and (optionally) Figures 1-3 in ``out``."""
+AnimateOpt = Annotated[bool, typer.Option(
+    help="Write animation.mp4: the team moving, its faults, isolations and exclusions "
+         "(at most 60 s of video; the 'video' extra).")]
+
+
+def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
+                   quiet: bool = False) -> dict:
+    """summary.json, timeseries.nc and (optionally) Figures 1-3 and animation.mp4 in
+    ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -77,6 +87,16 @@ def _write_outputs(result, out: Path, figures: bool) -> dict:
         from .analysis import save_figures
 
         save_figures(result, out)
+    if animate:
+        from .analysis.animation import animate as write_video
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.percentage:>5.1f}%"), TimeRemainingColumn(),
+                      console=err_console, disable=quiet, transient=True) as bar:
+            task = bar.add_task("animating", total=None)
+            write_video(result, out / "animation.mp4",
+                        progress=lambda done, total: bar.update(task, completed=done,
+                                                                total=total))
     return summary
 
 
@@ -103,7 +123,8 @@ def _print_summary(summary: dict, out: Path) -> None:
         f"{f['formation_error']:.4f} m, estimation error {f['estimation_error']:.4f} m.")
     for line in _robot_lines(summary):
         out_console.print(line)
-    out_console.print(f"Wrote {out}/summary.json, timeseries.nc and figures.")
+    video = " and animation.mp4" if (out / "animation.mp4").exists() else ""
+    out_console.print(f"Wrote {out}/summary.json, timeseries.nc, figures{video}.")
 
 
 def _robot_lines(summary: dict) -> list[str]:
@@ -194,16 +215,19 @@ def launch(
         help="mesh: every process connects to every other (peers); router: all connect to "
              "one router process.")] = Topology.mesh,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    animate: AnimateOpt = False,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """One process per robot and a plant process over Zenoh on loopback; same outputs as run."""
     try:
         require("runtime", "swarmftc launch")
+        if animate:
+            require("video", "swarmftc launch --animate")
         from .runtime.launch import launch as run_processes
 
         result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
                                topology=topology.value)
-        summary = _write_outputs(result, out, figures)
+        summary = _write_outputs(result, out, figures, animate, quiet)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
@@ -217,13 +241,16 @@ def collect(
              "per host.")],
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/collect"),
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    animate: AnimateOpt = False,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """A hand-started run's outputs (as launch writes them) from its processes' logs."""
     from .runtime.collect import collect as collect_logs
 
     try:
-        summary = _write_outputs(collect_logs(dirs), out, figures)
+        if animate:
+            require("video", "swarmftc collect --animate")
+        summary = _write_outputs(collect_logs(dirs), out, figures, animate, quiet)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:

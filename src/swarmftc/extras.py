@@ -20,6 +20,7 @@ EXTRAS: dict[str, tuple[tuple[str, str], ...]] = {
     "runtime": (("zenoh", "eclipse-zenoh"), ("cryptography", "cryptography")),
     "dask": (("distributed", "dask[distributed]"),),
     "physics": (("mujoco", "mujoco"),),
+    "video": (("av", "av"),),
 }
 
 
