@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # what each README command is run with in the fresh environment (besides --help)
 COMMANDS = ("run", "check", "sweep", "launch", "collect", "calibrate", "plant", "robot",
-            "router")
+            "router", "report")
 
 BLOCKER = '''
 import os, sys
@@ -84,6 +84,7 @@ def _without(tmp_path: Path, modules: str, *args: str) -> subprocess.CompletedPr
       "tcp://127.0.0.1:1"], "distributed,dask", "dask"),
     (["run", "scenarios/paper_mujoco.toml", "--out", "{tmp}/m"], "mujoco", "physics"),
     (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--animate"], "av", "video"),
+    (["report", "{tmp}"], "plotly", "report"),
 ])
 def test_a_missing_extra_ends_in_one_line_and_exit_2(tmp_path, command, modules, extra):
     args = [a.format(tmp=tmp_path) for a in command]
@@ -175,6 +176,9 @@ def test_every_readme_command_works_after_make_run(tmp_path):
                      'key = "links.loss"\nvalues = [0.0, 0.1]\n')
     sh("sweep", sweep, "--out", "out/sweep", "--workers", "1", "--quiet")
     assert (repo / "out" / "sweep" / "summary.json").exists()
+    for done in ("out/short", "out/sweep"):
+        sh("report", done)
+        assert (repo / done / "report.html").stat().st_size > 1_000_000
 
     port = _free_port()
     router = subprocess.Popen([str(exe), "router", "--listen", f"tcp/127.0.0.1:{port}"],

@@ -12,7 +12,8 @@ isolate a fault on any teammate, and a reconfiguration that excludes the faulty 
 from . import analysis, plants
 from .analysis.calibration import calibrate
 from .design import RosterPlan, TeamDesign
-from .errors import DesignError, ScenarioError, SwarmFTCError
+from .errors import DesignError, MissingExtra, ScenarioError, SwarmFTCError
+from .outputs import write_outputs
 from .robot import EstimateMessage, NodeStep, RobotNode
 from .scenario import Scenario, load_scenario, scenario_from_dict
 from .sim.batch import Trial, simulate_batch
@@ -22,10 +23,19 @@ from .topology import Topology
 
 __version__ = "0.1.0"
 
+
+def write_report(out_dir, path=None):
+    """``OUT_DIR/report.html`` of a run's or a sweep's output directory
+    (:func:`swarmftc.report.write_report`; the ``report`` extra)."""
+    from .report import write_report as write
+
+    return write(out_dir, path)
+
 __all__ = [
     "BACKENDS",
     "DesignError",
     "EstimateMessage",
+    "MissingExtra",
     "NodeStep",
     "Result",
     "RobotNode",
@@ -44,4 +54,6 @@ __all__ = [
     "scenario_from_dict",
     "simulate",
     "simulate_batch",
+    "write_outputs",
+    "write_report",
 ]

@@ -77,27 +77,16 @@ AnimateOpt = Annotated[bool, typer.Option(
 
 def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
                    quiet: bool = False) -> dict:
-    """summary.json, timeseries.nc and (optionally) Figures 1-3 and animation.mp4 in
-    ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    summary = result.summary()
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    result.to_netcdf(out / "timeseries.nc")
-    if figures:
-        from .analysis import save_figures
+    """:func:`~swarmftc.outputs.write_outputs` with a progress bar while animating."""
+    from .outputs import write_outputs
 
-        save_figures(result, out)
-    if animate:
-        from .analysis.animation import animate as write_video
-
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                      TextColumn("{task.percentage:>5.1f}%"), TimeRemainingColumn(),
-                      console=err_console, disable=quiet, transient=True) as bar:
-            task = bar.add_task("animating", total=None)
-            write_video(result, out / "animation.mp4",
-                        progress=lambda done, total: bar.update(task, completed=done,
-                                                                total=total))
-    return summary
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                  TextColumn("{task.percentage:>5.1f}%"), TimeRemainingColumn(),
+                  console=err_console, disable=quiet or not animate, transient=True) as bar:
+        task = bar.add_task("animating", total=None)
+        return write_outputs(result, out, figures, animate,
+                             progress=lambda done, total: bar.update(task, completed=done,
+                                                                     total=total))
 
 
 def _print_summary(summary: dict, out: Path) -> None:
@@ -340,6 +329,25 @@ def router(
     from .runtime.transport import run_router
 
     run_router(listen, connect or [])
+
+
+@app.command()
+def report(
+    out_dir: Annotated[Path, typer.Argument(
+        help="A run's output directory (run, launch, collect) or a sweep's.")],
+    out: Annotated[Optional[Path], typer.Option(  # noqa: UP045 - typer needs Optional
+        help="HTML file to write (default: OUT_DIR/report.html).")] = None,
+) -> None:
+    """Write OUT_DIR/report.html: the summary as tables, interactive figures, the animation
+    (if the run has one); one file that opens with no network."""
+    try:
+        require("report", "swarmftc report")
+        from .report import write_report
+
+        path = write_report(out_dir, out)
+    except SwarmFTCError as exc:
+        _fail(exc)
+    out_console.print(f"Wrote {path} ({path.stat().st_size / 1e6:.1f} MB).")
 
 
 @app.command()

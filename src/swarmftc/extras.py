@@ -21,6 +21,7 @@ EXTRAS: dict[str, tuple[tuple[str, str], ...]] = {
     "dask": (("distributed", "dask[distributed]"),),
     "physics": (("mujoco", "mujoco"),),
     "video": (("av", "av"),),
+    "report": (("plotly", "plotly"),),
 }
 
 

@@ -1,0 +1,31 @@
+"""A run's output directory: what ``run``, ``launch`` and ``collect`` write."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+
+def write_outputs(result, out: str | Path, figures: bool = True, animate: bool = False,
+                  progress: Callable[[int, int], None] | None = None) -> dict:
+    """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (``.png``, ``.svg``) and
+    ``animation.mp4`` (``progress(frame, frames)`` while it is encoded) in ``out``; returns
+    the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    result.to_netcdf(out / "timeseries.nc")
+    if figures:
+        from .analysis import save_figures
+
+        save_figures(result, out)
+    if animate:
+        from .analysis.animation import animate as write_video
+
+        write_video(result, out / "animation.mp4", progress=progress)
+    return summary
+
+
+__all__ = ["write_outputs"]
