@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sweep.layout import axis_label, numeric, sweep_layout
+from ..sweep.layout import sweep_layout, x_label, x_number
 from .html import esc, figure, table
 
 
@@ -27,15 +27,16 @@ def _series(points: list[dict], key: str | None) -> list[tuple[str, list[dict]]]
 
 
 def _ordered(ps: list[dict], key: str | None) -> list[dict]:
-    vals = [_x(p, key) for p in ps]
-    if all(numeric(v) is not None for v in vals):
+    vals = [x_number(_x(p, key)) for p in ps]
+    if all(v is not None for v in vals):
         return [p for _, p in sorted(zip(vals, ps), key=lambda vp: vp[0])]
     return ps
 
 
 def _xvalue(p: dict, key: str | None):
     v = _x(p, key)
-    return v if numeric(v) is not None else str(v)
+    n = x_number(v)
+    return n if n is not None else str(v)
 
 
 def detection_figure(points, layout):
@@ -50,7 +51,7 @@ def detection_figure(points, layout):
                                  customdata=[p["point"] for p in ps],
                                  hovertemplate="point %{customdata}<br>P = %{y:.3f}"))
     fig.update_layout(title="P(every healthy robot isolates the fault)",
-                      xaxis_title=axis_label(layout.x), yaxis_title="probability",
+                      xaxis_title=x_label(points, layout.x), yaxis_title="probability",
                       yaxis_range=[-0.05, 1.05], height=420)
     return fig
 
@@ -73,7 +74,7 @@ def delay_figure(points, rows, layout):
         if ys:
             fig.add_trace(go.Box(x=xs, y=ys, name=name or "delay", boxpoints="outliers"))
     fig.update_layout(title="Detection delay of the last healthy robot, per trial",
-                      xaxis_title=axis_label(layout.x), yaxis_title="delay (s)",
+                      xaxis_title=x_label(points, layout.x), yaxis_title="delay (s)",
                       boxmode="group", height=420)
     return fig
 
@@ -111,7 +112,7 @@ def false_alarm_figure(points, layout):
         fig.add_hline(y=design, line_dash="dash", line_color="black",
                       annotation_text=f"design rate {design:g}")
     fig.update_layout(title="False alarms per robot-hour (95 % intervals)",
-                      xaxis_title=axis_label(layout.x), yaxis_title="per robot-hour",
+                      xaxis_title=x_label(points, layout.x), yaxis_title="per robot-hour",
                       yaxis_type="log", height=420)
     return fig
 
@@ -138,7 +139,7 @@ def sweep_sections(out: Path) -> tuple[str, str, list[tuple[str, str, str]]]:
                      fa["count"], fa["per_robot_hour"], fa["ci95"], fa.get("design_rate")])
     bad = [p["false_alarms"]["count"] > 0 or p["failed"] > 0 for p in points]
     lay = (f"<p>Swept: {esc(', '.join(keys) or 'nothing')}. On the x axis: "
-           f"{esc(axis_label(layout.x))}"
+           f"{esc(x_label(points, layout.x))}"
            + (f"; one series per value of {esc(layout.series)}" if layout.series else "")
            + (f"; the others ({esc(', '.join(layout.rest))}) are in the table"
               if layout.rest else "") + ".</p>")

@@ -73,6 +73,33 @@ def numeric(value: Any) -> float | None:
     return None
 
 
+def x_number(value: Any) -> float | None:
+    """A swept value as a position on a numeric axis: a number itself, a vector of equal
+    numbers (a fault ``[0.05, 0.05]``) its component, another vector of numbers its norm;
+    None for anything else (a mode name)."""
+    n = numeric(value)
+    if n is not None:
+        return n
+    if isinstance(value, (list, tuple)) and value and all(numeric(v) is not None
+                                                            for v in value):
+        comps = [float(v) for v in value]
+        return comps[0] if all(c == comps[0] for c in comps) else float(np.linalg.norm(comps))
+    return None
+
+
+def x_label(points: list[dict], key: str | None) -> str:
+    """The axis label of ``key``: :func:`axis_label`, plus "per axis" or "norm" where its
+    values are vectors."""
+    label = axis_label(key)
+    if key is None:
+        return label
+    vals = [p["overrides"].get(key) for p in points]
+    if vals and all(isinstance(v, (list, tuple)) for v in vals):
+        equal = all(len(set(map(float, v))) == 1 for v in vals if v)
+        return label + (", per axis" if equal else ", norm")
+    return label
+
+
 def _values(points: list[dict], key: str) -> list[Any]:
     out = []
     for p in points:
@@ -110,7 +137,7 @@ def sweep_layout(points: list[dict]) -> SweepLayout:
 
     def rank(k: str) -> tuple:
         vals = _values(points, k)
-        is_num = all(numeric(v) is not None for v in vals)
+        is_num = all(x_number(v) is not None for v in vals)
         return (is_num, len(vals))
 
     if len(keys) == 1:
@@ -123,4 +150,5 @@ def sweep_layout(points: list[dict]) -> SweepLayout:
     return SweepLayout(tuple(keys), x, s, tuple(k for k in keys if k not in (x, s)))
 
 
-__all__ = ["UNITS", "SweepLayout", "axis_label", "numeric", "sweep_layout", "swept_keys"]
+__all__ = ["UNITS", "SweepLayout", "axis_label", "numeric", "sweep_layout", "swept_keys",
+           "x_label", "x_number"]
