@@ -85,6 +85,7 @@ def _without(tmp_path: Path, modules: str, *args: str) -> subprocess.CompletedPr
     (["run", "scenarios/paper_mujoco.toml", "--out", "{tmp}/m"], "mujoco", "physics"),
     (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--animate"], "av", "video"),
     (["report", "{tmp}"], "plotly", "report"),
+    (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--mcap"], "rosbags", "mcap"),
 ])
 def test_a_missing_extra_ends_in_one_line_and_exit_2(tmp_path, command, modules, extra):
     args = [a.format(tmp=tmp_path) for a in command]
@@ -163,8 +164,9 @@ def test_every_readme_command_works_after_make_run(tmp_path):
 
     short = _short_scenario(repo)
     assert "strongly connected" in sh("check", short)
-    sh("run", short, "--out", "out/short", "--quiet", "--animate")
+    sh("run", short, "--out", "out/short", "--quiet", "--animate", "--mcap")
     assert (repo / "out" / "short" / "animation.mp4").stat().st_size > 10_000
+    assert (repo / "out" / "short" / "run.mcap").stat().st_size > 10_000
     sh("launch", short, "--out", "out/launch", "--quiet", "--no-figures")   # plant + robots
     assert (repo / "out" / "launch" / "summary.json").exists()
     sh("collect", "out/launch/runtime", "--out", "out/collect", "--quiet", "--no-figures")

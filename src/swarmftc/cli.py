@@ -45,6 +45,7 @@ def run(
         help="Override fdi.thresholds: statistical | paper | constant")] = None,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     animate: AnimateOpt = False,
+    mcap: McapOpt = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
 ) -> None:
     """Simulate a scenario; write summary.json, timeseries.nc and the paper's figures."""
@@ -54,6 +55,8 @@ def run(
     try:
         if animate:
             require("video", "swarmftc run --animate")
+        if mcap:
+            require("mcap", "swarmftc run --mcap")
         sc = load_scenario(scenario)
         if thresholds is not None:
             sc = sc.replace(fdi={"thresholds": thresholds})
@@ -63,7 +66,7 @@ def run(
             task = bar.add_task(f"simulating {sc.name}", total=sc.n_steps + 1)
             result = simulate(sc, backend=backend,
                               progress=lambda done, total: bar.update(task, completed=done))
-        summary = _write_outputs(result, out, figures, animate, quiet)
+        summary = _write_outputs(result, out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
@@ -75,8 +78,13 @@ AnimateOpt = Annotated[bool, typer.Option(
          "(at most 60 s of video; the 'video' extra).")]
 
 
+McapOpt = Annotated[bool, typer.Option(
+    help="Write run.mcap: ROS 2 topics (poses, scene, residuals, diagnostics, /rosout) "
+         "for Foxglove and ros2 bag (the 'mcap' extra).")]
+
+
 def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
-                   quiet: bool = False) -> dict:
+                   quiet: bool = False, mcap: bool = False) -> dict:
     """:func:`~swarmftc.outputs.write_outputs` with a progress bar while animating."""
     from .outputs import write_outputs
 
@@ -86,7 +94,8 @@ def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
         task = bar.add_task("animating", total=None)
         return write_outputs(result, out, figures, animate,
                              progress=lambda done, total: bar.update(task, completed=done,
-                                                                     total=total))
+                                                                     total=total),
+                             mcap=mcap)
 
 
 def _print_summary(summary: dict, out: Path) -> None:
@@ -112,8 +121,9 @@ def _print_summary(summary: dict, out: Path) -> None:
         f"{f['formation_error']:.4f} m, estimation error {f['estimation_error']:.4f} m.")
     for line in _robot_lines(summary):
         out_console.print(line)
-    video = " and animation.mp4" if (out / "animation.mp4").exists() else ""
-    out_console.print(f"Wrote {out}/summary.json, timeseries.nc, figures{video}.")
+    extra = "".join(f", {name}" for name in ("animation.mp4", "run.mcap")
+                    if (out / name).exists())
+    out_console.print(f"Wrote {out}/summary.json, timeseries.nc, figures{extra}.")
 
 
 def _robot_lines(summary: dict) -> list[str]:
@@ -205,6 +215,7 @@ def launch(
              "one router process.")] = Topology.mesh,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     animate: AnimateOpt = False,
+    mcap: McapOpt = False,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """One process per robot and a plant process over Zenoh on loopback; same outputs as run."""
@@ -212,11 +223,13 @@ def launch(
         require("runtime", "swarmftc launch")
         if animate:
             require("video", "swarmftc launch --animate")
+        if mcap:
+            require("mcap", "swarmftc launch --mcap")
         from .runtime.launch import launch as run_processes
 
         result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
                                topology=topology.value)
-        summary = _write_outputs(result, out, figures, animate, quiet)
+        summary = _write_outputs(result, out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
@@ -231,6 +244,7 @@ def collect(
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/collect"),
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     animate: AnimateOpt = False,
+    mcap: McapOpt = False,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """A hand-started run's outputs (as launch writes them) from its processes' logs."""
@@ -239,7 +253,9 @@ def collect(
     try:
         if animate:
             require("video", "swarmftc collect --animate")
-        summary = _write_outputs(collect_logs(dirs), out, figures, animate, quiet)
+        if mcap:
+            require("mcap", "swarmftc collect --mcap")
+        summary = _write_outputs(collect_logs(dirs), out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:

@@ -22,6 +22,7 @@ EXTRAS: dict[str, tuple[tuple[str, str], ...]] = {
     "physics": (("mujoco", "mujoco"),),
     "video": (("av", "av"),),
     "report": (("plotly", "plotly"),),
+    "mcap": (("mcap", "mcap"), ("rosbags", "rosbags"), ("zstandard", "zstandard")),
 }
 
 

@@ -8,10 +8,11 @@ from pathlib import Path
 
 
 def write_outputs(result, out: str | Path, figures: bool = True, animate: bool = False,
-                  progress: Callable[[int, int], None] | None = None) -> dict:
-    """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (``.png``, ``.svg``) and
-    ``animation.mp4`` (``progress(frame, frames)`` while it is encoded) in ``out``; returns
-    the summary."""
+                  progress: Callable[[int, int], None] | None = None,
+                  mcap: bool = False) -> dict:
+    """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (``.png``, ``.svg``),
+    ``animation.mp4`` (``progress(frame, frames)`` while it is encoded) and ``run.mcap``
+    (ROS 2 topics for Foxglove: :mod:`swarmftc.mcaplog`) in ``out``; returns the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
@@ -25,6 +26,10 @@ def write_outputs(result, out: str | Path, figures: bool = True, animate: bool =
         from .analysis.animation import animate as write_video
 
         write_video(result, out / "animation.mp4", progress=progress)
+    if mcap:
+        from .mcaplog import write_mcap
+
+        write_mcap(result, out / "run.mcap")
     return summary
 
 

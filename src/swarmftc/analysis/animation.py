@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -27,6 +26,7 @@ import numpy as np
 from matplotlib.collections import LineCollection
 
 from ..extras import import_from
+from .story import Event, TeamStory, timeline
 
 MAX_VIDEO_S = 60.0     # longest video, s, whatever the run's length
 FPS = 25               # frames per second of video
@@ -65,54 +65,6 @@ def frame_rows(time: np.ndarray, speedup: int, fps: int = FPS) -> np.ndarray:
     return np.where(closer, left, rows)
 
 
-@dataclass(frozen=True)
-class Event:
-    """Something the video's log shows from ``time`` (s) on: ``kind`` one of ``fault``,
-    ``fault_end``, ``isolation``, ``false_alarm``, ``exclusion``, ``recovery``; ``who`` the
-    observer's roster position (or -1), ``whom`` the robot's, ``subject`` its name."""
-
-    time: float
-    kind: str
-    text: str
-    who: int = -1
-    whom: int = -1
-    subject: str = ""
-
-
-def timeline(result) -> list[Event]:
-    """The run's events in time order (first isolation of each robot by each observer)."""
-    ids, dt = result.ids, result.design.dt
-    events = []
-    for f, p in zip(result.faults, result.fault_positions):
-        name = f"robot {ids[p]}"
-        events.append(Event(f.start, "fault", f"fault on {name} starts ({f.kind})", whom=p,
-                            subject=name))
-        if f.end is not None:
-            events.append(Event(f.end, "fault_end", f"fault on {name} ends", whom=p,
-                                subject=name))
-    seen = set()
-    for step, i, l in result.isolations:
-        if (i, l) in seen:
-            continue
-        seen.add((i, l))
-        false = result._fault_start(l, step) is None
-        what = "itself" if i == l else f"robot {ids[l]}"
-        text = f"robot {ids[i]} isolates {what}" + ("  (FALSE ALARM)" if false else "")
-        events.append(Event(round(step * dt, 10), "false_alarm" if false else "isolation",
-                            text, i, l, f"robot {ids[l]}"))
-    for step, i, l in result.recoveries:
-        events.append(Event(round(step * dt, 10), "recovery",
-                            f"robot {ids[i]} clears robot {ids[l]}", i, l, f"robot {ids[l]}"))
-    for e in result.exclusions_steps:
-        name = f"robot {ids[e['position']]}"
-        events.append(Event(round(e["step"] * dt, 10), "exclusion",
-                            f"team excludes {name}; the rest re-form", whom=e["position"],
-                            subject=name))
-    order = {"fault": 0, "fault_end": 1, "isolation": 2, "false_alarm": 2, "recovery": 3,
-             "exclusion": 4}
-    return sorted(events, key=lambda e: (e.time, order[e.kind]))
-
-
 def _log_lines(events: list[Event], t: float, m: int) -> list[tuple[str, str]]:
     """(text, kind) of the events up to ``t``, newest last, isolations aggregated per robot
     in teams larger than :data:`PER_ISOLATION_MAX`."""
@@ -131,15 +83,6 @@ def _log_lines(events: list[Event], t: float, m: int) -> list[tuple[str, str]]:
         lines.sort(key=lambda x: x[0])
         return [(f"{tt:8.2f} s  {text}", kind) for tt, text, kind in lines][-LOG_LINES:]
     return [(f"{e.time:8.2f} s  {e.text}", e.kind) for e in past][-LOG_LINES:]
-
-
-def _team_roster(result) -> list[tuple[int, frozenset[int]]]:
-    """(from step, excluded positions) of the team's roster over the run."""
-    out, gone = [(0, frozenset())], set()
-    for e in sorted(result.exclusions_steps, key=lambda e: e["step"]):
-        gone.add(e["position"])
-        out.append((e["step"], frozenset(gone)))
-    return out
 
 
 def _plane(x: np.ndarray) -> np.ndarray:
@@ -175,11 +118,9 @@ class _Scene:
         self.m = d.m
         self.xy = _plane(result.x)
         self.cen = _plane(d.centroid[result.steps])
-        self.events = timeline(result)
-        self.rosters = _team_roster(result)
-        self.offsets = {ex: _plane(d.plan(ex).offsets) for _, ex in self.rosters}
-        self.faults = [(f.start, f.end, p) for f, p in zip(result.faults,
-                                                              result.fault_positions)]
+        self.story = TeamStory(result)
+        self.events = self.story.events
+        self.offsets = {ex: _plane(d.plan(ex).offsets) for _, ex in self.story.rosters}
         w, h = SIZE
         self.fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
         box = (0.055, 0.08, 0.52, 0.84)
@@ -244,13 +185,6 @@ class _Scene:
         self._panel_text: tuple = ()
         self._panel_pixels = None
 
-    def _excluded(self, step: int) -> frozenset[int]:
-        ex = frozenset()
-        for start, gone in self.rosters:
-            if step >= start:
-                ex = gone
-        return ex
-
     def draw(self, row: int, speedup: int) -> np.ndarray:
         """The frame at recorded sample ``row`` as an (H, W, 4) uint8 RGBA image: the
         canvas's buffer, valid until the next call (copy it to keep it)."""
@@ -258,11 +192,8 @@ class _Scene:
         t = float(r.time[row])
         step = int(r.steps[row])
         xy = self.xy[row]
-        excluded = self._excluded(step)
-        faulty = {p for start, end, p in self.faults
-                  if t >= start - 1e-9 and (end is None or t < end)}
-        state = ["excluded" if p in excluded else "faulty" if p in faulty else "healthy"
-                 for p in range(self.m)]
+        excluded, faulty = self.story.excluded(step), self.story.faulty(t)
+        state = self.story.states(step, t)
         colors = [COLORS[s] for s in state]
         lo, hi = self._view
         shown = np.clip(xy, lo, hi)
