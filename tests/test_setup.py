@@ -86,6 +86,8 @@ def _without(tmp_path: Path, modules: str, *args: str) -> subprocess.CompletedPr
     (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--animate"], "av", "video"),
     (["report", "{tmp}"], "plotly", "report"),
     (["run", "scenarios/paper.toml", "--out", "{tmp}/l", "--mcap"], "rosbags", "mcap"),
+    (["launch", "scenarios/paper.toml", "--out", "{tmp}/l", "--foxglove", "8765"],
+     "foxglove", "foxglove"),
 ])
 def test_a_missing_extra_ends_in_one_line_and_exit_2(tmp_path, command, modules, extra):
     args = [a.format(tmp=tmp_path) for a in command]

@@ -216,6 +216,9 @@ def launch(
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     animate: AnimateOpt = False,
     mcap: McapOpt = False,
+    foxglove: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
+        min=1, max=65535, help="Serve the live run to Foxglove on ws://127.0.0.1:PORT "
+                               "while it runs (the 'foxglove' extra).")] = None,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,
 ) -> None:
     """One process per robot and a plant process over Zenoh on loopback; same outputs as run."""
@@ -225,10 +228,12 @@ def launch(
             require("video", "swarmftc launch --animate")
         if mcap:
             require("mcap", "swarmftc launch --mcap")
+        if foxglove is not None:
+            require("foxglove", "swarmftc launch --foxglove")
         from .runtime.launch import launch as run_processes
 
         result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
-                               topology=topology.value)
+                               topology=topology.value, foxglove=foxglove)
         summary = _write_outputs(result, out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)

@@ -23,6 +23,7 @@ EXTRAS: dict[str, tuple[tuple[str, str], ...]] = {
     "video": (("av", "av"),),
     "report": (("plotly", "plotly"),),
     "mcap": (("mcap", "mcap"), ("rosbags", "rosbags"), ("zstandard", "zstandard")),
+    "foxglove": (("foxglove", "foxglove-sdk"), ("rosbags", "rosbags")),
 }
 
 

@@ -91,37 +91,52 @@ def team_messages(result) -> Iterator[tuple[float, str, str, object]]:
 
 
 def _scene(result, r, now, xyz, cen, offsets, states, trail_rows):
-    ids = result.design.ids
     live = [p for p, s in enumerate(states) if s != "excluded"]
-    markers = [
-        ros2.marker(now, "robots", 0, "SPHERE_LIST", xyz[r], scale=0.06,
-                    colors=[ros2.color(COLORS[s]) for s in states]),
-        ros2.marker(now, "formation", 0, "SPHERE_LIST", cen[r] + offsets[live], rgb="#555555",
-                    scale=0.05),
-        ros2.marker(now, "centroid", 0, "CUBE", (), rgb="#000000", scale=0.04,
-                    pose=tuple(cen[r])),
-    ]
     past = trail_rows[(trail_rows <= r) & (result.time[trail_rows] >= now - TRAIL_S)]
+    trails = [xyz[np.append(past, r), p] for p in range(result.design.m)]
+    return scene_message(now, result.design.ids, xyz[r], trails, cen[r],
+                         cen[r] + offsets[live], states)
+
+
+def scene_message(now: float, ids, xyz: np.ndarray, trails, centroid: np.ndarray,
+                  slots: np.ndarray, states: list[str]):
+    """``/team/markers`` at ``now`` s: robots (``xyz`` (m, 3) m) coloured by ``states``,
+    ``trails`` ((K, 3) per robot), the desired ``centroid`` (3,) and formation ``slots``
+    (k, 3), ID labels."""
+    markers = [
+        ros2.marker(now, "robots", 0, "SPHERE_LIST", xyz, scale=0.06,
+                    colors=[ros2.color(COLORS[s]) for s in states]),
+        ros2.marker(now, "formation", 0, "SPHERE_LIST", slots, rgb="#555555", scale=0.05),
+        ros2.marker(now, "centroid", 0, "CUBE", (), rgb="#000000", scale=0.04,
+                    pose=tuple(centroid)),
+    ]
     for p, rid in enumerate(ids):
-        pts = xyz[np.append(past, r), p] if len(past) else xyz[[r, r], p]
+        pts = trails[p] if len(trails[p]) > 1 else np.vstack([xyz[p], xyz[p]])
         markers.append(ros2.marker(now, "trails", p, "LINE_STRIP", pts,
                                    rgb=COLORS[states[p]], scale=0.01))
         markers.append(ros2.marker(now, "labels", p, "TEXT_VIEW_FACING", (), rgb="#000000",
-                                   scale=0.06, pose=tuple(xyz[r, p] + [0, 0, 0.08]),
+                                   scale=0.06, pose=tuple(xyz[p] + [0, 0, 0.08]),
                                    text=str(rid)))
     return ros2.marker_array(markers)
 
 
 def _diagnostics(result, r, now, states, isolated):
-    ids = result.design.ids
     tracked = np.isfinite(result.r_norm[r]).any(axis=0)
+    return diagnostics_message(now, result.design.ids, states, isolated, ~tracked,
+                               "no teammate tracks it")
+
+
+def diagnostics_message(now: float, ids, states: list[str], isolated: dict[int, set[int]],
+                        stale, why_stale: str):
+    """``/diagnostics`` at ``now``: per robot OK, WARN (``isolated[p]``: observers that
+    isolated it), ERROR (excluded) or STALE (``stale[p]``, for ``why_stale``)."""
     out = []
     for p, rid in enumerate(ids):
         by = sorted(ids[i] for i in isolated.get(p, ()))
         if states[p] == "excluded":
             level, text = ros2.ERROR, "excluded by the team"
-        elif not tracked[p]:
-            level, text = ros2.STALE, "no teammate tracks it"
+        elif stale[p]:
+            level, text = ros2.STALE, why_stale
         elif by:
             level, text = ros2.WARN, f"isolated by {len(by)} teammate(s)"
         else:
@@ -132,9 +147,9 @@ def _diagnostics(result, r, now, states, isolated):
     return ros2.diagnostic_array(now, out)
 
 
-def topics(result) -> dict[str, str]:
-    """Topic -> ROS 2 type of every channel of a run."""
-    ids = result.design.ids
+def topics(result_or_ids) -> dict[str, str]:
+    """Topic -> ROS 2 type of every channel of a run (a Result, or the robot IDs)."""
+    ids = getattr(getattr(result_or_ids, "design", None), "ids", result_or_ids)
     out = {f"/robot_{i}/pose": ros2.POSE for i in ids}
     for i in ids:
         out[f"/observer_{i}/residual_norm"] = ros2.ARRAY
@@ -144,4 +159,5 @@ def topics(result) -> dict[str, str]:
     return out
 
 
-__all__ = ["SCENE_PERIOD", "scene_rows", "team_messages", "topics"]
+__all__ = ["SCENE_PERIOD", "diagnostics_message", "scene_message", "scene_rows",
+           "team_messages", "topics"]

@@ -181,12 +181,28 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
 
 def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
            timeout: float = 600.0, secure: bool = True, auth: str = "hmac",
-           topology: str = "mesh") -> Result:
-    """Run a scenario as processes (see module docstring) and return its Result."""
+           topology: str = "mesh", foxglove: int | None = None) -> Result:
+    """Run a scenario as processes (see module docstring) and return its Result;
+    ``foxglove``: a port on which to serve the live run to Foxglove while it runs
+    (:class:`~swarmftc.mcaplog.live.LiveView`, loopback)."""
     if auth not in SCHEMES:
         raise RuntimeFailure(f"--auth {auth!r}: one of {', '.join(SCHEMES)}")
-    return start_team(scenario_path, out, secure, clock=clock, auth=auth,
-                      topology=topology).wait(timeout)
+    view = None
+    if foxglove is not None:
+        from ..mcaplog.live import LiveView
+
+        view = LiveView(load_scenario_design(scenario_path), Path(out) / "runtime", foxglove)
+        view.start()   # before the team: a viewer can connect while it starts
+    try:
+        return start_team(scenario_path, out, secure, clock=clock, auth=auth,
+                          topology=topology).wait(timeout)
+    finally:
+        if view is not None:
+            view.stop()
+
+
+def load_scenario_design(scenario_path: str | Path) -> TeamDesign:
+    return TeamDesign(load_scenario(scenario_path))
 
 
 def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:

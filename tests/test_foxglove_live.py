@@ -1,0 +1,129 @@
+"""``swarmftc launch --foxglove PORT`` (issue 16, item 5): a WebSocket client that speaks
+the Foxglove SDK's protocol receives the live scene, residuals, diagnostics and /rosout
+while the team runs, and the poses it receives are the robots' own measurements."""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmftc.mcaplog import ros2, topics
+from swarmftc.runtime.launch import launch
+
+ROOT = Path(__file__).resolve().parents[1]
+SUBPROTOCOL = "foxglove.sdk.v1"   # what the Foxglove SDK's server speaks (and Foxglove)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _listen(port: int, until: threading.Event, got: dict, info: dict) -> None:
+    from websockets.sync.client import connect
+
+    deadline = time.monotonic() + 120
+    while True:   # the server starts with the launch; retry until it listens
+        try:
+            ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
+                         open_timeout=5)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    subs: dict[int, dict] = {}
+    with ws:
+        while not until.is_set():
+            try:
+                msg = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            except Exception:   # the server stopped with the run
+                break
+            if isinstance(msg, str):
+                j = json.loads(msg)
+                info.setdefault(j["op"], []).append(j)
+                if j["op"] == "advertise":
+                    new = [{"id": len(subs) + k, "channelId": c["id"]}
+                           for k, c in enumerate(j["channels"])]
+                    subs.update({s["id"]: c for s, c in zip(new, j["channels"])})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            elif msg[0] == 1:   # message data: op, subscription id, log time, payload
+                sub, _ = struct.unpack_from("<IQ", msg, 1)
+                channel = subs[sub]
+                got.setdefault(channel["topic"], []).append(
+                    (channel["schemaName"], bytes(msg[13:])))
+
+
+def test_a_client_receives_the_live_run(tmp_path):
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    scenario = tmp_path / "live.toml"
+    scenario.write_text(text.replace("duration = 120.0", "duration = 12.0")
+                        .replace("start = 60.0", "start = 3.0"))
+    port = _free_port()
+    got: dict[str, list] = {}
+    info: dict[str, list] = {}
+    done = threading.Event()
+    client = threading.Thread(target=_listen, args=(port, done, got, info), daemon=True)
+    client.start()
+    try:
+        result = launch(scenario, tmp_path / "out", clock="realtime", foxglove=port)
+    finally:
+        done.set()
+        client.join(timeout=30)
+    ids = list(result.ids)
+    assert info["serverInfo"][0]["name"] == "swarmftc"
+    advertised = {c["topic"]: (c["schemaName"], c["encoding"], c["schemaEncoding"])
+                  for a in info["advertise"] for c in a["channels"]}
+    assert advertised == {t: (k, "cdr", "ros2msg") for t, k in topics(ids).items()}
+    # every topic arrived, decodable as its ROS 2 type
+    decoded = {t: [ros2.decode(b, k) for k, b in msgs] for t, msgs in got.items()}
+    assert set(decoded) == set(topics(ids))
+    assert len(decoded["/team/markers"]) >= 20          # 10 Hz over most of 12 s
+    scene = decoded["/team/markers"][-1]
+    assert len(next(mk for mk in scene.markers if mk.ns == "robots").points) == len(ids)
+    residuals = [m.data for m in decoded["/observer_1/residual_norm"]]
+    assert all(len(r) == len(ids) for r in residuals)
+    assert np.isfinite(residuals[-1][[0, 2, 3, 4]]).all()
+    # poses: the robots' own measurements, at the step the stamp names
+    log = np.load(tmp_path / "out" / "runtime" / "robot-1.npz")
+    dt = result.design.dt
+    for m in decoded["/robot_1/pose"]:
+        step = round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / dt)
+        assert (m.pose.position.x, m.pose.position.y) == tuple(log["meas_used"][step])
+    texts = [m.msg for m in decoded["/rosout"]]
+    for d in result.detections:
+        if d["observer"] != d["robot"]:
+            assert f"robot {d['observer']} isolates robot {d['robot']}" in texts
+    levels = [{s.name: s.level for s in m.status} for m in decoded["/diagnostics"]]
+    assert any(all(v == ros2.OK for v in lv.values()) for lv in levels)   # before the fault
+    others = [f"swarmftc/robot_{i}" for i in ids if i != 2]
+    after = [lv for lv in levels if lv["swarmftc/robot_2"] == ros2.ERROR]
+    assert result.exclusions and after   # excluded while the run was live
+    assert all(lv[o] in (ros2.OK, ros2.WARN) for o in others for lv in after[:5])
+    # once the processes end their records stop: STALE, as a viewer should see it
+    assert levels[-1]["swarmftc/robot_1"] in (ros2.OK, ros2.WARN, ros2.STALE)
+
+
+def test_a_taken_port_is_a_clear_error(tmp_path):
+    from swarmftc.design import TeamDesign
+    from swarmftc.errors import ScenarioError
+    from swarmftc.mcaplog.live import LiveView
+    from swarmftc.scenario import load_scenario
+
+    design = TeamDesign(load_scenario(ROOT / "scenarios" / "paper.toml"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ScenarioError, match="--foxglove"):
+            LiveView(design, tmp_path, port).start()
