@@ -162,3 +162,51 @@ def test_animation_file_holds_the_frames(short_result, tmp_path):
     for k in (0, 100, len(rows) - 1):
         drawn = scene.draw(int(rows[k]), 1)[..., :3].astype(int)
         assert np.abs(frames[k].astype(int) - drawn).mean() < 2.0, k
+
+
+def test_unicycles_animate_with_their_headings(tmp_path):
+    """Wheeled robots draw a heading arrow per robot (a unicycle run once crashed here)."""
+    sc = swarmftc.load_scenario("scenarios/paper_unicycle.toml")
+    sc = sc.replace(sim={"duration": 4.0}, faults=[{"robot": 2, "start": 2.0,
+                                                    "kind": "constant", "value": [0.5, 0.5]}])
+    r = swarmftc.simulate(sc)
+    scene = _Scene(r)
+    row = len(r.time) - 1
+    scene.draw(row, 1)
+    np.testing.assert_allclose(scene.heading.U, np.cos(r.heading[row]))
+    np.testing.assert_allclose(scene.heading.V, np.sin(r.heading[row]))
+    assert animation.animate(r, tmp_path / "a.mp4").stat().st_size > 10_000
+
+
+def test_physics_view_shows_the_engine(tmp_path):
+    """``--animate --physics-view`` on a MuJoCo run: the chassis of robot 2 turns red when
+    its fault starts; the frames are the engine's picture, not the plane."""
+    import subprocess
+    import sys
+
+    av = pytest.importorskip("av")
+    pytest.importorskip("mujoco")
+    text = open("scenarios/paper_mujoco.toml").read()
+    path = tmp_path / "mj.toml"
+    path.write_text(text.replace("duration = 120.0", "duration = 5.0")
+                    .replace("start = 60.0", "start = 2.0"))
+    proc = subprocess.run([sys.executable, "-m", "swarmftc.cli", "run", str(path), "--out",
+                           str(tmp_path / "out"), "--animate", "--physics-view",
+                           "--no-figures", "--quiet"], capture_output=True, text=True,
+                          timeout=600)
+    if proc.returncode == 2 and "offscreen OpenGL" in proc.stderr:
+        pytest.skip(proc.stderr.strip())   # no libEGL here
+    assert proc.returncode == 0, proc.stderr
+    with av.open(str(tmp_path / "out" / "animation.mp4")) as container:
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    assert len(frames) == 5 * FPS + 1
+    plane = (slice(int(0.1 * 720), int(0.9 * 720)), slice(int(0.06 * 1280), int(0.57 * 1280)))
+
+    def red(img):
+        p = img[plane].astype(int)
+        return int(((p[..., 0] > 90) & (p[..., 1] < 50) & (p[..., 2] < 50)).sum())
+
+    assert red(frames[FPS]) == 0            # 1 s: every chassis blue
+    assert red(frames[3 * FPS]) > 200       # 3 s: robot 2's chassis red
+    # the engine's floor, not the plane's white background
+    assert frames[FPS][plane].mean() < 150

@@ -45,6 +45,7 @@ def run(
         help="Override fdi.thresholds: statistical | paper | constant")] = None,
     figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
     animate: AnimateOpt = False,
+    physics_view: PhysicsViewOpt = False,
     mcap: McapOpt = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
 ) -> None:
@@ -58,6 +59,7 @@ def run(
         if mcap:
             require("mcap", "swarmftc run --mcap")
         sc = load_scenario(scenario)
+        _check_physics_view(physics_view, animate, sc)
         if thresholds is not None:
             sc = sc.replace(fdi={"thresholds": thresholds})
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
@@ -66,11 +68,24 @@ def run(
             task = bar.add_task(f"simulating {sc.name}", total=sc.n_steps + 1)
             result = simulate(sc, backend=backend,
                               progress=lambda done, total: bar.update(task, completed=done))
-        summary = _write_outputs(result, out, figures, animate, quiet, mcap)
+        summary = _write_outputs(result, out, figures, animate, quiet, mcap, physics_view)
     except SwarmFTCError as exc:
         _fail(exc)
     if not quiet:
         _print_summary(summary, out)
+
+
+def _check_physics_view(physics_view: bool, animate: bool, sc) -> None:
+    """--physics-view draws --animate's frames from the MuJoCo engine."""
+    from .errors import ScenarioError
+
+    if physics_view and not animate:
+        raise ScenarioError("<command line>", "--physics-view", True, "with --animate",
+                            "it draws the animation's frames")
+    if physics_view and sc.robot.plant != "mujoco":
+        raise ScenarioError("<command line>", "--physics-view", True,
+                            "a scenario with robot.plant = 'mujoco'",
+                            f"{sc.source} has robot.plant = '{sc.robot.plant}'")
 
 
 AnimateOpt = Annotated[bool, typer.Option(
@@ -78,13 +93,17 @@ AnimateOpt = Annotated[bool, typer.Option(
          "(at most 60 s of video; the 'video' extra).")]
 
 
+PhysicsViewOpt = Annotated[bool, typer.Option(
+    help="With --animate on a MuJoCo scenario: the engine's picture in place of the plane "
+         "(offscreen EGL; about 0.15 s a frame here).")]
 McapOpt = Annotated[bool, typer.Option(
     help="Write run.mcap: ROS 2 topics (poses, scene, residuals, diagnostics, /rosout) "
          "for Foxglove and ros2 bag (the 'mcap' extra).")]
 
 
 def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
-                   quiet: bool = False, mcap: bool = False) -> dict:
+                   quiet: bool = False, mcap: bool = False,
+                   physics_view: bool = False) -> dict:
     """:func:`~swarmftc.outputs.write_outputs` with a progress bar while animating."""
     from .outputs import write_outputs
 
@@ -95,7 +114,7 @@ def _write_outputs(result, out: Path, figures: bool, animate: bool = False,
         return write_outputs(result, out, figures, animate,
                              progress=lambda done, total: bar.update(task, completed=done,
                                                                      total=total),
-                             mcap=mcap)
+                             mcap=mcap, physics_view=physics_view)
 
 
 def _print_summary(summary: dict, out: Path) -> None:

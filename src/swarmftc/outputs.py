@@ -9,10 +9,12 @@ from pathlib import Path
 
 def write_outputs(result, out: str | Path, figures: bool = True, animate: bool = False,
                   progress: Callable[[int, int], None] | None = None,
-                  mcap: bool = False) -> dict:
+                  mcap: bool = False, physics_view: bool = False) -> dict:
     """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (``.png``, ``.svg``),
     ``animation.mp4`` (``progress(frame, frames)`` while it is encoded) and ``run.mcap``
-    (ROS 2 topics for Foxglove: :mod:`swarmftc.mcaplog`) in ``out``; returns the summary."""
+    (ROS 2 topics for Foxglove: :mod:`swarmftc.mcaplog`) in ``out``; returns the summary.
+    ``physics_view``: the animation shows the MuJoCo engine's picture (a run on
+    ``robot.plant = "mujoco"``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
@@ -25,7 +27,7 @@ def write_outputs(result, out: str | Path, figures: bool = True, animate: bool =
     if animate:
         from .analysis.animation import animate as write_video
 
-        write_video(result, out / "animation.mp4", progress=progress)
+        write_video(result, out / "animation.mp4", progress=progress, physics=physics_view)
     if mcap:
         from .mcaplog import write_mcap
 

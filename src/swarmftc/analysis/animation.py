@@ -112,7 +112,7 @@ def _limits(result, xy: np.ndarray, cen: np.ndarray,
 class _Scene:
     """The figure and its artists, updated frame by frame."""
 
-    def __init__(self, result):
+    def __init__(self, result, physics: bool = False):
         self.r = result
         d = result.design
         self.m = d.m
@@ -156,14 +156,28 @@ class _Scene:
             ax.scatter([], [], s=40, color=COLORS[kind], label=label)
         self.heading = None
         if result.heading is not None:
-            h = result.heading[0]
-            self.heading = ax.quiver(self.xy[0, :, 0], self.xy[0, :, 1], np.cos(h),
-                                     np.sin(h), angles="xy", scale_units="inches",
+            yaw = result.heading[0]
+            self.heading = ax.quiver(self.xy[0, :, 0], self.xy[0, :, 1], np.cos(yaw),
+                                     np.sin(yaw), angles="xy", scale_units="inches",
                                      scale=3.0, width=0.003, color="0.25", zorder=6)
         self.labels = [ax.annotate(str(i), self.xy[0, p], xytext=(5, 5),
                                    textcoords="offset points", fontsize=8, zorder=7)
                        for p, i in enumerate(d.ids)] if self.m <= LABEL_MAX else []
         ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+        self.physics = None
+        if physics:   # the engine's picture in place of the plane
+            from .physics_view import PhysicsView
+
+            pw, ph = int(box[2] * SIZE[0]) // 2 * 2, int(box[3] * SIZE[1]) // 2 * 2
+            self.physics = PhysicsView(result, (pw, ph))
+            ax.set_visible(False)
+            self.image_ax = self.fig.add_axes(box)
+            self.image_ax.set_axis_off()
+            self.image = self.image_ax.imshow(np.zeros((ph, pw, 3), np.uint8),
+                                              interpolation="nearest")
+            self.image_ax.set_title("MuJoCo (chassis: blue healthy, red faulty, grey "
+                                    "excluded); camera follows the desired centroid",
+                                    fontsize=8)
         self.title = self.fig.text(0.60, 0.93, "", fontsize=15, weight="bold",
                                    family="monospace")
         self.status = self.fig.text(0.60, 0.86, "", fontsize=10, family="monospace",
@@ -176,6 +190,8 @@ class _Scene:
         arrows = [] if self.heading is None else [self.heading]
         self._moving = [self.trails, self.slots, self.centroid, self.flashes, self.rings,
                         self.robots, self.off_view, *arrows, *self.labels, self.title]
+        if self.physics is not None:
+            self._moving = [self.image, self.title]
         self._panel = [self.status, *self.log]
         for artist in self._moving + self._panel:
             artist.set_animated(True)
@@ -195,6 +211,8 @@ class _Scene:
         excluded, faulty = self.story.excluded(step), self.story.faulty(t)
         state = self.story.states(step, t)
         colors = [COLORS[s] for s in state]
+        if self.physics is not None:
+            self.image.set_data(self.physics.render(row, state))
         lo, hi = self._view
         shown = np.clip(xy, lo, hi)
         away = np.any(shown != xy, axis=1)
@@ -270,16 +288,18 @@ class _Scene:
 
 
 def animate(result, path: str | Path, max_video: float = MAX_VIDEO_S, fps: int = FPS,
-            progress=None) -> Path:
+            progress=None, physics: bool = False) -> Path:
     """Write ``path`` (mp4, H.264, :data:`SIZE`) of ``result``'s run: at most ``max_video``
-    seconds of video at ``fps``; ``progress(done, total)`` after every frame. Written to a
-    temporary file and renamed, so ``path`` is whole or absent."""
+    seconds of video at ``fps``; ``progress(done, total)`` after every frame; ``physics``:
+    the MuJoCo engine's picture in place of the plane (a run on ``robot.plant =
+    "mujoco"``: :mod:`~swarmftc.analysis.physics_view`). Written to a temporary file and
+    renamed, so ``path`` is whole or absent."""
     av = import_from("video", "av", "swarmftc run --animate")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     speedup = speedup_for(float(result.time[-1]), max_video)
     rows = frame_rows(result.time, speedup, fps)
-    scene = _Scene(result)
+    scene = _Scene(result, physics)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.mp4")
     try:
         with av.open(str(tmp), mode="w") as container:
@@ -297,6 +317,8 @@ def animate(result, path: str | Path, max_video: float = MAX_VIDEO_S, fps: int =
         os.replace(tmp, path)
     finally:
         plt.close(scene.fig)
+        if scene.physics is not None:
+            scene.physics.close()
         tmp.unlink(missing_ok=True)
     return path
 

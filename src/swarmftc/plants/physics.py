@@ -20,6 +20,7 @@ measures it). Deterministic: the same inputs give the same bits.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit
@@ -27,6 +28,10 @@ from numba import njit
 from ..core.records import wheel_geometry
 from .base import Plant
 from .unicycle import start_headings
+
+# headless rendering (the physics view of --animate): MuJoCo reads this when first imported;
+# a user's own setting wins, and without libEGL only rendering is unavailable
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 SUBSTEPS = 5            # engine steps per control period
 WHEEL_KV = 0.02         # N m s / rad: the wheel actuators' velocity gain
