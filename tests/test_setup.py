@@ -156,6 +156,7 @@ def test_every_readme_command_works_after_make_run(tmp_path):
     def sh(*args, timeout=600):
         proc = subprocess.run([str(exe), *map(str, args)], cwd=repo, env=env,
                               capture_output=True, text=True, timeout=timeout)
+        print(f"exit {proc.returncode}: swarmftc {' '.join(map(str, args))}")
         assert proc.returncode == 0, f"swarmftc {' '.join(map(str, args))}:\n" \
                                      f"{proc.stdout[-2000:]}{proc.stderr[-3000:]}"
         assert "Traceback" not in proc.stderr
@@ -169,8 +170,10 @@ def test_every_readme_command_works_after_make_run(tmp_path):
     sh("run", short, "--out", "out/short", "--quiet", "--animate", "--mcap")
     assert (repo / "out" / "short" / "animation.mp4").stat().st_size > 10_000
     assert (repo / "out" / "short" / "run.mcap").stat().st_size > 10_000
-    sh("launch", short, "--out", "out/launch", "--quiet", "--no-figures")   # plant + robots
-    assert (repo / "out" / "launch" / "summary.json").exists()
+    sh("launch", short, "--out", "out/launch", "--quiet", "--no-figures", "--animate",
+       "--mcap")   # plant + robots
+    for name in ("summary.json", "animation.mp4", "run.mcap"):
+        assert (repo / "out" / "launch" / name).exists(), name
     sh("collect", "out/launch/runtime", "--out", "out/collect", "--quiet", "--no-figures")
     assert (repo / "out" / "collect" / "summary.json").exists()
     sh("calibrate", short, "--trials", "1", "--duration", "20", "--out", "out/cal.toml")

@@ -1,0 +1,47 @@
+site_name: swarmftc
+site_description: Decentralized fault-tolerant control of multi-robot teams
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features: [navigation.sections, content.code.copy, search.highlight]
+  palette: {primary: indigo}
+hooks:
+  - docs/hooks.py
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            show_source: false
+            docstring_style: sphinx
+            show_root_heading: true
+            members_order: source
+markdown_extensions:
+  - tables
+  - admonition
+  - toc: {permalink: true}
+  - pymdownx.superfences
+nav:
+  - Home: index.md
+  - Tutorial: tutorial.md
+  - Concepts:
+      - The scheme as implemented: concepts/scheme.md
+      - Thresholds: concepts/thresholds.md
+  - How-to:
+      - Scenario files: howto/scenarios.md
+      - Sweeps (local and Dask): howto/sweeps.md
+      - One process per robot, across machines: howto/launch.md
+      - Keys and authentication: howto/auth.md
+      - Separate hosts, cuts and loss: howto/network.md
+      - Look at a run (report, animation, Foxglove): howto/look.md
+  - Reference:
+      - Command line: reference/cli.md
+      - Scenario keys: reference/scenario-keys.md
+      - Python API: reference/api.md
+      - Code layout: reference/layout.md
+  - Performance and reliability: performance.md
