@@ -64,6 +64,14 @@ def paper_result(paper_scenario) -> swarmftc.Result:
     return swarmftc.simulate(paper_scenario)
 
 
+def shortened(path, duration: float = 12.0, fault_start: float = 3.0) -> swarmftc.Scenario:
+    """A shipped scenario (``scenarios/paper.toml`` by default) cut to ``duration`` s, robot
+    2 faulty with [0.5, 0.5] m/s from ``fault_start`` s (excluded about 7 s later)."""
+    sc = swarmftc.load_scenario(path)
+    return sc.replace(sim={"duration": duration}, faults=[
+        {"robot": 2, "start": fault_start, "kind": "constant", "value": [0.5, 0.5]}])
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarmftc
+from conftest import shortened
 from swarmftc.analysis import animation
 from swarmftc.analysis.animation import (
     COLORS,
@@ -86,10 +87,7 @@ def test_large_teams_log_one_line_per_isolated_robot():
 @pytest.fixture(scope="module")
 def short_result():
     """The paper's scenario shortened: robot 2 faulty from 3 s, excluded by about 9 s."""
-    sc = swarmftc.load_scenario("scenarios/paper.toml")
-    sc = sc.replace(sim={"duration": 12.0}, faults=[{"robot": 2, "start": 3.0,
-                                                     "kind": "constant",
-                                                     "value": [0.5, 0.5]}])
+    sc = shortened("scenarios/paper.toml")
     result = swarmftc.simulate(sc)
     assert result.exclusions and result.exclusions[0]["time"] < 11.0
     return result
@@ -166,9 +164,7 @@ def test_animation_file_holds_the_frames(short_result, tmp_path):
 
 def test_unicycles_animate_with_their_headings(tmp_path):
     """Wheeled robots draw a heading arrow per robot (a unicycle run once crashed here)."""
-    sc = swarmftc.load_scenario("scenarios/paper_unicycle.toml")
-    sc = sc.replace(sim={"duration": 4.0}, faults=[{"robot": 2, "start": 2.0,
-                                                    "kind": "constant", "value": [0.5, 0.5]}])
+    sc = shortened("scenarios/paper_unicycle.toml", 4.0, 2.0)
     r = swarmftc.simulate(sc)
     scene = _Scene(r)
     row = len(r.time) - 1

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import swarmftc
+from conftest import shortened
 from swarmftc.analysis.story import timeline
 from swarmftc.mcaplog import read_mcap, ros2, topics
 from swarmftc.mcaplog.team import scene_rows
@@ -21,10 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
     """The paper's scenario shortened to 12 s (robot 2 faulty from 3 s), with run.mcap."""
-    sc = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml")
-    sc = sc.replace(sim={"duration": 12.0}, faults=[{"robot": 2, "start": 3.0,
-                                                     "kind": "constant",
-                                                     "value": [0.5, 0.5]}])
+    sc = shortened(ROOT / "scenarios" / "paper.toml")
     result = swarmftc.simulate(sc)
     out = tmp_path_factory.mktemp("mcap")
     swarmftc.write_outputs(result, out, figures=False, mcap=True)

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import swarmftc
+from conftest import shortened
 from swarmftc.errors import ScenarioError
 from swarmftc.report import write_report
 from swarmftc.report.html import fmt
@@ -61,10 +62,7 @@ def test_sweep_layout_puts_the_numeric_key_on_x_and_the_effective_ones_first():
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """The paper scenario shortened to 12 s, robot 2 faulty from 3 s, with its animation."""
-    sc = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml")
-    sc = sc.replace(sim={"duration": 12.0}, faults=[{"robot": 2, "start": 3.0,
-                                                     "kind": "constant",
-                                                     "value": [0.5, 0.5]}])
+    sc = shortened(ROOT / "scenarios" / "paper.toml")
     out = tmp_path_factory.mktemp("run")
     swarmftc.write_outputs(swarmftc.simulate(sc), out, figures=False, animate=True)
     write_report(out)
