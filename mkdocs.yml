@@ -38,10 +38,12 @@ nav:
       - One process per robot, across machines: howto/launch.md
       - Keys and authentication: howto/auth.md
       - Separate hosts, cuts and loss: howto/network.md
+      - Wheeled robots, physics, collision avoidance: howto/robots.md
       - Look at a run (report, animation, Foxglove): howto/look.md
   - Reference:
       - Command line: reference/cli.md
       - Scenario keys: reference/scenario-keys.md
       - Python API: reference/api.md
+      - How the benchmarks run: reference/benchmarks.md
       - Code layout: reference/layout.md
   - Performance and reliability: performance.md

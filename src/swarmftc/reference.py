@@ -192,18 +192,41 @@ def scenario_reference(table_md: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def benchmarks_reference(bench_dir: str | Path) -> str:
+    """How each benchmark runs and what it prints: every ``benchmarks/*.py``'s docstring."""
+    import ast
+
+    lines = ["# How the benchmarks run", "",
+             "Generated from each script's own description (`benchmarks/`). Speed and "
+             "memory targets live there, never in timed unit tests: every script prints "
+             "ratios measured side by side in one run, so that the machine's load affects "
+             "both sides. What they measured on the development machine, dated: "
+             "[Performance and reliability](../performance.md).", ""]
+    for path in sorted(Path(bench_dir).glob("*.py")):
+        doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
+        lines += [f"## `benchmarks/{path.name}`", ""]
+        for para in doc.split("\n\n"):
+            if para.startswith("    "):   # a command line
+                lines += ["```", *[ln[4:] for ln in para.splitlines()], "```", ""]
+            else:
+                lines += [para, ""]
+    return "\n".join(lines) + "\n"
+
+
 def write_reference(docs: str | Path) -> list[Path]:
-    """Write ``reference/cli.md`` and ``reference/scenario-keys.md`` under ``docs``."""
+    """Write ``reference/cli.md``, ``reference/scenario-keys.md`` and
+    ``reference/benchmarks.md`` under ``docs``."""
     docs = Path(docs)
     out = docs / "reference"
     out.mkdir(parents=True, exist_ok=True)
     table = (docs / "howto" / "scenarios.md").read_text(encoding="utf-8")
     pages = {out / "cli.md": cli_reference(), out / "scenario-keys.md":
-             scenario_reference(table)}
+             scenario_reference(table),
+             out / "benchmarks.md": benchmarks_reference(docs.parent / "benchmarks")}
     for path, text in pages.items():
         path.write_text(text, encoding="utf-8")
     return list(pages)
 
 
-__all__ = ["cli_commands", "cli_reference", "scenario_keys", "scenario_reference",
-           "write_reference"]
+__all__ = ["benchmarks_reference", "cli_commands", "cli_reference", "scenario_keys",
+           "scenario_reference", "write_reference"]
