@@ -30,6 +30,7 @@ nav:
   - Home: index.md
   - Tutorial: tutorial.md
   - Concepts:
+      - How a team finds its faulty robot: concepts/overview.md
       - The scheme as implemented: concepts/scheme.md
       - Thresholds: concepts/thresholds.md
   - How-to:
