@@ -34,7 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_envelope_keeps_every_bins_extremes(y, max_points):
     idx = envelope(y, max_points)
     assert np.all(np.diff(idx) > 0) and idx[0] == 0 and idx[-1] == len(y) - 1
-    assert len(idx) <= max(len(y), max_points + 2) if len(y) > max_points else len(idx) == len(y)
+    if len(y) > max_points:
+        assert len(idx) <= max_points + 2   # two per bin, plus the ends
+    else:
+        assert len(idx) == len(y)
     assert y[idx].max() == y.max() and y[idx].min() == y.min()
 
 

@@ -91,18 +91,4 @@ class PhysicsView:
         self.renderer.close()
 
 
-def egl_available() -> bool:
-    """True if MuJoCo can open an offscreen EGL context here."""
-    if os.environ.get("MUJOCO_GL", "egl") != "egl":
-        return False
-    try:
-        import mujoco
-
-        r = mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8)
-        r.close()
-        return True
-    except Exception:
-        return False
-
-
-__all__ = ["PhysicsView", "egl_available"]
+__all__ = ["PhysicsView"]

@@ -56,7 +56,7 @@ def team_messages(result) -> Iterator[tuple[float, str, str, object]]:
     isolated: dict[int, set[int]] = {}
     events = list(story.events)
     warnings = [(0.0, "/rosout", ros2.LOG, ros2.log(0.0, ros2.LOG_WARN, "swarmftc.design", w))
-                for w in result.summary().get("warnings", [])]
+                for w in d.warnings]   # as the summary reports them
     yield from warnings
     k = 0
     for r in range(len(t)):

@@ -191,7 +191,8 @@ def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
     if foxglove is not None:
         from ..mcaplog.live import LiveView
 
-        view = LiveView(load_scenario_design(scenario_path), Path(out) / "runtime", foxglove)
+        view = LiveView(TeamDesign(load_scenario(scenario_path)), Path(out) / "runtime",
+                        foxglove)
         view.start()   # before the team: a viewer can connect while it starts
     try:
         return start_team(scenario_path, out, secure, clock=clock, auth=auth,
@@ -199,10 +200,6 @@ def launch(scenario_path: str | Path, out: str | Path, clock: str = "lockstep",
     finally:
         if view is not None:
             view.stop()
-
-
-def load_scenario_design(scenario_path: str | Path) -> TeamDesign:
-    return TeamDesign(load_scenario(scenario_path))
 
 
 def assemble(design: TeamDesign, work: Path, clock: str = "lockstep") -> Result:
