@@ -41,6 +41,7 @@ nav:
       - Separate hosts, cuts and loss: howto/network.md
       - Wheeled robots, physics, collision avoidance: howto/robots.md
       - Look at a run (report, animation, Foxglove): howto/look.md
+      - Large teams (hundreds to a thousand robots): howto/large.md
   - Reference:
       - Command line: reference/cli.md
       - Scenario keys: reference/scenario-keys.md

@@ -73,6 +73,26 @@ def steps_per_second(design: TeamDesign, warm: int, steps: int, repeat: int = 5)
     return steps / min(times)
 
 
+def step_and_copy_times(runner: TeamRunner, start: int, k: int,
+                        rounds: int) -> tuple[list[float], list[float]]:
+    """Seconds per step of ``runner`` (run to ``start`` first) and per ``numpy.copyto`` of
+    its (N, N, n) estimate array, ``rounds`` pairs of ``k`` each, taken alternately."""
+    d = runner.design
+    runner.run(until=start)
+    src = np.ones((d.m, d.m, d.dim))
+    dst = np.empty_like(src)
+    steps, copies = [], []
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        runner.run(until=start + (r + 1) * k)
+        steps.append((time.perf_counter() - t0) / k)
+        t0 = time.perf_counter()
+        for _ in range(k):
+            np.copyto(dst, src)
+        copies.append((time.perf_counter() - t0) / k)
+    return steps, copies
+
+
 def main(quick: bool = False) -> None:
     """``quick``: tiny sizes, to check that the script runs (its numbers mean nothing)."""
     rows = []
@@ -126,20 +146,8 @@ def main(quick: bool = False) -> None:
     m = big
     d = team(m, duration=2.0, thresholds="constant", faults=False, record_every=200,
              spread=0.0)
-    runner = TeamRunner(d)
-    runner.run(until=5)
+    step_times, copy_times = step_and_copy_times(TeamRunner(d), 5, 10, 2 if quick else 12)
     src = np.ones((m, m, 2))
-    dst = np.empty_like(src)
-    step_times, copy_times = [], []
-    k = 10
-    for r in range(2 if quick else 12):
-        t0 = time.perf_counter()
-        runner.run(until=5 + (r + 1) * k)
-        step_times.append((time.perf_counter() - t0) / k)
-        t0 = time.perf_counter()
-        for _ in range(k):
-            np.copyto(dst, src)
-        copy_times.append((time.perf_counter() - t0) / k)
     ratio_best = min(step_times) / min(copy_times)
     ratio_median = float(np.median(np.array(step_times) / np.array(copy_times)))
     print(f"\nN = {m}: one step {min(step_times) * 1e3:.2f} ms, one copyto of the "

@@ -44,3 +44,12 @@ def test_bench_runtime_runs():
     for fragment in ["missed periods per robot", "latency", "age at use", "CPU per robot",
                      "peak RSS", "isolated by"]:
         assert fragment in proc.stdout
+
+
+def test_bench_scale_runs():
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_scale.py"),
+                           "--quick"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for fragment in ["mean in-degree", "check:", "run (design included)", "steps/s",
+                     "step / copyto", "isolated by"]:
+        assert fragment in proc.stdout

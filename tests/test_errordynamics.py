@@ -57,7 +57,9 @@ def test_model_error_variance_equals_discrete_lyapunov(paper_scenario):
 
 def test_initial_and_fault_responses(paper_scenario):
     lap = _paper_lap(paper_scenario)
-    w = ed.initial_response(lap, 5.0, 0.01)
+    decay = ed.initial_response(lap, 5.0, 0.01)
+    assert decay.is_exact
+    w = decay.table
     np.testing.assert_allclose(w[0], np.eye(5))          # A_k 1 = e_k
     assert np.max(np.abs(w[-1])) < 1e-8
     # brute force: iterate one k explicitly
@@ -67,7 +69,7 @@ def test_initial_and_fault_responses(paper_scenario):
     for s in range(200):
         np.testing.assert_allclose(w[s][:, k], a @ v, atol=1e-13)
         v = v - 0.05 * (a @ v)
-    g = ed.fault_response(w, 0.01)
+    g = ed.fault_response(decay, 0.01)
     np.testing.assert_allclose(g[0], 0)
     np.testing.assert_allclose(g[-1], 1 / 5.0, rtol=1e-6)  # steady signature phi/k_o
 
@@ -110,8 +112,9 @@ def test_reduced_roster_tables_stop_at_the_end_of_the_run():
     gone = frozenset([1])
     cut = d.analysis(gone)["initial"]
     whole = ed.initial_response(d.analysis(gone)["lap"], d.ko, d.dt)
-    assert len(cut) == d.n_steps + 1 < len(whole)
-    np.testing.assert_array_equal(cut, whole[: len(cut)])
-    assert len(d.analysis()["initial"]) > d.n_steps + 1   # the full roster's stays whole
-    assert len(d.plan(gone).decay) == len(d.plan().decay) == d.n_steps + 1
-    np.testing.assert_array_equal(d.plan().decay, d.threshold_set().decay[: d.n_steps + 1])
+    assert cut.end == d.n_steps + 1 < whole.end
+    np.testing.assert_array_equal(cut.table, whole.table[: cut.end])
+    assert d.analysis()["initial"].end > d.n_steps + 1   # the full roster's stays whole
+    assert d.plan(gone).decay.end == d.plan().decay.end == d.n_steps + 1
+    np.testing.assert_array_equal(d.plan().decay.table,
+                                  d.threshold_set().decay.table[: d.n_steps + 1])

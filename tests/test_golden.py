@@ -58,7 +58,8 @@ def _large(**sections) -> swarmftc.Scenario:
                      faults=[{"robot": 2, "start": 0.5, "kind": "constant",
                               "value": [0.5, 0.5]}])
     data["mission"]["formation"]["radius"] = 15.0
-    data["sim"] = {**data["sim"], "duration": 1.5, "record_every": 10}
+    data["sim"] = {**data["sim"], "duration": 1.5, "record_every": 10,
+                   "record_residuals": "all"}   # every column, as the digests were made
     data["graph"] = {"edges": ring_with_chords(data["team"]["ids"])}
     return swarmftc.scenario_from_dict(data)
 

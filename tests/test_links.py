@@ -64,20 +64,20 @@ def test_lossy_table_without_loss_is_the_exact_table(paper_scenario):
     d = TeamDesign(paper_scenario)
     a = d.analysis()
     deg, ptr, idx = ed._csr(a["lap"])
-    w = ed._lossy_initial(deg, ptr, idx, np.zeros(len(idx)), d.dt * d.ko, len(a["initial"]),
-                          1)
-    np.testing.assert_allclose(w, a["initial"], atol=1e-12)
+    w = ed._lossy_initial(deg, ptr, idx, np.zeros(len(idx)), d.dt * d.ko,
+                          len(a["initial"].table), 1)
+    np.testing.assert_allclose(w, a["initial"].table, atol=1e-12)
 
 
 def test_lossy_envelope_covers_the_loss_free_response_and_lasts_longer(paper_scenario):
     d = TeamDesign(paper_scenario.replace(links={"loss": 0.1}))
     a = d.analysis()
-    env = a["envelope"]
-    assert len(env) >= len(a["initial"]) / 0.9**2 - 1
-    assert np.all(env[: len(a["initial"])] >= np.abs(a["initial"]) - 1e-15)
+    env, nominal = a["envelope"].table, a["initial"].table
+    assert len(env) >= len(nominal) / 0.9**2 - 1
+    assert np.all(env[: len(nominal)] >= np.abs(nominal) - 1e-15)
     plan = d.plan()
     clean = TeamDesign(paper_scenario).plan()
-    assert len(plan.decay) > len(clean.decay)
+    assert plan.decay.end > clean.decay.end
     np.testing.assert_array_equal(plan.steady, a["lossy_steady"])  # steady: the mixture
     assert 0.99 < np.min(plan.steady / clean.steady) and np.max(plan.steady / clean.steady) < 1.2
 

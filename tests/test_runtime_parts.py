@@ -135,8 +135,10 @@ def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
         assert frozenset({3}) in design._plans
         ready = design.plan(frozenset({3}))
         fresh = _team(tmp_path).plan(frozenset({3}))
-        for name in ("live", "offsets", "steady", "decay"):
+        for name in ("live", "offsets", "steady"):
             np.testing.assert_array_equal(getattr(ready, name), getattr(fresh, name))
+        np.testing.assert_array_equal(ready.decay.table, fresh.decay.table)
+        assert (ready.decay.start, ready.decay.end) == (fresh.decay.start, fresh.decay.end)
         assert ready.hold_steps == fresh.hold_steps
     finally:
         planner.close()

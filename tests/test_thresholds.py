@@ -62,8 +62,8 @@ def test_statistical_thresholds_match_math_md(design):
     np.testing.assert_allclose(stats.chi2.sf(q2, 2), 1e-3 * 0.01 / 3600 / 5, rtol=1e-9)
     # decaying term: exact initial-error bound, |W| Y0 / sqrt(m), zero past its table
     w = design.analysis()["initial"]
-    np.testing.assert_allclose(thr.decay, np.abs(w) * 3.0 / math.sqrt(5))
-    np.testing.assert_allclose(thr.at(len(thr.decay) + 5), thr.steady)
+    np.testing.assert_allclose(thr.decay.table, np.abs(w.table) * 3.0 / math.sqrt(5))
+    np.testing.assert_allclose(thr.at(thr.decay.end + 5), thr.steady)
 
 
 def test_fault_detectable_well_under_a_second(design):

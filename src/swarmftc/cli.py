@@ -459,7 +459,9 @@ def _print_report(rep: dict) -> None:
     c.print("exclusions: every single exclusion keeps the team strongly connected" if not bad
             else f"exclusions: excluding {bad} would split the team")
     s = rep["stability"]
-    c.print(f"dt = {s['dt']:g} s; largest stable dt {s['max_stable_dt']:.4g} s "
+    exact = ("not computed (dt is within the Gershgorin bound, which guarantees it)"
+             if s["max_stable_dt"] is None else f"{s['max_stable_dt']:.4g} s")
+    c.print(f"dt = {s['dt']:g} s; largest stable dt {exact} "
             f"(Gershgorin {s['gershgorin_dt']:.4g} s); decay rate lambda = "
             f"{rep['decay_rate']:.4g} 1/s")
     t = rep["thresholds"]

@@ -18,6 +18,7 @@ import numpy as np
 
 from .core import errordynamics as ed
 from .core import thresholds as th
+from .core.envelope import Decay
 from .errors import DesignError, ScenarioError
 from .faults import magnitude
 from .mission import centroid_table, formation_offsets
@@ -32,8 +33,9 @@ log = logging.getLogger(__name__)
 class RosterPlan:
     """What an observer uses while its roster is ``live`` (m,) bool.
 
-    offsets (m, n): ``xd_k = sigma_1d + offsets[k]``; steady (m, m) and decay (S, m, m):
-    thresholds as [observer, robot], NaN outside live x live. hold_steps: how long an
+    offsets (m, n): ``xd_k = sigma_1d + offsets[k]``; steady (m, m) and decay
+    (:class:`~swarmftc.core.envelope.Decay`, [step, observer, robot]): thresholds, steady
+    NaN outside live x live. hold_steps: how long an
     observer that has just resized to this roster keeps its previous thresholds where they
     are larger (five time constants of the roster's slowest error mode), where the switch
     is not derived exactly (:meth:`TeamDesign.transition`).
@@ -42,13 +44,11 @@ class RosterPlan:
     live: np.ndarray
     offsets: np.ndarray
     steady: np.ndarray
-    decay: np.ndarray
+    decay: Decay
     hold_steps: int = 0
 
     def thresholds_at(self, step: int, row: int) -> np.ndarray:
-        if step < len(self.decay):
-            return self.steady[row] + self.decay[step, row]
-        return self.steady[row]
+        return self.steady[row] + self.decay.row(step, row)
 
 
 class TeamDesign:
@@ -155,11 +155,12 @@ class TeamDesign:
                 out["variance"] = ed.residual_variance(lap, self.ko, self.dt,
                                                        self.scenario.noise.std,
                                                        process=self.model_error * self.dt)
-            # the full roster's table is whole (the delay bounds sum it); a reduced roster
-            # starts mid-run, so rows past the run's last step would never be read
+            # the full roster's term is whole (the delay bounds read it past the run); a
+            # reduced roster starts mid-run, so rows past the run's last step are never read
             horizon = self.n_steps + 1 if excluded else None
             try:
-                out["initial"] = ed.initial_response(lap, self.ko, self.dt, horizon=horizon)
+                out["initial"] = ed.initial_response(lap, self.ko, self.dt, horizon=horizon,
+                                                     span=self.n_steps + 1)
             except DesignError as exc:
                 raise ScenarioError(self.scenario.source, "fdi.thresholds",
                                     self.scenario.fdi.thresholds,
@@ -168,8 +169,13 @@ class TeamDesign:
             if np.any(self.edge_loss > 0) and self.scenario.fdi.thresholds == "statistical":
                 live = self._live(excluded)
                 loss = self.link_loss[np.ix_(live, live)]
-                out["envelope"] = ed.lossy_initial_envelope(lap, loss, self.ko, self.dt,
-                                                            out["initial"])
+                try:
+                    out["envelope"] = ed.lossy_initial_envelope(lap, loss, self.ko, self.dt,
+                                                                out["initial"])
+                except DesignError as exc:
+                    raise ScenarioError(self.scenario.source, "links.loss",
+                                        self.scenario.links.loss, "0 for a team this size",
+                                        str(exc)) from None
                 if self.scenario.noise.std > 0:
                     sc = self.scenario
                     _, moments = ed.lossy_moments(lap, loss, self.ko, self.dt, sc.noise.std)
@@ -187,7 +193,8 @@ class TeamDesign:
             return th.constant(m_live, fdi.constant)
         a = self.analysis(excluded)
         if fdi.thresholds == "paper":
-            return th.paper(a["lap"], self.ko, self.dt, fdi.noise_bound, self.initial_error_bound)
+            return th.paper(a["lap"], self.ko, self.dt, fdi.noise_bound, self.initial_error_bound,
+                            lam=self._lambda(excluded))
         return th.statistical(a["lap"], self.ko, self.dt, self.scenario.noise.std,
                               fdi.false_alarm_rate, self.dim, self.initial_error_bound,
                               variance=a["variance"], initial=a.get("envelope", a["initial"]),
@@ -217,12 +224,9 @@ class TeamDesign:
             pos = np.flatnonzero(live)
             steady = np.full((self.m, self.m), np.nan)
             steady[np.ix_(pos, pos)] = thr.steady
-            used = thr.decay[: self.n_steps + 1]   # a run reads no row past its last step
-            decay = np.zeros((len(used), self.m, self.m))
+            decay = thr.decay.until(self.n_steps + 1)   # a run reads no row past its last step
             if excluded:
-                decay[:, pos[:, None], pos[None, :]] = used
-            else:
-                decay[:] = used
+                decay = decay.embedded(pos, self.m)
             offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
             self._plans[excluded] = RosterPlan(live, offsets, steady, decay,
                                                self._hold_steps(excluded))
@@ -239,7 +243,7 @@ class TeamDesign:
             log.warning(msg)
         steady = np.where(np.outer(live, live), np.inf, np.nan)
         offsets = formation_offsets(self.scenario.mission.formation, live, self.dim)
-        self._plans[excluded] = RosterPlan(live, offsets, steady, np.zeros((0, self.m, self.m)))
+        self._plans[excluded] = RosterPlan(live, offsets, steady, Decay.none(self.m))
 
     def transition(self, old: frozenset[int], new: frozenset[int], step: int,
                    row: int) -> tuple[np.ndarray, int]:
@@ -300,8 +304,23 @@ class TeamDesign:
     def _hold_steps(self, excluded: frozenset[int]) -> int:
         if not excluded or self.scenario.fdi.thresholds == "constant":
             return 0
-        lam = self.ko * ed.spectral_abscissa(self.analysis(excluded)["lap"])
-        return math.ceil(5.0 / (lam * self.dt))
+        return math.ceil(5.0 / (self._lambda(excluded) * self.dt))
+
+    def _lambda(self, excluded: frozenset[int] = frozenset()) -> float:
+        """``k_o min_k min Re eig(A_k)`` (1/s) of a roster: exact, or a certified lower bound
+        for a large team (:func:`~swarmftc.core.errordynamics.spectral_abscissa`)."""
+        key = ("lambda", excluded)
+        if key not in self._analysis:
+            a = self.analysis(excluded)
+            decay = a.get("initial")
+            if (decay is not None and decay.rate > 0 and self.m > ed.DENSE_EIGEN_LIMIT
+                    and ed.nonnegative_steps(a["lap"], self.ko, self.dt)):
+                value = (1.0 - decay.rate) / self.dt   # rho(F) <= rate: a lower bound
+            else:
+                value = self.ko * ed.spectral_abscissa(a["lap"])
+            with self._lock:
+                self._analysis[key] = value
+        return self._analysis[key]
 
     # ------------------------------------------------------------ initial state
     def initial_positions(self, rng: np.random.Generator) -> np.ndarray:
@@ -326,15 +345,19 @@ class TeamDesign:
         sizes = [magnitude(f) for f in self.scenario.faults if f.kind == "constant"]
         return min(sizes) if sizes else None
 
-    def delay_bound_steps(self, fault_size: float, start: int = 0) -> np.ndarray:
-        """Guaranteed isolation delay (steps) (m, m) [observer, robot] of a constant fault."""
-        thr = self.threshold_set()
-        g = ed.fault_response(self.analysis()["initial"], self.dt)
-        return th.detection_delay_steps(thr, g, fault_size, start)
+    def delay_bound_steps(self, fault_size: float, start: int = 0,
+                          max_steps: int | None = None,
+                          robots: np.ndarray | None = None) -> np.ndarray:
+        """Guaranteed isolation delay (steps) (m, m) [observer, robot] of a constant fault
+        (inf: none within ``max_steps``, by default ten times the run's length); (m, r) for
+        the robot positions ``robots`` only."""
+        cap = 10 * (self.n_steps + 1) if max_steps is None else max_steps
+        return th.detection_delay_steps(self.threshold_set(), self.analysis()["lap"], self.ko,
+                                        self.dt, fault_size, start, cap, robots)
 
     @cached_property
     def paper_lambda(self) -> float:
-        return th.paper_lambda(self.analysis()["lap"], self.ko)
+        return self._lambda()
 
     @cached_property
     def max_detection_delay(self) -> tuple[float, str]:

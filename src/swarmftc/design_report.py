@@ -21,7 +21,8 @@ def design_report(design) -> dict:
     """The analysis ``swarmftc check`` prints (no simulation)."""
     sc = design.scenario
     fdi = sc.fdi
-    exact, gersh = stability_limits(design.topology, design.ko, [f.robot for f in sc.faults])
+    exact, gersh = stability_limits(design.topology, design.ko, [f.robot for f in sc.faults],
+                                    design.dt)
     splitting = set(design.topology.splitting_exclusions())
     thr = design.threshold_set()
     own = np.diag(thr.steady)
@@ -142,11 +143,7 @@ def _safety_report(design, rep: dict) -> list[str]:
 
 def _settle_time(design, thr: th.ThresholdSet) -> float:
     """First time (s) after which the decaying term is under 10 % of the steady one."""
-    if len(thr.decay) == 0:
-        return 0.0
-    big = np.any(np.abs(thr.decay) > 0.1 * thr.steady, axis=(1, 2))
-    idx = np.flatnonzero(big)
-    return float((idx[-1] + 1) * design.dt) if len(idx) else 0.0
+    return float(thr.decay.settles(0.1 * thr.steady) * design.dt)
 
 def _fault_report(design, fault) -> dict:
     if fault.kind != "constant":
@@ -154,7 +151,8 @@ def _fault_report(design, fault) -> dict:
                 "steady_signature": None, "guaranteed_isolation_delay": None}
     size = magnitude(fault)
     p = design.topology.position(fault.robot)
-    steps = design.delay_bound_steps(size, start_step(fault.start, design.dt))[:, p]
+    steps = design.delay_bound_steps(size, start_step(fault.start, design.dt),
+                                     robots=np.array([p]))[:, 0]
     others = np.delete(steps, p)
     worst = float(np.max(others))
     return {

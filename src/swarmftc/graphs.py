@@ -10,8 +10,9 @@ Edges are ``(j, i)``: robot ``i`` receives from robot ``j``. Kinds (``kind`` def
   (default ``[2]``: any single exclusion keeps it strongly connected, from 4 robots on).
 - ``complete``: every ordered pair.
 - ``random``: seeded; a random directed ring (so it is strongly connected) plus random
-  edges up to ``mean_in_degree * m`` edges in all; with ``survivable = true`` more random
-  edges are added until every single exclusion keeps the rest strongly connected.
+  edges up to ``mean_in_degree * m`` edges in all; with ``survivable = true`` an edge is
+  added only where an exclusion splits the rest (:func:`_make_survivable`), until every
+  single exclusion keeps it strongly connected.
 - ``file``: an edge list, one ``j i`` (or ``j,i``) per line, ``#`` comments; ``path`` is
   relative to the scenario file.
 """
@@ -23,7 +24,10 @@ from pathlib import Path
 
 import networkx as nx
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
+from .connectivity import splitting_positions
 from .errors import ScenarioError
 
 
@@ -57,24 +61,58 @@ def _random(spec, ids: list[int]) -> list[tuple[int, int]]:
     order = [ids[p] for p in rng.permutation(m)]
     edges = {(order[p], order[(p + 1) % m]) for p in range(m)}
     target = min(round(spec.mean_in_degree * m), m * (m - 1))
-    pool = [(j, i) for j in ids for i in ids if j != i and (j, i) not in edges]
-    extra = [pool[q] for q in rng.permutation(len(pool))]
-    while len(edges) < target and extra:
-        edges.add(extra.pop())
+    while len(edges) < target:   # random pairs not yet linked, without listing all m^2
+        j, i = (ids[int(q)] for q in rng.integers(m, size=2))
+        if j != i:
+            edges.add((j, i))
     if spec.survivable:
-        while extra and _splits(ids, edges):
-            edges.add(extra.pop())
+        _make_survivable(edges, ids, rng)
     return sorted(edges)
 
 
-def _splits(ids: list[int], edges) -> bool:
-    g = nx.DiGraph(list(edges))
-    g.add_nodes_from(ids)
-    for rid in ids:
-        h = g.subgraph([r for r in ids if r != rid])
-        if len(h) > 1 and not nx.is_strongly_connected(h):
-            return True
-    return False
+def _make_survivable(edges: set[tuple[int, int]], ids: list[int],
+                     rng: np.random.Generator) -> None:
+    """Add edges (in place) only where an exclusion splits the team: for each robot whose
+    exclusion leaves the others in several strong components, a random edge from a sink
+    component to a source one of the rest, until none splits. ``O(m (m + E))`` per scan;
+    a few scans and about as many edges as robots with a single in- or out-link."""
+    m = len(ids)
+    if m < 3:
+        return
+    pos = {rid: p for p, rid in enumerate(ids)}
+
+    def arrays():
+        src = np.array([pos[j] for j, _ in edges], dtype=np.int64)
+        dst = np.array([pos[i] for _, i in edges], dtype=np.int64)
+        return src, dst
+
+    while True:
+        bad = splitting_positions(m, *arrays())
+        if not bad:
+            return
+        for p in bad:
+            while True:
+                src, dst = arrays()
+                live = np.ones(m, bool)
+                live[p] = False
+                keep = live[src] & live[dst]
+                g = coo_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(m, m))
+                count, label = connected_components(g, directed=True, connection="strong")
+                label = np.where(live, label, -1)
+                if len(np.unique(label[live])) == 1:
+                    break
+                cross = keep & (label[src] != label[dst])
+                has_in = np.zeros(count, bool)
+                has_out = np.zeros(count, bool)
+                has_in[label[dst[cross]]] = True
+                has_out[label[src[cross]]] = True
+                comps = np.unique(label[live])
+                sinks = [c for c in comps if not has_out[c]]
+                sources = [c for c in comps if not has_in[c] and c != sinks[0]]
+                into = sources[0] if sources else next(c for c in comps if c != sinks[0])
+                j = int(rng.choice(np.flatnonzero(label == sinks[0])))
+                i = int(rng.choice(np.flatnonzero(label == into)))
+                edges.add((ids[j], ids[i]))
 
 
 def _from_file(spec, source: str) -> list[tuple[int, int]]:

@@ -20,10 +20,10 @@ from .core.records import (
     CompiledEntry,
     Heard,
     Observers,
-    Plans,
     Rosters,
     new_schedule,
     new_scratch,
+    stack_plans,
     team_record,
 )
 from .core.safety import count_avoidance, filter_own_command
@@ -149,7 +149,7 @@ class RobotNode:
     def _use_plan(self, plan) -> None:
         """Run on ``plan`` (a :class:`~swarmftc.design.RosterPlan`) from now on."""
         self.plan = plan
-        self._plans = Plans(plan.offsets[None], plan.decay[None])
+        self._plans = stack_plans([plan.offsets], [plan.decay])
         self._ros.steady[0] = plan.steady[self.col]
 
     def _hold_from(self, step: int, before: frozenset[int], agreed: bool) -> None:

@@ -42,8 +42,23 @@ class _Model(BaseModel):
 
 
 class Team(_Model):
+    """``ids`` (formation order), or ``size`` for the IDs 1..size (read as ``ids``)."""
+
     ids: list[int] = Field(min_length=2)
     dim: Literal[2, 3]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _size_names_the_ids(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "size" in data:
+            if "ids" in data:
+                raise ValueError("give team.ids or team.size, not both")
+            size = data["size"]
+            if isinstance(size, bool) or not isinstance(size, int) or size < 2:
+                raise ValueError(f"team.size must be an integer >= 2, not {size!r}")
+            data = {k: v for k, v in data.items() if k != "size"}
+            data["ids"] = list(range(1, size + 1))
+        return data
 
 
 class EdgesGraph(_Model):
@@ -306,12 +321,31 @@ class Safety(_Model):
     gamma: Positive = 1.0e4             # 1/(m^4 s), the barrier's gain (see core.safety)
 
 
+RECORD_ALL_UP_TO = 50   # robots up to which "auto" records every residual and estimate
+
+
 class Sim(_Model):
     duration: Positive
     dt: Positive
     seed: Annotated[int, Field(ge=0)] = 0
     record_every: Annotated[int, Field(ge=1)] = 1
-    record_estimates: bool = True
+    record_estimates: bool | Literal["auto"] = "auto"
+    record_residuals: Literal["auto", "all", "faulty"] = "auto"
+
+    def estimates_recorded(self, m: int) -> bool:
+        """Whether every observer's estimates (m x m x n per sample) are recorded."""
+        if self.record_estimates == "auto":
+            return m <= RECORD_ALL_UP_TO
+        return bool(self.record_estimates)
+
+    def residual_columns(self, m: int, faulty: list[int]):
+        """Roster positions (c,) whose residuals and thresholds (m x c per sample) are
+        recorded: every robot's, or the faulty robots' (``faulty``)."""
+        import numpy as np
+
+        every = self.record_residuals == "all" or (self.record_residuals == "auto"
+                                                   and m <= RECORD_ALL_UP_TO)
+        return np.arange(m) if every else np.array(sorted(set(faulty)), dtype=np.int64)
 
 
 class Scenario(_Model):

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from .connectivity import splitting_positions, strongly_connected
+
 
 @dataclass(frozen=True)
 class Topology:
@@ -85,9 +87,17 @@ class Topology:
     def in_degrees(self, live: np.ndarray | None = None) -> np.ndarray:
         return np.diag(self.laplacian(live)).copy()
 
+    def edge_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The edges by roster position: ``src -> dst`` (E,) each (``dst`` hears ``src``)."""
+        pos = self._pos
+        src = np.array([pos[j] for j, _ in self.edges], dtype=np.int64)
+        dst = np.array([pos[i] for _, i in self.edges], dtype=np.int64)
+        return src, dst
+
     def is_strongly_connected(self, live: np.ndarray | None = None) -> bool:
-        g = self.digraph(live)
-        return g.number_of_nodes() > 0 and nx.is_strongly_connected(g)
+        """True if the robots at the ``live`` positions (all if None) are strongly connected
+        (:mod:`~swarmftc.connectivity`, ``O(m + E)``)."""
+        return strongly_connected(self.size, *self.edge_positions(), live)
 
     def unreachable_pairs(self, live: np.ndarray | None = None) -> list[tuple[int, int]]:
         """(from_id, to_id) pairs with no directed path, at most a few, for error messages."""
@@ -103,11 +113,5 @@ class Topology:
         return out
 
     def splitting_exclusions(self) -> tuple[int, ...]:
-        """IDs whose exclusion leaves the others not strongly connected."""
-        bad = []
-        for p, rid in enumerate(self.ids):
-            live = np.ones(self.size, bool)
-            live[p] = False
-            if live.sum() >= 1 and not self.is_strongly_connected(live):
-                bad.append(rid)
-        return tuple(bad)
+        """IDs whose exclusion leaves the others not strongly connected, ``O(m (m + E))``."""
+        return tuple(self.ids[p] for p in splitting_positions(self.size, *self.edge_positions()))

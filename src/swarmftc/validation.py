@@ -199,22 +199,27 @@ def check_fault_union(sc, topo) -> None:
                             "connected", "excluding them all would split the team")
 
 
-def stability_limits(topo, ko: float, excluded_ids=()) -> tuple[float, float]:
+def stability_limits(topo, ko: float, excluded_ids=(),
+                     dt: float | None = None) -> tuple[float | None, float]:
     """(exact largest stable dt, Gershgorin dt) over the full team and the team without each
-    of ``excluded_ids`` (the faulty robots); the exact value is the Gershgorin one for very
-    large teams. Exclusions only lower in-degrees, so the Gershgorin value holds for any."""
-    lives = [np.ones(topo.size, bool)]
-    if topo.size <= EXACT_EIGEN_LIMIT and topo.size > 2:
+    of ``excluded_ids`` (the faulty robots). Exclusions only lower in-degrees, so the
+    Gershgorin value holds for any roster. The exact value needs ``m`` dense eigensolves per
+    roster; above :data:`EXACT_EIGEN_LIMIT` robots it is not computed (None), and for a
+    ``dt`` at most the Gershgorin value (which guarantees stability) not above
+    :data:`~swarmftc.core.errordynamics.DENSE_EIGEN_LIMIT` either."""
+    m = topo.size
+    full = topo.laplacian()
+    gersh = ed.gershgorin_dt(full, ko)
+    if m > EXACT_EIGEN_LIMIT or (dt is not None and dt <= gersh
+                                 and m > ed.DENSE_EIGEN_LIMIT):
+        return None, gersh
+    lives = [np.ones(m, bool)]
+    if m > 2:
         for rid in dict.fromkeys(excluded_ids):
-            live = np.ones(topo.size, bool)
+            live = np.ones(m, bool)
             live[topo.position(rid)] = False
             lives.append(live)
-    exact, gersh = math.inf, math.inf
-    for live in lives:
-        lap = topo.laplacian(live)
-        g = ed.gershgorin_dt(lap, ko)
-        gersh = min(gersh, g)
-        exact = min(exact, ed.max_stable_dt(lap, ko) if topo.size <= EXACT_EIGEN_LIMIT else g)
+    exact = min(ed.max_stable_dt(topo.laplacian(live), ko) for live in lives)
     return exact, gersh
 
 
@@ -222,8 +227,14 @@ def _check_dt(sc, topo) -> None:
     dt, ko, kc = sc.sim.dt, sc.gains.observer, sc.gains.control
     if dt > sc.sim.duration:
         raise ScenarioError(sc.source, "sim.dt", dt, f"at most sim.duration ({sc.sim.duration} s)")
-    exact, gersh = stability_limits(topo, ko, [f.robot for f in sc.faults])
-    if not dt < exact:
+    exact, gersh = stability_limits(topo, ko, [f.robot for f in sc.faults], dt)
+    if exact is None and dt > gersh:
+        raise ScenarioError(sc.source, "sim.dt", dt,
+                            f"dt <= {gersh:.6g} s (dt k_o (d_max+1) <= 1) for a team of "
+                            f"{topo.size} robots, or gains.observer <= {ko * gersh / dt:.4g}",
+                            f"above {EXACT_EIGEN_LIMIT} robots only the Gershgorin bound is "
+                            "checked (the exact limit needs m dense eigensolves of m x m)")
+    if exact is not None and not dt < exact:
         raise ScenarioError(sc.source, "sim.dt", dt,
                             f"dt < {exact:.6g} s for a stable observer at k_o = {ko} "
                             f"(dt <= {gersh:.6g} s guarantees it: dt k_o (d_max+1) <= 1)",

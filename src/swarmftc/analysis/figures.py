@@ -33,13 +33,44 @@ def _vlines(ax, starts, t_r, detections=()):
         ax.axvline(t_r, color="black", lw=1.0)
 
 
+MAX_LABELLED = 50   # robots up to which Fig. 2 names every robot (above: the faulty ones)
+MAX_PANELS = 12   # observers Fig. 1 shows at most (a large team: the telling ones)
+
+
+def pick_observers(result, robot_pos: int, limit: int = MAX_PANELS) -> list[int]:
+    """Roster positions of the observers worth showing for a robot, at most ``limit``, in
+    roster order: all of a small team; else the robot itself, the first and the last to
+    isolate it, those that never did, and the first to alarm falsely about it, then
+    evenly spread others."""
+    m = result.m
+    if m <= limit:
+        return list(range(m))
+    first: dict[int, int] = {}
+    for step, i, k in result.isolations:
+        if k == robot_pos:
+            first.setdefault(i, step)
+    order = sorted(first, key=first.get)
+    picks = [robot_pos, *order[:2], *order[-3:]]
+    picks += [i for i in range(m) if i not in first and i != robot_pos][:3]
+    picks += [i for i in np.linspace(0, m - 1, limit).round().astype(int)]
+    out: list[int] = []
+    for i in picks:
+        if int(i) not in out and len(out) < limit:
+            out.append(int(i))
+    return sorted(out)
+
+
 def plot_residuals(result, robot: int | None = None):
     """Fig. 1: each observer's ``||r_i,l||`` (blue) against ``mu_i,l`` (green dashed) for robot
-    ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black)."""
+    ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black);
+    at most :data:`MAX_PANELS` observers (:func:`pick_observers`). A robot whose residuals
+    were not recorded (``sim.record_residuals``) gets a panel that says so."""
     l = result.design.topology.position(robot) if robot is not None else _focus_robot(result)
-    m = result.m
-    cols = 1 if m <= 5 else 2
-    rows = int(np.ceil(m / cols))
+    c = result.residual_column(l)
+    shown = pick_observers(result, l)
+    panels = len(shown)
+    cols = 1 if panels <= 5 else 2
+    rows = int(np.ceil(panels / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 1.7 * rows + 0.6), sharex=True,
                              squeeze=False)
     starts, t_r = _marks(result, l)
@@ -48,22 +79,28 @@ def plot_residuals(result, robot: int | None = None):
         if k == l:
             first.setdefault(i, step * result.design.dt)
     t = result.time
-    for i in range(m):
-        ax = axes.flat[i]
-        ax.plot(t, result.r_norm[:, i, l], color="tab:blue", lw=0.8, label=r"$\|r_{i,l}\|$")
-        ax.plot(t, result.mu[:, i, l], color="tab:green", ls="--", lw=1.0, label=r"$\mu_{i,l}$")
+    for ax, i in zip(axes.flat, shown):
+        ax.set_ylabel(f"observer {result.ids[i]}")
+        if c is None:
+            ax.text(0.5, 0.5, "not recorded (sim.record_residuals)", ha="center",
+                    transform=ax.transAxes)
+            continue
+        ax.plot(t, result.r_norm[:, i, c], color="tab:blue", lw=0.8, label=r"$\|r_{i,l}\|$")
+        ax.plot(t, result.mu[:, i, c], color="tab:green", ls="--", lw=1.0, label=r"$\mu_{i,l}$")
         _vlines(ax, starts, t_r, [first[i]] if i in first else [])
         ax.set_yscale("log")
-        mu = result.mu[:, i, l]
+        mu = result.mu[:, i, c]
         if np.isfinite(mu).any():
             floor = np.nanmin(mu)
-            top = max(np.nanmax(result.r_norm[len(t) // 20:, i, l]), floor) * 3
+            top = max(np.nanmax(result.r_norm[len(t) // 20:, i, c]), floor) * 3
             ax.set_ylim(floor / 20, top)
-        ax.set_ylabel(f"observer {result.ids[i]}")
-    for ax in axes.flat[m:]:
+    for ax in axes.flat[panels:]:
         ax.set_visible(False)
-    axes.flat[0].legend(loc="upper right", fontsize=8)
-    axes.flat[0].set_title(f"Residual norms about robot {result.ids[l]} and thresholds [m]")
+    if c is not None:
+        axes.flat[0].legend(loc="upper right", fontsize=8)
+    some = "" if panels == result.m else f" ({panels} of {result.m} observers)"
+    axes.flat[0].set_title(f"Residual norms about robot {result.ids[l]} and thresholds [m]"
+                           + some)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     fig.tight_layout()
@@ -82,7 +119,8 @@ def plot_trajectories(result):
         color = "red" if p in faulty else "green"
         ax.plot(result.x[:, p, 0], result.x[:, p, 1], ls="--", color=color, lw=0.8)
         ax.plot(*result.x[0, p, :2], "o", color=color, ms=3)
-        ax.annotate(str(d.ids[p]), result.x[0, p, :2], fontsize=7)
+        if d.m <= MAX_LABELLED or p in faulty:
+            ax.annotate(str(d.ids[p]), result.x[0, p, :2], fontsize=7)
     l = _focus_robot(result)
     starts, t_r = _marks(result, l)
     for t, style in [(starts[0] if starts else None, "s"), (t_r, "^")]:

@@ -13,10 +13,13 @@ O(m nnz) by :func:`_a_times`).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from ..errors import DesignError
+from .envelope import Decay, decay_at, tail_factor
 from .links import delivered
 
 
@@ -27,10 +30,30 @@ def a_matrix(lap: np.ndarray, k: int) -> np.ndarray:
     return a
 
 
+DENSE_EIGEN_LIMIT = 100   # largest team whose A_k are eigensolved densely (m solves of m^3)
+PERRON_TIGHTNESS = 1e-2   # relative accuracy of a larger team's bound on the slowest mode
+
+
 def spectral_abscissa(lap: np.ndarray) -> float:
-    """``min_k min Re eig(A_k)`` (1/s per unit gain); positive iff all ``-A_k`` are Hurwitz."""
+    """``min_k min Re eig(A_k)`` (1/s per unit gain); positive iff all ``-A_k`` are Hurwitz.
+
+    Dense eigenvalues up to :data:`DENSE_EIGEN_LIMIT` robots. Above, a certified lower bound
+    within :data:`PERRON_TIGHTNESS` (relative) in ``O(m nnz)`` per step: with
+    ``c = 1 / (d_max + 1)`` every ``F = I - c A_k`` is nonnegative and irreducible, so its
+    Perron root ``rho`` bounds every ``|1 - c mu|`` and ``min Re mu = (1 - rho) / c``; the
+    power iteration ``W[s] = F^s A_k 1 >= 0`` gives ``rho <= max_i W[s]_i / W[s-1]_i``
+    (Collatz-Wielandt) for every column at once.
+    """
     m = lap.shape[0]
-    return float(min(np.linalg.eigvals(a_matrix(lap, k)).real.min() for k in range(m)))
+    if m <= DENSE_EIGEN_LIMIT:
+        return float(min(np.linalg.eigvals(a_matrix(lap, k)).real.min() for k in range(m)))
+    c = 1.0 / (float(np.max(np.diag(lap))) + 1.0)
+    _, _, _, _, rate, status, _ = _initial_envelope(
+        *_csr(lap), c, 0.0, 1, MAX_RESPONSE_STEPS, PERRON_TIGHTNESS, np.inf, True)
+    if status != 2:
+        raise DesignError(f"the slowest observer mode of a {m}-robot team did not settle in "
+                          f"{MAX_RESPONSE_STEPS} steps of the power iteration")
+    return (1.0 - rate) / c
 
 
 def max_stable_dt(lap: np.ndarray, ko: float) -> float:
@@ -53,6 +76,15 @@ def gershgorin_dt(lap: np.ndarray, ko: float) -> float:
     return 1.0 / (ko * (float(np.max(np.diag(lap))) + 1.0))
 
 
+class LapCSR(NamedTuple):
+    """A Laplacian as the compiled recursions take it: in-degrees (m,), in-neighbour CSR
+    ptr (m + 1,) and idx (nnz,)."""
+
+    deg: np.ndarray
+    ptr: np.ndarray
+    idx: np.ndarray
+
+
 def _csr(lap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """In-degrees (m,) and in-neighbour CSR (ptr, idx) of a dense Laplacian."""
     deg = np.ascontiguousarray(np.diag(lap), dtype=np.float64)
@@ -63,92 +95,229 @@ def _csr(lap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _a_times(deg, ptr, idx, v, out):  # pragma: no cover - compiled
-    """out[:, k] = A_k v[:, k] for a Laplacian given as in-degrees and CSR; O(m nnz)."""
+def _a_times_cols(deg, ptr, idx, cols, v, out):  # pragma: no cover - compiled
+    """out[:, c] = A_k v[:, c] with k = cols[c] (:func:`_a_times` on some columns)."""
     m = v.shape[0]
+    nc = v.shape[1]
     for i in range(m):
-        for k in range(m):
-            out[i, k] = deg[i] * v[i, k]
+        for c in range(nc):
+            out[i, c] = deg[i] * v[i, c]
         for jj in range(ptr[i], ptr[i + 1]):
             j = idx[jj]
-            for k in range(m):
-                out[i, k] -= v[j, k]
-    for k in range(m):
-        out[k, k] += v[k, k]
+            for c in range(nc):
+                out[i, c] -= v[j, c]
+    for c in range(nc):
+        out[cols[c], c] += v[cols[c], c]
+
+
+@njit(cache=True)
+def _a_times(deg, ptr, idx, v, out):  # pragma: no cover - compiled
+    """out[:, k] = A_k v[:, k] for a Laplacian given as in-degrees and CSR; O(m nnz)."""
+    _a_times_cols(deg, ptr, idx, np.arange(v.shape[1]), v, out)
+
+
+TAIL_TIGHTNESS = 1e-4   # a tail W[s] r^t is taken once it overstates W by at most this much
+
+
+def nonnegative_steps(lap: np.ndarray, ko: float, dt: float) -> bool:
+    """True when every ``F_k = I - dt k_o A_k`` is elementwise nonnegative
+    (``dt k_o (d_i + 1) <= 1``): then the error responses stay nonnegative and a geometric
+    tail of them is certified (:func:`initial_response`, :func:`residual_variance`)."""
+    return bool(dt * ko * (float(np.max(np.diag(lap))) + 1.0) <= 1.0)
 
 
 @njit(cache=True, nogil=True)
-def _initial_table(deg, ptr, idx, dt_ko, tol, max_steps):  # pragma: no cover - compiled
+def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, span,
+                      tail_ok):  # pragma: no cover - compiled
+    """Rows ``W[s] = A_k F_k^s 1`` (see :func:`initial_response`). Returns (table, start,
+    end, base, rate, status, rate_lo): status 0 exact (every row stored, the last under
+    ``tol``), 1 cut at ``max_steps``, 2 a geometric tail from ``start``, 3 out of rows."""
     m = deg.shape[0]
     v = np.ones((m, m))
     w = np.empty((m, m))
-    out = np.empty((1024, m, m))
+    prev = np.zeros((m, m))
+    out = np.empty((min(rows_max + 1, 1024), m, m))
+    lo_k = np.empty(m)
+    hi_k = np.empty(m)
     count = 0
-    for _ in range(max_steps):
-        _a_times(deg, ptr, idx, v, w)
-        if count == out.shape[0]:
-            grown = np.empty((2 * count, m, m))
-            grown[:count] = out
-            out = grown
-        out[count] = w
-        count += 1
-        if np.max(np.abs(w)) < tol:
-            return out[:count], True
+    gap = False
+    for s in range(max_steps):
+        _a_times(deg, ptr, idx, v, w)   # w = W[s]
+        if np.max(np.abs(w)) < tol:   # the first row under tol is the table's last
+            if gap:   # the gap's row covers the steps up to s
+                np.maximum(out[count - 1], w, out[count - 1])
+                return out[:count], s + 1, s + 1, np.zeros((m, m)), 0.0, 0, 0.0
+            if count == out.shape[0]:
+                grown = np.empty((count + 1, m, m))
+                grown[:count] = out[:count]
+                out = grown
+            out[count] = w
+            return out[: count + 1], count + 1, count + 1, np.zeros((m, m)), 0.0, 0, 0.0
+        if tail_ok and count >= rows_max and s > m:   # stored rows as exact as the budget allows
+            # W[s] = F W[s-1] with F >= 0: W[s] <= r W[s-1] gives W[s-1+t] <= r^t W[s-1]
+            lo_k[:] = np.inf
+            hi_k[:] = 0.0
+            ok = True
+            for i in range(m):   # row by row (the arrays' memory order)
+                for k in range(m):
+                    if prev[i, k] <= 0.0:
+                        ok = False
+                        break
+                    r = w[i, k] / prev[i, k]
+                    lo_k[k] = min(lo_k[k], r)
+                    hi_k[k] = max(hi_k[k], r)
+                if not ok:
+                    break
+            if ok:
+                for k in range(m):
+                    # the tail r^t overstates W by at most (r / rho)^t <= e^((hi - lo) t)
+                    t_rel = min(span, 10.0 / (1.0 - hi_k[k])) if hi_k[k] < 1.0 else np.inf
+                    if hi_k[k] >= 1.0 or (hi_k[k] - lo_k[k]) * t_rel > tight:
+                        ok = False
+                        break
+            if ok:
+                start = s - 1
+                rate = min(np.max(hi_k) * (1.0 + 1e-12), np.nextafter(1.0, 0.0))
+                top = np.max(prev)
+                end = np.iinfo(np.int64).max
+                if tol > 0.0 and top > tol:
+                    end = start + int(np.ceil(np.log(tol / top) / np.log(rate))) + 1
+                if not gap:
+                    count = min(count, start)
+                return (out[:count], start, max(end, start), prev.copy(), rate, 2,
+                        np.min(lo_k))
+        if count < rows_max:
+            if count == out.shape[0]:
+                grown = np.empty((min(2 * count, rows_max + 1), m, m))
+                grown[:count] = out[:count]
+                out = grown
+            out[count] = w
+            count += 1
+        elif tail_ok:
+            if not gap:   # the last stored row becomes the largest of the steps not stored
+                gap = True
+                if count == out.shape[0]:
+                    grown = np.empty((count + 1, m, m))
+                    grown[:count] = out[:count]
+                    out = grown
+                out[count] = w
+                count += 1
+            else:
+                np.maximum(out[count - 1], w, out[count - 1])
+        else:
+            return out[:count], count, count, np.zeros((m, m)), 0.0, 3, 0.0
+        prev[:] = w
         v -= dt_ko * w  # F_k v = v - dt k_o A_k v
-    return out[:count], False
+    return out[:count], count, count, np.zeros((m, m)), 0.0, 1, 0.0
 
 
 @njit(cache=True, nogil=True)
-def _variance_sum(deg, ptr, idx, dt_ko, std, process, rtol,
+def _variance_sum(deg, ptr, idx, dt_ko, std, process, rtol, tight, tail_ok, min_saving,
                   max_steps):  # pragma: no cover - compiled
+    """(S, done, steps, tails): see :func:`residual_variance`."""
     m = deg.shape[0]
     v = np.eye(m) * (dt_ko * std)
     w = np.empty((m, m))
     acc = np.eye(m) * std**2
     pw = (process / (dt_ko * std)) ** 2   # v[:, k] / (dt k_o std) = F_k^s e_k
+    open_col = np.ones(m, dtype=np.bool_)
+    lo = np.empty(m)
+    hi = np.empty(m)
+    c = np.empty(m)
+    tails = 0
     for step in range(max_steps):
         _a_times(deg, ptr, idx, v, w)
         done = step >= m
-        for i in range(m):
+        for i in range(m):   # row by row (the arrays' memory order)
             for k in range(m):
-                term = w[i, k] * w[i, k] + pw * v[i, k] * v[i, k]
-                acc[i, k] += term
-                if term > rtol * acc[i, k]:
-                    done = False
+                if open_col[k]:
+                    term = w[i, k] * w[i, k] + pw * v[i, k] * v[i, k]
+                    acc[i, k] += term
+                    if term > rtol * acc[i, k]:
+                        done = False
         if done:
-            return acc, True
+            return acc, True, step, tails
+        if tail_ok and step > m:
+            # x = F^s b >= 0 and |A x| <= c x, F x <= r x elementwise: every later term is
+            # at most (c^2 + pw) x_i^2 r^(2t), a geometric series
+            lo[:] = np.inf
+            hi[:] = -np.inf
+            c[:] = 0.0
+            for i in range(m):
+                for k in range(m):
+                    if open_col[k]:
+                        q = w[i, k] / v[i, k] if v[i, k] > 0.0 else np.nan
+                        lo[k] = min(lo[k], q) if q == q else -np.inf
+                        hi[k] = max(hi[k], q)
+                        c[k] = max(c[k], abs(q))
+            all_closed = True
+            for k in range(m):
+                if not open_col[k]:
+                    continue
+                if lo[k] > 0.0 and dt_ko * lo[k] <= 1.0 and hi[k] - lo[k] <= tight * lo[k]:
+                    r = (1.0 - dt_ko * lo[k]) * (1.0 + 1e-12)
+                    # a fast column is summed to rtol (exact), a slow one takes the tail
+                    if r < 1.0 and -np.log(rtol) / (2.0 * (1.0 - r)) > min_saving:
+                        f = r * r / (1.0 - r * r)
+                        for i in range(m):
+                            acc[i, k] += (c[k] * c[k] + pw) * v[i, k] * v[i, k] * f
+                        open_col[k] = False
+                        tails += 1
+                        continue
+                all_closed = False
+            if all_closed:
+                return acc, True, step, tails
         v -= dt_ko * w
-    return acc, False
+    return acc, False, max_steps, tails
 
 
-TABLE_BUDGET_BYTES = 512 * 2**20  # largest initial-response table a design may build
+VARIANCE_TIGHTNESS = 1e-8   # ... and a variance's tail once (A x)_i / x_i agree to this
+TAIL_MIN_SAVING = 20_000    # ... if summing on to rtol would take more steps than this
+TABLE_BUDGET_BYTES = 64 * 2**20  # largest initial-response table a design stores per roster
+MAX_RESPONSE_STEPS = 2_000_000   # steps of the error recursions before a design gives up
 
 
 def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
-                     budget_bytes: int = TABLE_BUDGET_BYTES,
-                     horizon: int | None = None) -> np.ndarray:
-    """``W[s] = A_k F_k^s 1`` for every k, stacked (S, m, m) as ``[s, i, k]``; dimensionless.
+                     budget_bytes: int | None = None,
+                     horizon: int | None = None, span: int = 100_000) -> Decay:
+    """``W[s] = A_k F_k^s 1`` for every k as a :class:`~swarmftc.core.envelope.Decay`
+    ``[s, i, k]``; dimensionless.
 
     With every observer starting from the same estimate, the initial error is
     ``z_k(0) = 1 e_k^T`` and its part of the residual at step ``s`` is ``W[s, i, k] e_k``.
-    The table stops once ``max |W| < tol`` (``W[0] = I``), or after ``horizon`` steps if
-    given (the rows a run can use); a table that would exceed ``budget_bytes`` raises
-    :class:`~swarmftc.errors.DesignError`.
+    Rows are exact until ``max |W| < tol`` (``W[0] = I``; zero after), or until
+    ``horizon`` steps if given (the rows a run can use). A table larger than
+    ``budget_bytes`` (default :data:`TABLE_BUDGET_BYTES`) is not stored: when every ``F_k``
+    is nonnegative (:func:`nonnegative_steps`), ``W[s+1] = F_k W[s] >= 0``, so ``W[s] <= r W[s-1]``
+    elementwise gives ``W[s-1+t] <= r^t W[s-1]`` for every later t; the recursion runs on
+    (without storing; the last stored row becomes the largest of the rows not stored)
+    until the ratios ``W[s] / W[s-1]`` of every column agree so closely (the slowest
+    mode has taken over) that over ``span`` steps, or ten time constants if fewer, the tail
+    ``W[s-1] r^t`` (``r`` the largest ratio, at least the spectral radius) overstates ``W``
+    by at most :data:`TAIL_TIGHTNESS` relative: an upper bound at every step, that close to
+    exact over the steps a run reads. Otherwise a table over budget raises
+    :class:`~swarmftc.errors.DesignError` naming the memory it would need.
     """
     m = lap.shape[0]
-    max_steps = max(budget_bytes // (8 * m * m), 1)
-    steps = max_steps if horizon is None else min(max_steps, max(int(horizon), 1))
-    table, ok = _initial_table(*_csr(lap), dt * ko, tol, steps)
-    if not ok and steps < max_steps:
-        return table  # cut at the horizon, within budget
-    if not ok:
-        lam = ko * spectral_abscissa(lap) if m <= 200 else float("nan")
-        raise DesignError(
-            f"the observer's initial error decays too slowly for an exact threshold table "
-            f"(slowest mode {lam:.3g} 1/s; more than {max_steps} steps of {m}x{m} would exceed "
-            f"{budget_bytes / 2**20:.0f} MiB): use a better connected graph or "
-            "fdi.thresholds = 'constant'")
-    return table
+    budget_bytes = TABLE_BUDGET_BYTES if budget_bytes is None else budget_bytes
+    rows_max = max(budget_bytes // (8 * m * m) - 1, 1)
+    steps = MAX_RESPONSE_STEPS if horizon is None else max(int(horizon), 1)
+    tail_ok = nonnegative_steps(lap, ko, dt)
+    table, start, end, base, rate, status, _ = _initial_envelope(
+        *_csr(lap), dt * ko, tol, rows_max, steps, TAIL_TIGHTNESS, float(span), tail_ok)
+    if status == 0 or (status == 1 and horizon is not None):
+        return Decay.exact(table)
+    if status == 2:
+        decay = Decay(table, base, rate, start, end)
+        return decay if horizon is None else decay.until(horizon)
+    need = "more steps than a design runs" if status == 1 else (
+        f"more than {budget_bytes / 2**20:.0f} MiB")
+    raise DesignError(
+        f"the observer's initial error decays too slowly for a threshold table of {m}x{m} "
+        f"per step (it would need {need}), and with dt k_o (d_max + 1) = "
+        f"{dt * ko * (np.max(np.diag(lap)) + 1):.3g} > 1 no geometric tail is certified: "
+        f"use dt <= {gershgorin_dt(lap, ko):.4g} s, a better connected graph, or "
+        "fdi.thresholds = 'constant'")
 
 
 @njit(cache=True, nogil=True)
@@ -185,23 +354,36 @@ LOSSY_SIGMAS = 4.0      # envelope = |mean| + LOSSY_SIGMAS * std over the realis
 
 
 def lossy_initial_envelope(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float,
-                           nominal: np.ndarray, patterns: int = LOSSY_PATTERNS,
-                           sigmas: float = LOSSY_SIGMAS) -> np.ndarray:
-    """Envelope (S', m, m) of ``|W[s]|`` when links lose messages; ``loss`` (m, m) is the
-    loss probability of link j -> i as ``[i, j]``, ``nominal`` the loss-free table.
+                           nominal: Decay, patterns: int = LOSSY_PATTERNS,
+                           sigmas: float = LOSSY_SIGMAS,
+                           budget_bytes: int = TABLE_BUDGET_BYTES) -> Decay:
+    """Envelope of ``|W[s]|`` (an exact :class:`~swarmftc.core.envelope.Decay`) when links
+    lose messages; ``loss`` (m, m) is the loss probability of link j -> i as ``[i, j]``,
+    ``nominal`` the loss-free term.
 
     Not a bound: lost messages make ``W`` random, and the envelope is the elementwise
     ``|mean| + sigmas * std`` over ``patterns`` seeded realisations, never below the
     loss-free ``|W|``. Losses slow the decay, so the table is ``1 / (1 - p_max)^2`` longer.
+    It needs the loss-free table whole and its own within ``budget_bytes``, else
+    :class:`~swarmftc.errors.DesignError` names the size.
     """
     deg, ptr, idx = _csr(lap)
     rows = np.repeat(np.arange(lap.shape[0]), np.diff(ptr))
     link_loss = np.ascontiguousarray(loss[rows, idx], dtype=np.float64)
     p_max = float(link_loss.max(initial=0.0))
     if p_max <= 0.0:
-        return np.abs(nominal)
-    steps = int(np.ceil(len(nominal) / (1.0 - p_max) ** 2))
-    total = np.zeros((steps, *nominal.shape[1:]))
+        return Decay.exact(np.abs(nominal.table)) if nominal.is_exact else nominal
+    m = lap.shape[0]
+    steps = int(np.ceil(nominal.end / (1.0 - p_max) ** 2))
+    need = 2 * steps * 8 * m * m
+    if not nominal.is_exact or need > budget_bytes:
+        raise DesignError(
+            f"lossy links with statistical thresholds need the initial-error table of a "
+            f"{m}-robot team over {steps} steps, {need / 2**20:.0f} MiB (more than "
+            f"{budget_bytes / 2**20:.0f} MiB): for a team this size use fdi.thresholds = "
+            "'constant' or loss-free links")
+    table = nominal.table
+    total = np.zeros((steps, m, m))
     square = np.zeros_like(total)
     for r in range(patterns):
         w = _lossy_initial(deg, ptr, idx, link_loss, dt * ko, steps, (1 << 62) + r)
@@ -210,18 +392,21 @@ def lossy_initial_envelope(lap: np.ndarray, loss: np.ndarray, ko: float, dt: flo
     mean = total / patterns
     std = np.sqrt(np.maximum(square / patterns - mean * mean, 0.0))
     env = np.abs(mean) + sigmas * std
-    env[: len(nominal)] = np.maximum(env[: len(nominal)], np.abs(nominal))
-    return env
+    env[: len(table)] = np.maximum(env[: len(table)], np.abs(table))
+    return Decay.exact(env)
 
 
-def fault_response(initial: np.ndarray, dt: float) -> np.ndarray:
-    """``G[q, i, l]``: residual of observer i about l, q steps after a unit constant fault on l.
+def fault_response(initial: Decay, dt: float) -> np.ndarray:
+    """``G[q, i, l]``: residual of observer i about l, q steps after a unit constant fault on l,
+    from an exact initial-response table (:func:`detection_delay` streams it for any team).
 
     ``G[q] = dt * sum_{p<q} W[p]`` (m/s of fault -> m of residual); ``G[0] = 0`` and
     ``G -> 1/k_o`` (the steady signature ``phi / k_o``). Shape (S+1, m, m).
     """
-    cum = np.cumsum(initial, axis=0) * dt
-    return np.concatenate([np.zeros((1, *initial.shape[1:])), cum])
+    if not initial.is_exact:
+        raise ValueError("fault_response needs an exact table")
+    cum = np.cumsum(initial.table, axis=0) * dt
+    return np.concatenate([np.zeros((1, *initial.shape)), cum])
 
 
 @njit(cache=True, nogil=True)
@@ -328,7 +513,8 @@ def lossy_moments(lap: np.ndarray, loss: np.ndarray, ko: float, dt: float, std: 
 
 
 def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: float = 1e-12,
-                      max_steps: int = 5_000_000, process: float = 0.0) -> np.ndarray:
+                      max_steps: int = 5_000_000, process: float = 0.0,
+                      tail_after: int = TAIL_MIN_SAVING) -> np.ndarray:
     """Stationary per-axis variance ``S[i, k]`` (m^2) of ``r[i, k]`` under white noise ``std``.
 
     Sum of the discrete Lyapunov series ``P_k = sum_s F_k^s b_k b_k^T F_k^sT`` with
@@ -340,8 +526,19 @@ def residual_variance(lap: np.ndarray, ko: float, dt: float, std: float, rtol: f
     period where the observers assume it still (a plant that does not give ``x' = u``
     exactly). It enters every observer's error about k alike, ``z_k += 1 e``, and since
     ``A_k 1 = e_k`` adds ``process^2 sum_s (F_k^s e_k)_i^2`` to ``S[i, k]``.
+
+    The series is summed until its terms fall below ``rtol`` of the sum, or, when every
+    ``F_k`` is nonnegative (:func:`nonnegative_steps`), until a column's slowest mode has
+    taken over: ``x = F_k^s e_k >= 0`` with ``F_k x <= r x`` and ``|A_k x| <= c x``
+    elementwise bounds every later term by ``(c^2 + w) x_i^2 r^(2t)``, and the geometric
+    rest is added in closed form once the ratios ``(A_k x)_i / x_i`` agree to
+    :data:`VARIANCE_TIGHTNESS` (an upper bound, within about twice that of exact), for a
+    column whose sum to ``rtol`` would take over ``tail_after`` more steps. That
+    makes the cost ``O(m nnz)`` per step for the few hundred steps the fast modes take to
+    die down, not the thousands of time constants of a large team's slowest mode.
     """
-    acc, ok = _variance_sum(*_csr(lap), dt * ko, std, process, rtol, max_steps)
+    acc, ok, _, _ = _variance_sum(*_csr(lap), dt * ko, std, process, rtol, VARIANCE_TIGHTNESS,
+                                  nonnegative_steps(lap, ko, dt), float(tail_after), max_steps)
     if not ok:
         raise RuntimeError("observer error does not decay: the graph or dt is not stable")
     return acc
@@ -395,3 +592,131 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
         else:
             raise RuntimeError("the switched observer error does not settle")
     return excess, steps
+
+
+FINISH_AFTER = 1000          # steps a delay bound streams before it may solve the rest
+FINISH_TIGHTNESS = 1e-5     # ... once the ratios v[s] / v[s-1] agree to this (of 1 - r)
+
+
+@njit(cache=True, nogil=True)
+def _fault_crossing(lap, cols, dt_ko, ko, size, steady, term, t0, max_steps, never,
+                    finish):  # pragma: no cover - compiled
+    """First ``q`` with ``|G[q, i, l]| size > 2 mu[i, l](t0 + q)`` for the robots ``l`` in
+    ``cols`` (see :func:`detection_delay`), ``G[q] = (1 - F_l^q 1) / k_o``; (m, len(cols)),
+    inf where none by ``max_steps`` or where ``never`` (m, len(cols)) says it cannot be.
+    With ``finish`` (every F_l nonnegative), pairs still open after :data:`FINISH_AFTER`
+    steps in the thresholds' geometric tail are solved in closed form once each column's
+    slowest mode has taken over (``v[q + t] <= r^t v[q]``): an upper bound on their step.
+    lap: :class:`LapCSR`; term: :class:`~swarmftc.core.envelope.Term` of the thresholds'
+    decaying part."""
+    deg, ptr, idx = lap.deg, lap.ptr, lap.idx
+    table, base, rate, start, end = term.table, term.base, term.rate, term.start, term.end
+    m = deg.shape[0]
+    nc = cols.shape[0]
+    v = np.ones((m, nc))
+    w = np.empty((m, nc))
+    prev = np.ones((m, nc))
+    out = np.full((m, nc), np.inf)
+    left = 0
+    for i in range(m):
+        for c in range(nc):
+            if not never[i, c]:
+                left += 1
+    for q in range(max_steps):
+        s = t0 + q
+        f = tail_factor(rate, start, end, s)
+        for i in range(m):
+            for c in range(nc):
+                if out[i, c] != np.inf or never[i, c]:
+                    continue
+                k = cols[c]
+                mu = steady[i, k] + decay_at(table, base, start, f, s, i, k)
+                if abs(1.0 - v[i, c]) / ko * size > 2.0 * mu:
+                    out[i, c] = q
+                    left -= 1
+        if left == 0:
+            break
+        if finish and q >= FINISH_AFTER and s >= start and q % 16 == 0:
+            if _finish(cols, ko, size, steady, term, t0, q, max_steps, never, v, prev, out):
+                break
+        prev[:] = v
+        _a_times_cols(deg, ptr, idx, cols, v, w)
+        v -= dt_ko * w
+    return out
+
+
+@njit(cache=True)
+def _finish(cols, ko, size, steady, term, t0, q, max_steps, never, v, prev,
+            out):  # pragma: no cover - compiled
+    """Solve every open pair of :func:`_fault_crossing` in closed form if each column's
+    ratios ``v[q] / v[q-1]`` agree to :data:`FINISH_TIGHTNESS`; True if it did."""
+    base, rate, start, end = term.base, term.rate, term.start, term.end
+    m, nc = v.shape
+    r = np.empty(nc)
+    for c in range(nc):
+        lo = np.inf
+        hi = 0.0
+        for i in range(m):
+            if prev[i, c] <= 0.0 or v[i, c] <= 0.0:
+                return False
+            x = v[i, c] / prev[i, c]
+            lo = min(lo, x)
+            hi = max(hi, x)
+        if hi >= 1.0 or hi - lo > FINISH_TIGHTNESS * (1.0 - hi):
+            return False
+        r[c] = min(hi * (1.0 + 1e-12), np.nextafter(1.0, 0.0))
+    for i in range(m):
+        for c in range(nc):
+            if out[i, c] != np.inf or never[i, c]:
+                continue
+            k = cols[c]
+            # smallest t with (1 - r^t v) size / k_o > 2 (steady + base rate^(s - start)):
+            # the left side grows and the right side falls with t, so bisect
+            lo_t, hi_t = 0, max_steps - q
+            if not _crosses(v[i, c], r[c], hi_t, ko, size, steady[i, k], base[i, k], rate,
+                            start, end, t0 + q):
+                continue   # not by max_steps: stays inf
+            while hi_t - lo_t > 1:
+                mid = (lo_t + hi_t) // 2
+                if _crosses(v[i, c], r[c], mid, ko, size, steady[i, k], base[i, k], rate,
+                            start, end, t0 + q):
+                    hi_t = mid
+                else:
+                    lo_t = mid
+            out[i, c] = q + hi_t
+    return True
+
+
+@njit(cache=True, inline="always")
+def _crosses(v, r, t, ko, size, steady, base, rate, start, end, s0):  # pragma: no cover
+    s = s0 + t
+    decay = base * rate ** (s - start) if s < end else 0.0
+    return (1.0 - r**t * v) / ko * size > 2.0 * (steady + decay)
+
+
+def detection_delay(lap: np.ndarray, ko: float, dt: float, steady: np.ndarray, decay: Decay,
+                    size: float, start: int = 0, max_steps: int = MAX_RESPONSE_STEPS,
+                    robots: np.ndarray | None = None) -> np.ndarray:
+    """Guaranteed isolation delay (steps) ``[observer, robot]`` of a constant fault of norm
+    ``size`` (m/s) from step ``start``, with thresholds ``steady + decay``; (m, m), or
+    (m, len(robots)) for the faulty robots' positions ``robots`` only.
+
+    A unit constant fault on l adds ``G[q, i, l] = dt sum_{p<q} W[p, i, l] = (1 - F_l^q 1)_i
+    / k_o`` to ``r[i, l]`` q steps later (telescoping ``W[p] = A_l F_l^p 1``; ``G -> 1/k_o``,
+    the steady signature ``phi / k_o``). Observer i isolates l once that part exceeds twice
+    the threshold (eq. 27's argument: the rest of the residual stays under one threshold).
+    The recursion streams (no ``steps x m x m`` table, ``O(nnz)`` per robot and step); inf
+    where no crossing by ``max_steps``, and at once where ``size / k_o <= 2 steady`` and
+    every ``F_l`` is nonnegative (then ``|G| <= 1 / k_o`` at every step). A large team's
+    slow pairs are finished in closed form (:func:`_fault_crossing`): exact steps for every
+    pair that crosses within :data:`FINISH_AFTER` steps, an upper bound for the others.
+    """
+    m = lap.shape[0]
+    cols = np.arange(m) if robots is None else np.asarray(robots, dtype=np.int64)
+    never = np.zeros((m, len(cols)), dtype=bool)
+    if nonnegative_steps(lap, ko, dt):
+        never = size / ko <= 2.0 * steady[:, cols]
+    finish = nonnegative_steps(lap, ko, dt)
+    return _fault_crossing(LapCSR(*_csr(lap)), cols, dt * ko, ko, float(size),
+                           np.ascontiguousarray(steady, dtype=float), decay.term(), int(start),
+                           int(max_steps), never, finish)

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from numba import njit
 
+from .envelope import decay_at
+
 
 @njit(cache=True, inline="always")
 def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no cover
@@ -51,19 +53,19 @@ def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no 
 
 
 @njit(cache=True, inline="always")
-def threshold_row(steady, decay, step, row, hold, hold_until, out):  # pragma: no cover
+def threshold_row(steady, table, base, start, factor, step, row, hold, hold_until,
+                  out):  # pragma: no cover
     """Thresholds (m,) of the observer at roster position ``row`` at ``step`` into ``out``.
 
-    steady (m,) is its own row of its roster's steady thresholds and decay (S, m, m) its
-    roster's decaying terms; after a resize the observer keeps the larger of these and its
-    previous thresholds ``hold`` (m,) until ``hold_until``, while its residuals still carry
-    the previous graph's covariance.
+    steady (m,) is its own row of its roster's steady thresholds; table, base, start and
+    factor its roster's decaying term (:func:`~swarmftc.core.envelope.decay_at`, factor the
+    tail's value at this step). After a resize the observer keeps the larger of these and
+    its previous thresholds ``hold`` (m,) until ``hold_until``, while its residuals still
+    carry the previous graph's covariance.
     """
     m = out.shape[0]
     for k in range(m):
-        out[k] = steady[k]
-        if step < decay.shape[0]:
-            out[k] += decay[step, row, k]
+        out[k] = steady[k] + decay_at(table, base, start, factor, step, row, k)
         if step < hold_until and hold[k] > out[k]:
             out[k] = hold[k]
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from numba import njit
 
+from .envelope import tail_factor
 from .fdi import grace_decisions, isolation_events, register_isolation, threshold_row
 from .observer import excluded_by_neighbours, robot_step
 
@@ -57,13 +58,17 @@ def observer_period(s, slot, col, heard, obs, ros, fdi, plans, team, scr, t,
     steady, hold, hold_until = ros.steady[slot], ros.hold[slot], ros.hold_until[slot]
     suspect, cond_prev = fdi.suspect[slot], fdi.cond_prev[slot]
     grace_due = fdi.due[1] == s
-    decay, rn, mu = plans.decay[pid], obs.rn[slot], scr.mu[t]
+    table, base, rate, span = (plans.decay[pid], plans.tail_base[pid], plans.tail_rate[pid],
+                               plans.tail_span[pid])
+    rn, mu = obs.rn[slot], scr.mu[t]
     iso, n_iso, n_clr, due_out = scr.iso[slot], scr.n_iso, scr.n_clr, scr.due
     gone = out[slot] | excluded_by_neighbours(heard, slot, track, col)
     out[slot] = gone
     robot_step(heard, slot, col, track, not gone, obs, scr.xd[pid], scr.xd_dot, team,
                scr.acc[t], scr.cnt[t], scr.scale[t])
-    threshold_row(steady, decay, s, col, hold, hold_until, mu)
+    start = span[0]
+    factor = tail_factor(rate, start, span[1], s)
+    threshold_row(steady, table, base, start, factor, s, col, hold, hold_until, mu)
     count = 0
     if decide and not gone:  # a robot that has left the team makes no decisions
         count = isolation_events(rn, mu, track, suspect, cond_prev, iso)

@@ -119,11 +119,32 @@ class Plans(NamedTuple):
     """The roster plans in use, stacked by plan id (shared by every trial of a batch).
 
     offsets (P, m, n) m: formation offsets, ``xd_k = sigma_1d + offsets[k]``.
-    decay (P, S, m, m) m: decaying threshold terms of the first S steps, [observer, robot].
+    decay (P, R, m, m), tail_base (P, m, m) m, tail_rate (P,), tail_span (P, 2) int64
+        (start, end steps): each plan's decaying threshold term [observer, robot] as a
+        :class:`~swarmftc.core.envelope.Decay` (its table, base, rate, start and end).
     """
 
     offsets: np.ndarray
     decay: np.ndarray
+    tail_base: np.ndarray
+    tail_rate: np.ndarray
+    tail_span: np.ndarray
+
+
+def stack_plans(offsets: list[np.ndarray], decays: list) -> Plans:
+    """:class:`Plans` of rosters with formation offsets (m, n) and decaying terms
+    (:class:`~swarmftc.core.envelope.Decay`) each; shorter tables are padded with their own
+    last row, which is what :func:`~swarmftc.core.envelope.decay_at` reads past them."""
+    m = decays[0].shape[0]
+    rows = max(max(len(d.table) for d in decays), 1)
+    table = np.zeros((len(decays), rows, m, m))
+    for v, d in enumerate(decays):
+        if len(d.table):
+            table[v, : len(d.table)] = d.table
+            table[v, len(d.table):] = d.table[-1]
+    return Plans(np.stack(offsets), table, np.stack([d.base for d in decays]),
+                 np.array([d.rate for d in decays], dtype=float),
+                 np.array([[d.start, d.end] for d in decays], dtype=np.int64))
 
 
 class Team(NamedTuple):
@@ -183,9 +204,11 @@ class Recording(NamedTuple):
     """Recorder buffers (:class:`~swarmftc.sim.recorder.Recorder`), sampled at steps
     ``0, every, 2 every, ...`` and ``last``.
 
-    x, u (R, m, n): positions (m) and commands (m/s); rn, mu (R or 0, m, m) m: residual
-    norms and thresholds; est (R, m) m: each observer's worst estimation error; xh
-    (R or 0, m, m, n) m: estimates; heading (R or 0, m) rad: unicycles' headings.
+    x, u (R, m, n): positions (m) and commands (m/s); rn, mu (R or 0, m, c) m: residual
+    norms and thresholds of the robots at positions ``cols`` (c,) (a batch: (B, c)); est
+    (R, m) m: each
+    observer's worst estimation error; xh (R or 0, m, m, n) m: estimates; heading
+    (R or 0, m) rad: unicycles' headings.
     """
 
     every: int
@@ -197,6 +220,7 @@ class Recording(NamedTuple):
     est: np.ndarray
     xh: np.ndarray
     heading: np.ndarray
+    cols: np.ndarray
 
 
 class Events(NamedTuple):

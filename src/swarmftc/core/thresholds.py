@@ -35,6 +35,7 @@ thresholds of the switch until it has died down (:meth:`~swarmftc.design.TeamDes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,30 +43,26 @@ from scipy import optimize, special, stats
 
 from ..errors import DesignError
 from . import errordynamics as ed
+from .envelope import Decay
 
 SECONDS_PER_HOUR = 3600.0
 
 
 @dataclass(frozen=True)
 class ThresholdSet:
-    """Thresholds of one roster: ``steady`` (m, m) and ``decay`` (S, m, m), m, as [step, i, k]."""
+    """Thresholds of one roster: ``steady`` (m, m) and the decaying term ``decay``
+    (:class:`~swarmftc.core.envelope.Decay`, [step, i, k]), m."""
 
     steady: np.ndarray
-    decay: np.ndarray
+    decay: Decay
 
     def at(self, step: int) -> np.ndarray:
         """Thresholds (m, m) at an integer step."""
-        if step < len(self.decay):
-            return self.steady + self.decay[step]
-        return self.steady.copy()
+        return self.steady + self.decay.at(step)
 
     def series(self, steps: np.ndarray) -> np.ndarray:
         """Thresholds (K, m, m) at integer steps (K,)."""
-        steps = np.asarray(steps)
-        out = np.broadcast_to(self.steady, (len(steps), *self.steady.shape)).copy()
-        inside = steps < len(self.decay)
-        out[inside] += self.decay[steps[inside]]
-        return out
+        return self.steady[None] + self.decay.series(steps)
 
 
 def chi_quantile(rate_per_hour: float, dt: float, m: int, dim: int) -> float:
@@ -87,7 +84,9 @@ def statistical(lap: np.ndarray, ko: float, dt: float, std: float, rate_per_hour
     if steady is None:
         var = ed.residual_variance(lap, ko, dt, std) if variance is None else variance
         steady = chi_quantile(rate_per_hour, dt, m, dim) * np.sqrt(var)
-    return ThresholdSet(steady, np.abs(w) * (y0 / np.sqrt(m)))
+    if w.is_exact:
+        w = Decay.exact(np.abs(w.table))
+    return ThresholdSet(steady, w.scaled(y0 / np.sqrt(m)))   # a tail's W is nonnegative
 
 
 MAX_ENUMERATED_LINKS = 12   # in-degree up to which lossy_steady sums over every heard set
@@ -150,22 +149,29 @@ def paper_lambda(lap: np.ndarray, ko: float) -> float:
 
 
 def paper(lap: np.ndarray, ko: float, dt: float, eta_bar: float, y0: float,
-          tol: float = 1e-9) -> ThresholdSet:
-    """Eq. 22 as published (module docstring)."""
+          tol: float = 1e-9, lam: float | None = None,
+          budget_bytes: int = ed.TABLE_BUDGET_BYTES) -> ThresholdSet:
+    """Eq. 22 as published (module docstring); ``lam`` if already known. The decaying term
+    is a table while it fits ``budget_bytes``, its closed form ``alpha e^(-lambda t)`` (a
+    geometric tail from step 0) otherwise."""
     m = lap.shape[0]
-    lam = paper_lambda(lap, ko)
+    lam = paper_lambda(lap, ko) if lam is None else lam
     gain = 2.0 * np.diag(lap)[:, None] + np.eye(m)          # 2 d_i + delta_ik
     delta = np.eye(m)
     beta = (gain * np.sqrt(m) * ko / lam + delta) * eta_bar
     alpha = gain * (y0 - np.sqrt(m) * ko * eta_bar / lam)
     scale = max(float(np.max(np.abs(alpha))), 1e-300)
     n_steps = int(np.ceil(np.log(scale / (tol * float(beta.min()))) / (lam * dt))) + 1
-    t = np.arange(max(n_steps, 1)) * dt
-    return ThresholdSet(beta, alpha[None] * np.exp(-lam * t)[:, None, None])
+    n_steps = max(n_steps, 1)
+    if n_steps * 8 * m * m > budget_bytes:
+        return ThresholdSet(beta, Decay(np.zeros((1, m, m)), alpha, math.exp(-lam * dt), 0,
+                                        n_steps))
+    t = np.arange(n_steps) * dt
+    return ThresholdSet(beta, Decay.exact(alpha[None] * np.exp(-lam * t)[:, None, None]))
 
 
 def constant(m: int, value: float) -> ThresholdSet:
-    return ThresholdSet(np.full((m, m), float(value)), np.zeros((0, m, m)))
+    return ThresholdSet(np.full((m, m), float(value)), Decay.none(m))
 
 
 def paper_eq36(m: int, ko: float, lam: float, eta_bar: float, y0: float,
@@ -190,19 +196,17 @@ def paper_eq37(m: int, ko: float, lam: float, eta_bar: float, d: float = 1.0) ->
     return float(2.0 * ko * m / (m + d) * beta)
 
 
-def detection_delay_steps(thr: ThresholdSet, fault: np.ndarray, fault_norm: float,
-                          start: int) -> np.ndarray:
-    """Guaranteed isolation delay (steps) of a constant fault of size ``fault_norm`` (m/s).
-
-    ``fault`` is :func:`~swarmftc.core.errordynamics.fault_response` (Q, m, m). Observer i
-    isolates l once the fault's part of ``||r[i, l]||`` exceeds twice the threshold (eq. 27's
-    argument: the rest of the residual stays under one threshold). Entry ``[i, l]`` is the
-    first such delay for a fault starting at step ``start``; ``inf`` if none.
-    """
-    q = np.arange(len(fault))
-    mu = thr.series(start + q)
-    ok = np.abs(fault) * fault_norm > 2.0 * mu
-    return np.where(ok.any(axis=0), ok.argmax(axis=0), np.inf).astype(float)
+def detection_delay_steps(thr: ThresholdSet, lap: np.ndarray, ko: float, dt: float,
+                          fault_norm: float, start: int,
+                          max_steps: int = ed.MAX_RESPONSE_STEPS,
+                          robots: np.ndarray | None = None) -> np.ndarray:
+    """Guaranteed isolation delay (steps) (m, m) ``[observer, robot]`` of a constant fault of
+    size ``fault_norm`` (m/s) starting at step ``start``: the first delay at which the fault's
+    part of ``||r[i, l]||`` exceeds twice the threshold (eq. 27's argument: the rest of the
+    residual stays under one threshold); ``inf`` if none; columns ``robots`` only if given
+    (:func:`~swarmftc.core.errordynamics.detection_delay`)."""
+    return ed.detection_delay(lap, ko, dt, thr.steady, thr.decay, fault_norm, start, max_steps,
+                              robots)
 
 
 def min_detectable_fault(thr: ThresholdSet, ko: float) -> np.ndarray:

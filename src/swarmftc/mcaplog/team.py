@@ -121,7 +121,8 @@ def scene_message(now: float, ids, xyz: np.ndarray, trails, centroid: np.ndarray
 
 
 def _diagnostics(result, r, now, states, isolated):
-    tracked = np.isfinite(result.r_norm[r]).any(axis=0)
+    tracked = np.ones(result.design.m, bool)   # robots whose residuals were not recorded
+    tracked[result.residual_robots] = np.isfinite(result.r_norm[r]).any(axis=0)
     return diagnostics_message(now, result.design.ids, states, isolated, ~tracked,
                                "no teammate tracks it")
 

@@ -42,14 +42,12 @@ def _trace(go, t, y, **kw):
 
 
 def _shown_robots(summary: dict, ids: list[int]) -> list[int]:
-    """Robots whose residuals are plotted: the faulty ones, then falsely alarmed ones."""
+    """Robots whose residuals are plotted: the faulty ones, then falsely alarmed ones, of
+    the recorded ``ids``."""
     shown = []
-    for f in summary.get("faults", []):
-        if f["robot"] not in shown:
+    for f in summary.get("faults", []) + summary.get("false_alarms", []):
+        if f["robot"] not in shown and f["robot"] in ids:
             shown.append(f["robot"])
-    for fa in summary.get("false_alarms", []):
-        if fa["robot"] not in shown:
-            shown.append(fa["robot"])
     return (shown or ids[:1])[:MAX_ROBOTS_SHOWN]
 
 
@@ -77,16 +75,23 @@ def _marks(fig, summary: dict, robot: int | None) -> None:
                           annotation_position="bottom right")
 
 
+def residual_dim(ds) -> str:
+    """The dataset's axis of residual robots: "robot" (every robot's residuals recorded)
+    or "residual_robot" (some: ``sim.record_residuals``)."""
+    return "residual_robot" if "residual_robot" in ds.dims else "robot"
+
+
 def residual_figure(ds, summary: dict, robot: int):
     import plotly.graph_objects as go
 
     ids = [int(i) for i in ds["robot"].values]
+    rdim = residual_dim(ds)
     t = ds["time"].values
     fig = go.Figure()
     for k, obs in enumerate(_shown_observers(summary, ids, robot)):
         color = PALETTE[k % len(PALETTE)]
-        r = ds["residual_norm"].sel(observer=obs, robot=robot).values
-        mu = ds["threshold"].sel(observer=obs, robot=robot).values
+        r = ds["residual_norm"].sel(observer=obs, **{rdim: robot}).values
+        mu = ds["threshold"].sel(observer=obs, **{rdim: robot}).values
         group = f"observer {obs}"
         fig.add_trace(_trace(go, t, r, name=group, legendgroup=group, line_color=color,
                              line_width=1, hovertemplate="t %{x:.2f} s<br>||r|| %{y:.3g} m"))
@@ -161,16 +166,17 @@ def error_figure(ds, summary: dict):
 
 def _threshold_table(ds) -> str:
     """Each observer's threshold on each robot at the end of the run (m)."""
-    ids = [int(i) for i in ds["robot"].values]
+    ids = [int(i) for i in ds[residual_dim(ds)].values]
     mu = ds["threshold"].isel(time=-1).values
-    if len(ids) > 12:
+    if len(ids) > 12 or mu.shape[0] != mu.shape[1]:
         fin = mu[np.isfinite(mu)]
         rows = [["min", float(fin.min()) if fin.size else None],
                 ["median", float(np.median(fin)) if fin.size else None],
                 ["max", float(fin.max()) if fin.size else None]]
         return table(["at the end, over observers and robots", "threshold (m)"], rows,
                      "thresholds")
-    rows = [[f"observer {o}", *[float(v) for v in mu[k]]] for k, o in enumerate(ids)]
+    rows = [[f"observer {o}", *[float(v) for v in mu[k]]]
+            for k, o in enumerate(int(i) for i in ds["observer"].values)]
     return table(["", *[f"robot {i}" for i in ids]], rows, "thresholds")
 
 
@@ -222,8 +228,9 @@ def run_sections(out: Path) -> tuple[str, str, list[tuple[str, str, str]]]:
     fdi = (f"<h3>Isolations of faulty robots</h3>{det}<h3>False alarms</h3>{false_alarms}"
            + (f"<h3>Missed detections</h3>{missed_table}" if missed else "")
            + f"<h3>Exclusions (eq. 29's t_r)</h3>{excl}<h3>Errors</h3>{errors}")
+    recorded = [int(i) for i in ds[residual_dim(ds)].values]
     plots = "".join(figure(residual_figure(ds, summary, rid), f"residuals-{rid}")
-                    for rid in _shown_robots(summary, ids))
+                    for rid in _shown_robots(summary, recorded))
     plots += figure(trajectory_figure(ds, summary), "trajectories")
     plots += figure(error_figure(ds, summary), "errors")
     sections = [("overview", "Run", overview + "<h3>Faults</h3>" + faults),

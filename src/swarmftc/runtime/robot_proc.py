@@ -614,7 +614,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         decide = fresh_run > REALTIME_SETTLE and debt == 0
         logs.undecided += not decide
         behind += not fresh   # the initial error decays only in periods with full inputs
-        if behind and s - behind < len(node.plan.decay):
+        if behind and s - behind < node.plan.decay.end:
             node.hold_thresholds(s - behind, s)
         for j, msg in inbox.items():
             logs.age[s, pos(j)] = now - msg.sent

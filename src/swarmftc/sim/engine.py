@@ -30,13 +30,13 @@ from ..core.records import (
     Heard,
     Inputs,
     Observers,
-    Plans,
     PlantState,
     Recording,
     Rosters,
     Scratch,
     new_schedule,
     new_scratch,
+    stack_plans,
     take,
     team_record,
 )
@@ -180,9 +180,10 @@ def _record_observer(r, i, obs, mu, rec):  # pragma: no cover - compiled
     """Observer i's residual norms and thresholds ``mu`` (m,) at sample ``r`` (a function
     of its own: written in a parallel loop's body, numba dropped the stores)."""
     if rec.rn.shape[0] > 0:
-        for k in range(mu.shape[0]):
-            rec.mu[r, i, k] = mu[k]
-            rec.rn[r, i, k] = obs.rn[i, k]
+        cols = rec.cols
+        for c in range(cols.shape[0]):
+            rec.mu[r, i, c] = mu[cols[c]]
+            rec.rn[r, i, c] = obs.rn[i, cols[c]]
 
 
 @njit(cache=True)
@@ -316,10 +317,7 @@ class PlanTable:
     def _stack(self) -> None:
         d = self.design
         plans = [d.plan(k) for k in self.keys]
-        decay = np.zeros((len(plans), max(len(p.decay) for p in plans), d.m, d.m))
-        for v, p in enumerate(plans):
-            decay[v, : len(p.decay)] = p.decay
-        self.tables = Plans(np.stack([p.offsets for p in plans]), decay)
+        self.tables = stack_plans([p.offsets for p in plans], [p.decay for p in plans])
 
 
 def _run_batch(steps, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
@@ -402,15 +400,18 @@ class BatchRunner:
             self._plant_state()
         self.total = design.n_steps + 1
         every = sc.sim.record_every if record_every is None else record_every
-        estimates = sc.sim.record_estimates if estimates is None else estimates
+        estimates = sc.sim.estimates_recorded(m) if estimates is None else estimates
         headings = self.model == UNICYCLE or hasattr(self.plant, "heading")
-        self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals, headings)
-                    for _ in range(trials)]
+        columns = (sc.sim.residual_columns(m, design.fault_positions) if trials == 1
+                   else None)   # a batch's trials have faults of their own
+        self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals, headings,
+                             columns) for _ in range(trials)]
         arrays = [np.stack([getattr(r, f) for r in self.rec])
                   for f in ("x", "u", "r_norm", "mu", "est_err", "xh", "heading")]
         for b, r in enumerate(self.rec):  # each trial's recorder views the stacked arrays
             r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh, r.heading = (a[b] for a in arrays)
-        self.recording = Recording(every, design.n_steps, *arrays)
+        self.recording = Recording(every, design.n_steps, *arrays,
+                                   np.stack([r.columns for r in self.rec]))
         threaded = trials == 1 and m >= PARALLEL_FROM
         self.loop = run_team_parallel if threaded else run_batch
         self.threads = get_num_threads() if threaded else 1

@@ -37,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from ..core.envelope import tail_factor
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
@@ -100,12 +101,14 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
     L = x.shape[2]  # not a constant: a constant 8 or 32 is unrolled before vectorising
     ptr, idx, cen, cen_rate = team.ptr, team.idx, team.centroid, team.centroid_rate
     kc, dt, decay_tab = team.kc, team.dt, plans.decay
+    tail_base, tail_rate, tail_span = plans.tail_base, plans.tail_rate, plans.tail_span
     track, sent, out, pid = ros.track, ros.sent, ros.out, ros.pid
     steady, hold, hold_until = ros.steady, ros.hold, ros.hold_until
     suspect, cond_prev, due = fdi.suspect, fdi.cond_prev, fdi.due
     ui, U, u, meas, rn = obs.ui, obs.U, obs.u, obs.meas, obs.rn
     seeds, ev, n_ev = inputs.seeds, events.rows, events.count
-    S = decay_tab.shape[1]
+    fac = np.empty(decay_tab.shape[0])   # each plan's tail factor at the step
+    last_row = decay_tab.shape[1] - 1
     dtko = dt * team.ko
     cur = obs.yh
     nxt = obs.yh_next
@@ -146,6 +149,8 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
         if stop:
             break
         j = s - effects.first
+        for v in range(fac.shape[0]):
+            fac[v] = tail_factor(tail_rate[v], tail_span[v, 0], tail_span[v, 1], s)
         for l in range(L):  # measurements: the plant's noise draws (PlantInputs order)
             keys[l] = step_key(seeds[l], s)
         fill_lane_normals(keys, effects.std, noise, words, outside)
@@ -228,16 +233,16 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
             for l in range(L):
                 flag[l] = False
             for k in range(m):
-                if s < S and same:
-                    d0 = decay_tab[p0, s, i, k]
+                if same:   # decay_at, written out (no array views in the inner loop)
+                    d0 = (decay_tab[p0, min(s, last_row), i, k] if s < tail_span[p0, 0]
+                          else tail_base[p0, i, k] * fac[p0])
                     for l in range(L):
                         dec[l] = d0
-                elif s < S:
-                    for l in range(L):
-                        dec[l] = decay_tab[pid[i, l], s, i, k]
                 else:
                     for l in range(L):
-                        dec[l] = 0.0
+                        p = pid[i, l]
+                        dec[l] = (decay_tab[p, min(s, last_row), i, k] if s < tail_span[p, 0]
+                                  else tail_base[p, i, k] * fac[p])
                 for l in range(L):  # (branch-free loops over few arrays: they vectorise)
                     v = steady[i, k, l] + dec[l]
                     h = hold[i, k, l]
@@ -253,9 +258,9 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
             if r >= 0:
                 for l in range(L):
                     if rec.rn.shape[1] > 0:
-                        for k in range(m):
-                            rec.mu[l, r, i, k] = mu[i, k, l]
-                            rec.rn[l, r, i, k] = rn[i, k, l]
+                        for c in range(rec.cols.shape[1]):
+                            rec.mu[l, r, i, c] = mu[i, rec.cols[l, c], l]
+                            rec.rn[l, r, i, c] = rn[i, rec.cols[l, c], l]
                     for a in range(n):
                         rec.u[l, r, i, a] = u[i, a, l]
         for l in range(L):

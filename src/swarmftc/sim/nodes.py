@@ -32,8 +32,9 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     bodies = make_plant(design, inputs.x0, plant, [inputs.seed])
     x = bodies.positions[0]
     outbox = {node.id: node.message(-1) for node in nodes}
-    rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.record_estimates,
-                   headings=hasattr(bodies, "heading"))
+    rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.estimates_recorded(m),
+                   headings=hasattr(bodies, "heading"),
+                   columns=sc.sim.residual_columns(m, design.fault_positions))
     row_of = {int(s): r for r, s in enumerate(rec.steps)}
     isolations, resizes = [], []
     u = np.zeros((m, n))
@@ -63,8 +64,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
                 rec.heading[r] = bodies.heading[0]
             rec.u[r] = u
             for p, out in enumerate(outs):
-                rec.r_norm[r, p] = out.residual_norm
-                rec.mu[r, p] = out.threshold
+                rec.r_norm[r, p] = out.residual_norm[rec.columns]
+                rec.mu[r, p] = out.threshold[rec.columns]
                 err = np.linalg.norm(out.estimate - x, axis=1)
                 rec.est_err[r, p] = np.nanmax(err)
                 if len(rec.xh):

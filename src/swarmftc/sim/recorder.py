@@ -8,8 +8,9 @@ import numpy as np
 class Recorder:
     """Recorded samples at steps ``0, every, 2 every, ...`` and the last step.
 
-    x (R, m, n) positions; r_norm, mu (R, m, m) residual norms and thresholds as
-    [observer, robot]; xh (R, m, m, n) estimates (empty if not recorded); est_err (R, m)
+    x (R, m, n) positions; r_norm, mu (R, m, c) residual norms and thresholds as
+    [observer, robot], for the robots at roster positions ``columns`` (c,) (every robot
+    unless given); xh (R, m, m, n) estimates (empty if not recorded); est_err (R, m)
     each observer's worst position-estimate error over its roster; u (R, m, n) commands;
     heading (R, m) rad: each unicycle's heading (empty for robots without one).
     Every entry is written by the backend (NaN where a quantity does not exist). Residuals
@@ -17,8 +18,12 @@ class Recorder:
     """
 
     def __init__(self, n_steps: int, every: int, m: int, n: int, estimates: bool,
-                 residuals: bool = True, headings: bool = False):
+                 residuals: bool = True, headings: bool = False,
+                 columns: np.ndarray | None = None):
         self.every = every
+        self.columns = (np.arange(m) if columns is None
+                        else np.asarray(columns, dtype=np.int64))
+        c = len(self.columns)
         steps = np.arange(0, n_steps + 1, every)
         if steps[-1] != n_steps:  # the last step is always recorded
             steps = np.append(steps, n_steps)
@@ -26,8 +31,8 @@ class Recorder:
         count = len(steps)
         self.x = np.empty((count, m, n))
         self.u = np.empty((count, m, n))
-        self.r_norm = np.empty((count if residuals else 0, m, m))
-        self.mu = np.empty((count if residuals else 0, m, m))
+        self.r_norm = np.empty((count if residuals else 0, m, c))
+        self.mu = np.empty((count if residuals else 0, m, c))
         self.est_err = np.empty((count, m))
         self.xh = np.empty((count if estimates else 0, m, m, n))
         self.heading = np.empty((count if headings else 0, m))

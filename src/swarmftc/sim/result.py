@@ -23,7 +23,9 @@ class Result:
     """Everything a run produced.
 
     Arrays by recorded sample ``r`` (``steps[r] * dt`` s) and roster position:
-    x, u (R, m, n); r_norm, mu (R, m, m) as [observer, robot]; est_err (R, m);
+    x, u (R, m, n); r_norm, mu (R, m, c) as [observer, robot] for the robots at roster
+    positions ``residual_robots`` (c,) (every robot: ``sim.record_residuals``;
+    :meth:`residual_column`); est_err (R, m);
     xh (R, m, m, n) or empty. ``isolations`` and ``resizes`` are (step, observer, robot)
     positions, in the order they happened.
     """
@@ -45,7 +47,24 @@ class Result:
     heading: np.ndarray | None = None  # (R, m) rad: each unicycle's heading per sample
     # (m, 2) periods a robot's safety filter changed its command / had no safe command
     avoidance: np.ndarray | None = None
+    residual_robots: np.ndarray | None = None   # (c,) positions of r_norm's columns
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.residual_robots is None:
+            self.residual_robots = np.arange(self.r_norm.shape[2] if self.r_norm.ndim == 3
+                                             else self.design.m)
+
+    @property
+    def all_residuals(self) -> bool:
+        """True if every robot's residual column is recorded."""
+        return len(self.residual_robots) == self.design.m
+
+    def residual_column(self, robot_pos: int) -> int | None:
+        """Column of ``r_norm`` / ``mu`` holding the residuals about the robot at a roster
+        position, or None if they were not recorded."""
+        hit = np.flatnonzero(self.residual_robots == robot_pos)
+        return int(hit[0]) if len(hit) else None
 
     @classmethod
     def from_run(cls, design, rec, events, resizes, backend: str, faults=None,
@@ -62,7 +81,8 @@ class Result:
                    None if faults is None else list(faults),
                    None if clipped is None else np.asarray(clipped),
                    heading=rec.heading if len(rec.heading) else None,
-                   avoidance=None if avoidance is None else np.asarray(avoidance))
+                   avoidance=None if avoidance is None else np.asarray(avoidance),
+                   residual_robots=getattr(rec, "columns", None))
 
     @property
     def faults(self) -> list:
@@ -330,20 +350,25 @@ class Result:
         d = self.design
         axes = list(AXES[: d.dim])
         err = self.errors
-        roster = np.ones((len(self.steps), d.m, d.m), dtype=np.int8)
+        cols = self.residual_robots
+        # residuals of every robot share the "robot" axis; of some, one of their own
+        rdim = "robot" if self.all_residuals else "residual_robot"
+        roster = np.ones((len(self.steps), d.m, len(cols)), dtype=np.int8)
         for s, i, l in self.resizes:
-            roster[self.steps >= s, i, l] = 0
+            c = self.residual_column(l)
+            if c is not None:
+                roster[self.steps >= s, i, c] = 0
         data = {
             "position": (("time", "robot", "axis"), self.x),
             "command": (("time", "robot", "axis"), self.u),
-            "residual_norm": (("time", "observer", "robot"), self.r_norm),
-            "threshold": (("time", "observer", "robot"), self.mu),
+            "residual_norm": (("time", "observer", rdim), self.r_norm),
+            "threshold": (("time", "observer", rdim), self.mu),
             "observer_estimation_error": (("time", "observer"), self.est_err),
             "centroid_error": (("time",), err["centroid"]),
             "formation_error": (("time",), err["formation"]),
             "estimation_error": (("time",), err["estimation"]),
             "desired_centroid": (("time", "axis"), d.centroid[self.steps]),
-            "roster": (("time", "observer", "robot"), roster),
+            "roster": (("time", "observer", rdim), roster),
         }
         if len(self.xh):
             data["estimate"] = (("time", "observer", "robot", "axis"), self.xh)
@@ -352,7 +377,9 @@ class Result:
         ds = xr.Dataset(
             data,
             coords={"time": self.time, "observer": list(d.ids), "robot": list(d.ids),
-                    "axis": axes},
+                    "axis": axes,
+                    **({} if self.all_residuals
+                       else {"residual_robot": [d.ids[p] for p in cols]})},
             attrs={"scenario": d.scenario.name,
                    "summary": json.dumps(self.summary()),
                    "scenario_json": d.scenario.model_dump_json()},
