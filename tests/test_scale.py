@@ -86,6 +86,18 @@ def test_a_tail_bounds_the_exact_response_and_stays_close_over_its_span():
     assert small.nbytes < exact.nbytes / 30
 
 
+def test_a_table_cut_at_the_horizon_still_covers_every_step_to_it():
+    """A reduced roster's term stops at the run's end: rows past the budget are one row
+    (their largest) that covers every step up to the horizon, never zero before it."""
+    lap = ring_chords_lap(12)
+    exact = ed.initial_response(lap, 5.0, 0.01, horizon=800)
+    cut = ed.initial_response(lap, 5.0, 0.01, horizon=800, budget_bytes=30 * 8 * 12 * 12,
+                              span=10**9)
+    steps = np.arange(800)
+    assert np.all(cut.series(steps) >= exact.series(steps) - 1e-15)
+    assert cut.end == 800 or cut.end >= 800
+
+
 def test_an_uncertified_tail_is_refused_with_the_limit():
     """dt k_o (d_max + 1) > 1: F_k has negative entries, no tail; over budget -> the size
     and the dt that would work."""

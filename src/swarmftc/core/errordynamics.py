@@ -30,7 +30,7 @@ def a_matrix(lap: np.ndarray, k: int) -> np.ndarray:
     return a
 
 
-DENSE_EIGEN_LIMIT = 100   # largest team whose A_k are eigensolved densely (m solves of m^3)
+DENSE_EIGEN_LIMIT = 50   # largest team whose A_k are eigensolved densely (m solves of m^3)
 PERRON_TIGHTNESS = 1e-2   # relative accuracy of a larger team's bound on the slowest mode
 
 
@@ -208,7 +208,8 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
             return out[:count], count, count, np.zeros((m, m)), 0.0, 3, 0.0
         prev[:] = w
         v -= dt_ko * w  # F_k v = v - dt k_o A_k v
-    return out[:count], count, count, np.zeros((m, m)), 0.0, 1, 0.0
+    last = max_steps if gap else count   # a gap's row covers every step not stored
+    return out[:count], last, last, np.zeros((m, m)), 0.0, 1, 0.0
 
 
 @njit(cache=True, nogil=True)
