@@ -94,8 +94,8 @@ def test_a_table_cut_at_the_horizon_still_covers_every_step_to_it():
     cut = ed.initial_response(lap, 5.0, 0.01, horizon=800, budget_bytes=30 * 8 * 12 * 12,
                               span=10**9)
     steps = np.arange(800)
+    assert not cut.is_exact and cut.end == 800
     assert np.all(cut.series(steps) >= exact.series(steps) - 1e-15)
-    assert cut.end == 800 or cut.end >= 800
 
 
 def test_an_uncertified_tail_is_refused_with_the_limit():

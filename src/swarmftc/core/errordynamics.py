@@ -48,7 +48,7 @@ def spectral_abscissa(lap: np.ndarray) -> float:
     if m <= DENSE_EIGEN_LIMIT:
         return float(min(np.linalg.eigvals(a_matrix(lap, k)).real.min() for k in range(m)))
     c = 1.0 / (float(np.max(np.diag(lap))) + 1.0)
-    _, _, _, _, rate, status, _ = _initial_envelope(
+    _, _, _, _, rate, status = _initial_envelope(
         *_csr(lap), c, 0.0, 1, MAX_RESPONSE_STEPS, PERRON_TIGHTNESS, np.inf, True)
     if status != 2:
         raise DesignError(f"the slowest observer mode of a {m}-robot team did not settle in "
@@ -130,7 +130,7 @@ def nonnegative_steps(lap: np.ndarray, ko: float, dt: float) -> bool:
 def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, span,
                       tail_ok):  # pragma: no cover - compiled
     """Rows ``W[s] = A_k F_k^s 1`` (see :func:`initial_response`). Returns (table, start,
-    end, base, rate, status, rate_lo): status 0 exact (every row stored, the last under
+    end, base, rate, status): status 0 exact (every row stored, the last under
     ``tol``), 1 cut at ``max_steps``, 2 a geometric tail from ``start``, 3 out of rows."""
     m = deg.shape[0]
     v = np.ones((m, m))
@@ -146,13 +146,13 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
         if np.max(np.abs(w)) < tol:   # the first row under tol is the table's last
             if gap:   # the gap's row covers the steps up to s
                 np.maximum(out[count - 1], w, out[count - 1])
-                return out[:count], s + 1, s + 1, np.zeros((m, m)), 0.0, 0, 0.0
+                return out[:count], s + 1, s + 1, np.zeros((m, m)), 0.0, 0
             if count == out.shape[0]:
                 grown = np.empty((count + 1, m, m))
                 grown[:count] = out[:count]
                 out = grown
             out[count] = w
-            return out[: count + 1], count + 1, count + 1, np.zeros((m, m)), 0.0, 0, 0.0
+            return out[: count + 1], count + 1, count + 1, np.zeros((m, m)), 0.0, 0
         if tail_ok and count >= rows_max and s > m:   # stored rows as exact as the budget allows
             # W[s] = F W[s-1] with F >= 0: W[s] <= r W[s-1] gives W[s-1+t] <= r^t W[s-1]
             lo_k[:] = np.inf
@@ -184,8 +184,7 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
                     end = start + int(np.ceil(np.log(tol / top) / np.log(rate))) + 1
                 if not gap:
                     count = min(count, start)
-                return (out[:count], start, max(end, start), prev.copy(), rate, 2,
-                        np.min(lo_k))
+                return out[:count], start, max(end, start), prev.copy(), rate, 2
         if count < rows_max:
             if count == out.shape[0]:
                 grown = np.empty((min(2 * count, rows_max + 1), m, m))
@@ -205,11 +204,11 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
             else:
                 np.maximum(out[count - 1], w, out[count - 1])
         else:
-            return out[:count], count, count, np.zeros((m, m)), 0.0, 3, 0.0
+            return out[:count], count, count, np.zeros((m, m)), 0.0, 3
         prev[:] = w
         v -= dt_ko * w  # F_k v = v - dt k_o A_k v
     last = max_steps if gap else count   # a gap's row covers every step not stored
-    return out[:count], last, last, np.zeros((m, m)), 0.0, 1, 0.0
+    return out[:count], last, last, np.zeros((m, m)), 0.0, 1
 
 
 @njit(cache=True, nogil=True)
@@ -304,7 +303,7 @@ def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
     rows_max = max(budget_bytes // (8 * m * m) - 1, 1)
     steps = MAX_RESPONSE_STEPS if horizon is None else max(int(horizon), 1)
     tail_ok = nonnegative_steps(lap, ko, dt)
-    table, start, end, base, rate, status, _ = _initial_envelope(
+    table, start, end, base, rate, status = _initial_envelope(
         *_csr(lap), dt * ko, tol, rows_max, steps, TAIL_TIGHTNESS, float(span), tail_ok)
     if status == 0 or (status == 1 and horizon is not None):
         return Decay.exact(table)
