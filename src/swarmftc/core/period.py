@@ -58,8 +58,9 @@ def observer_period(s, slot, col, heard, obs, ros, fdi, plans, team, scr, t,
     steady, hold, hold_until = ros.steady[slot], ros.hold[slot], ros.hold_until[slot]
     suspect, cond_prev = fdi.suspect[slot], fdi.cond_prev[slot]
     grace_due = fdi.due[1] == s
-    table, base, rate, span = (plans.decay[pid], plans.tail_base[pid], plans.tail_rate[pid],
-                               plans.tail_span[pid])
+    first, count = plans.table_rows[pid, 0], plans.table_rows[pid, 1]
+    table, base, rate, span = (plans.decay[first:first + count], plans.tail_base[pid],
+                               plans.tail_rate[pid], plans.tail_span[pid])
     rn, mu = obs.rn[slot], scr.mu[t]
     iso, n_iso, n_clr, due_out = scr.iso[slot], scr.n_iso, scr.n_clr, scr.due
     gone = out[slot] | excluded_by_neighbours(heard, slot, track, col)

@@ -119,13 +119,16 @@ class Plans(NamedTuple):
     """The roster plans in use, stacked by plan id (shared by every trial of a batch).
 
     offsets (P, m, n) m: formation offsets, ``xd_k = sigma_1d + offsets[k]``.
-    decay (P, R, m, m), tail_base (P, m, m) m, tail_rate (P,), tail_span (P, 2) int64
-        (start, end steps): each plan's decaying threshold term [observer, robot] as a
-        :class:`~swarmftc.core.envelope.Decay` (its table, base, rate, start and end).
+    decay (R, m, m), table_rows (P, 2) int64 (first row, count), tail_base (P, m, m) m,
+        tail_rate (P,), tail_span (P, 2) int64 (start, end steps): each plan's decaying
+        threshold term [observer, robot] as a :class:`~swarmftc.core.envelope.Decay` (its
+        table ``decay[first:first + count]``, base, rate, start and end). The tables are
+        stored one after another, each at its own length (:func:`stack_plans`).
     """
 
     offsets: np.ndarray
     decay: np.ndarray
+    table_rows: np.ndarray
     tail_base: np.ndarray
     tail_rate: np.ndarray
     tail_span: np.ndarray
@@ -133,16 +136,18 @@ class Plans(NamedTuple):
 
 def stack_plans(offsets: list[np.ndarray], decays: list) -> Plans:
     """:class:`Plans` of rosters with formation offsets (m, n) and decaying terms
-    (:class:`~swarmftc.core.envelope.Decay`) each; shorter tables are padded with their own
-    last row, which is what :func:`~swarmftc.core.envelope.decay_at` reads past them."""
+    (:class:`~swarmftc.core.envelope.Decay`) each; the tables one after another at their own
+    lengths (a table of no rows takes one row of zeros: what
+    :func:`~swarmftc.core.envelope.decay_at` reads past a table is its last row)."""
     m = decays[0].shape[0]
-    rows = max(max(len(d.table) for d in decays), 1)
-    table = np.zeros((len(decays), rows, m, m))
+    counts = np.array([max(len(d.table), 1) for d in decays], dtype=np.int64)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    table = np.zeros((int(counts.sum()), m, m))
     for v, d in enumerate(decays):
         if len(d.table):
-            table[v, : len(d.table)] = d.table
-            table[v, len(d.table):] = d.table[-1]
-    return Plans(np.stack(offsets), table, np.stack([d.base for d in decays]),
+            table[first[v]: first[v] + len(d.table)] = d.table
+    return Plans(np.stack(offsets), table, np.stack([first, counts], axis=1),
+                 np.stack([d.base for d in decays]),
                  np.array([d.rate for d in decays], dtype=float),
                  np.array([[d.start, d.end] for d in decays], dtype=np.int64))
 

@@ -102,13 +102,13 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
     ptr, idx, cen, cen_rate = team.ptr, team.idx, team.centroid, team.centroid_rate
     kc, dt, decay_tab = team.kc, team.dt, plans.decay
     tail_base, tail_rate, tail_span = plans.tail_base, plans.tail_rate, plans.tail_span
+    table_rows = plans.table_rows
     track, sent, out, pid = ros.track, ros.sent, ros.out, ros.pid
     steady, hold, hold_until = ros.steady, ros.hold, ros.hold_until
     suspect, cond_prev, due = fdi.suspect, fdi.cond_prev, fdi.due
     ui, U, u, meas, rn = obs.ui, obs.U, obs.u, obs.meas, obs.rn
     seeds, ev, n_ev = inputs.seeds, events.rows, events.count
-    fac = np.empty(decay_tab.shape[0])   # each plan's tail factor at the step
-    last_row = decay_tab.shape[1] - 1
+    fac = np.empty(tail_rate.shape[0])   # each plan's tail factor at the step
     dtko = dt * team.ko
     cur = obs.yh
     nxt = obs.yh_next
@@ -234,15 +234,16 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                 flag[l] = False
             for k in range(m):
                 if same:   # decay_at, written out (no array views in the inner loop)
-                    d0 = (decay_tab[p0, min(s, last_row), i, k] if s < tail_span[p0, 0]
-                          else tail_base[p0, i, k] * fac[p0])
+                    d0 = (decay_tab[table_rows[p0, 0] + min(s, table_rows[p0, 1] - 1), i, k]
+                          if s < tail_span[p0, 0] else tail_base[p0, i, k] * fac[p0])
                     for l in range(L):
                         dec[l] = d0
                 else:
                     for l in range(L):
                         p = pid[i, l]
-                        dec[l] = (decay_tab[p, min(s, last_row), i, k] if s < tail_span[p, 0]
-                                  else tail_base[p, i, k] * fac[p])
+                        dec[l] = (decay_tab[table_rows[p, 0] + min(s, table_rows[p, 1] - 1),
+                                            i, k]
+                                  if s < tail_span[p, 0] else tail_base[p, i, k] * fac[p])
                 for l in range(L):  # (branch-free loops over few arrays: they vectorise)
                     v = steady[i, k, l] + dec[l]
                     h = hold[i, k, l]
