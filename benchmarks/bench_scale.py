@@ -20,6 +20,10 @@ is that process's own.
     python benchmarks/bench_scale.py --sizes 100 --duration 30
     python benchmarks/bench_scale.py --quick            # tiny: checks that it runs
     python benchmarks/bench_scale.py --false-alarm-hours 100 --sizes   # FA rate, N = 300
+    python benchmarks/bench_scale.py --resize           # Delta_d_max 3 s: a resize inside
+
+``--resize`` runs each N with ``Delta_d_max = 3 s`` instead, so that robot 2 is dropped
+inside the run, and prints who was excluded, the false alarms and what the switch costs.
 """
 
 from __future__ import annotations
@@ -96,6 +100,41 @@ def child_run(m: int, duration: float) -> dict:
             "false_alarms": len(s["false_alarms"]), "final_team_size": len(s["final"]["team"])}
 
 
+def child_resize(m: int, duration: float) -> dict:
+    """The run with ``Delta_d_max = 3 s``, so that robot 2 is dropped inside it: who is
+    excluded, false alarms, and what the switch costs (``TeamDesign.switch``: the time to
+    derive it, how long its thresholds are held, and how far the steady thresholds after
+    it are above the new roster's)."""
+    import swarmftc
+    from swarmftc.design import TeamDesign
+
+    data = scenario_dict(m, duration)
+    data["fdi"]["max_detection_delay"] = 3.0
+    sc = swarmftc.scenario_from_dict(data)
+    t0 = time.perf_counter()
+    res = swarmftc.simulate(sc)
+    seconds = time.perf_counter() - t0
+    s = res.summary()
+    out = {"seconds": seconds, "peak_mib": peak_mib(), "false_alarms": len(s["false_alarms"]),
+           "excluded": [e["robot"] for e in s["exclusions"]]}
+    if res.resizes:
+        step = res.resizes[0][0]
+        d = TeamDesign(sc)
+        gone = frozenset({d.ids.index(2)})
+        new = d.plan(gone)
+        d.plan(frozenset())
+        t0 = time.perf_counter()
+        held, settle, steady = d.switch(frozenset(), gone, step)
+        live = np.flatnonzero(new.live)
+        base = new.steady[np.ix_(live, live)]
+        ratio = steady / base
+        out.update(switch_seconds=time.perf_counter() - t0, at=step * d.dt,
+                   held_s=float(settle.max() * d.dt), held_over_new=float((held / base).max()),
+                   steady_median=float(np.median(ratio)), steady_max=float(ratio.max()),
+                   above_10=float((ratio > 1.1).mean()))
+    return out
+
+
 def _seconds(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f} s"
 
@@ -124,6 +163,16 @@ def false_alarm_hours(m: int, robot_hours: float) -> None:
           f"{'inside' if lo <= count <= hi else 'OUTSIDE'}")
 
 
+def _child(kind: str, m: int, duration: float) -> dict:
+    """One measurement in a process of its own (its own peak RSS)."""
+    proc = subprocess.run([sys.executable, __file__, "--child", kind, "--sizes", str(m),
+                           "--duration", str(duration)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(f"N = {m}: {kind} failed:\n{proc.stderr[-3000:]}")
+        sys.exit(1)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[100, 300, 1000])
@@ -131,10 +180,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--false-alarm-hours", type=float, default=0.0, metavar="H",
                     help="also a fault-free run of H robot-hours at N = 300 (100: 20 min)")
-    ap.add_argument("--child", choices=["check", "run"])
+    ap.add_argument("--resize", action="store_true",
+                    help="only the runs with Delta_d_max = 3 s (robot 2 dropped inside them)")
+    ap.add_argument("--child", choices=["check", "run", "resize"])
     args = ap.parse_args()
     if args.child:
-        fn = child_check if args.child == "check" else child_run
+        fn = {"check": child_check, "run": child_run, "resize": child_resize}[args.child]
         print(json.dumps(fn(args.sizes[0], args.duration)))
         return
     if args.false_alarm_hours:
@@ -143,15 +194,24 @@ def main() -> None:
     print("swarmftc scale benchmark (2 cores; random survivable graph, mean in-degree 3; "
           f"{duration:g} s at 100 Hz, fault on robot 2 at {duration / 2:g} s)"
           + (" -- QUICK: sizes too small to mean anything" if args.quick else "") + "\n")
+    if args.resize:
+        for m in sizes:
+            r = _child("resize", m, duration)
+            line = (f"N = {m}, Delta_d_max 3 s: run {r['seconds']:.1f} s, peak RSS "
+                    f"{r['peak_mib']:.0f} MiB; excluded {r['excluded']}, false alarms "
+                    f"{r['false_alarms']}")
+            if "switch_seconds" in r:
+                line += (f"\n  switch at {r['at']:.2f} s: derived in {r['switch_seconds']:.2f} s,"
+                         f" held {r['held_s']:.1f} s (held / new thresholds up to "
+                         f"{r['held_over_new']:.3g}); steady after / new: median "
+                         f"{r['steady_median']:.3f}, max {r['steady_max']:.3g}, "
+                         f"{100 * r['above_10']:.1f} % of pairs > 1.1")
+            print(line + "\n")
+        return
     for m in sizes:
         out = {}
         for kind in ("check", "run"):
-            proc = subprocess.run([sys.executable, __file__, "--child", kind, "--sizes", str(m),
-                                   "--duration", str(duration)], capture_output=True, text=True)
-            if proc.returncode != 0:
-                print(f"N = {m}: {kind} failed:\n{proc.stderr[-3000:]}")
-                sys.exit(1)
-            out[kind] = json.loads(proc.stdout.strip().splitlines()[-1])
+            out[kind] = _child(kind, m, duration)
         c, r = out["check"], out["run"]
         print(f"N = {m}: {c['edges']} edges, mean in-degree {c['mean_in']:.2f}, "
               f"largest {c['max_in']}")

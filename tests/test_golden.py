@@ -8,7 +8,11 @@ command produces changes them. If a later change *means* to change numbers, rege
 them with ``python tests/test_golden.py`` and say why in the commit. (Regenerated once:
 issue 13, when every robot came to drop an isolated robot at the step the team agrees on,
 ``core.agreement``, instead of at its own detection time plus ``Delta_d_max``, and held
-the thresholds derived for that switch, ``TeamDesign.transition``.)
+the thresholds derived for that switch, ``TeamDesign.transition``; and again in issue 14,
+when the switch's held thresholds took the initial error as the old roster left it,
+``errordynamics.switched_initial_response``, instead of the old roster's term at the
+switch: thresholds during the hold changed by at most 1.6e-7 m, 2e-5 relative; every
+summary the same.)
 """
 
 from __future__ import annotations
@@ -105,16 +109,16 @@ CASES = {
 }
 
 BATCH = [  # trial by trial; the lanes and the per-trial loops give the same numbers
-    'b3fce4c8e56196ad26a19242',
-    '404f94fa0198627f65b54083',
-    '9f7419df55f9929973cfe1b2',
-    '4498220161aa5eb1f1290419',
-    '57a8841ce860b47667af4492',
-    '070a983662becf532bbfd8f9',
-    '1eb25df8bb08a411cbf0da1a',
-    '0377912e355ca9f5eec62f82',
-    '43cb43b282bdeac9a3737811',
-    '28285eaccbe64ae06d1cfa91',
+    'e73fd50e0401475b8278e469',
+    'a157f595be007f708862903a',
+    'bb31b67fd13036c6b8caf271',
+    'c9a4560ab4329f5598efd303',
+    '801a3c93e68ff733c43f6a63',
+    'a3b4bf9add8d8af4db6b7c8d',
+    '25a6d44576cb6eda410d7e78',
+    '84a8af791895fa5e1e96d3f7',
+    '43bbf2b45baf54c950ba941a',
+    '353315ea1510a905cd221fd3',
 ]
 GOLDEN = {
     'batch_lanes': BATCH,
@@ -124,8 +128,8 @@ GOLDEN = {
     'lossy_grace': ['f9c0528615208bbe4cf11fb7'],
     'lossy_grace_nodes': ['6e3c119fdb0af391a012e3ca'],
     'paper': ['325c77b3adf848c6e30452d7'],
-    'short': ['055b0429db338952b16d0b31'],
-    'short_nodes': ['bcad82e9acd58f6b65130e56'],
+    'short': ['31a97c65fbe7b3ebfc028891'],
+    'short_nodes': ['3d58fcdf74ba9ad3967de551'],
 }
 
 

@@ -246,40 +246,101 @@ class TeamDesign:
         self._plans[excluded] = RosterPlan(live, offsets, steady, Decay.none(self.m))
 
     def transition(self, old: frozenset[int], new: frozenset[int], step: int,
-                   row: int) -> tuple[np.ndarray, int]:
-        """Thresholds (m,) the observer at roster position ``row`` holds after the team drops
-        robots at ``step`` (one step for all: :mod:`~swarmftc.core.agreement`), switching
-        from the roster without ``old`` to the one without ``new``, and the step until which
-        it holds them where they are above the new roster's.
+                   row: int) -> tuple[np.ndarray, int, np.ndarray]:
+        """What the observer at roster position ``row`` uses after the team drops robots
+        at ``step`` (one step for all: :mod:`~swarmftc.core.agreement`), switching from the
+        roster without ``old`` to the one without ``new``: thresholds (m,) it holds where
+        they are above the new roster's, the step until which it holds them, and its row
+        of steady thresholds (m,) from then on (the new roster's, or a little above).
 
         Statistical thresholds on lossless links: derived for the switch
-        (:func:`~swarmftc.core.errordynamics.transition_excess`): the new roster's quantile
-        times the largest standard deviation the residual has after the switch, plus the
-        old roster's initial-error term at ``step``, for as long as the variance carried over
-        is above 1e-3 of the new one. Otherwise (the paper's or constant thresholds, lossy
-        links, a roster that is no longer strongly connected, or too large a roster for the
-        dense computation), the rule of :attr:`RosterPlan.hold_steps`: the old roster's
-        thresholds at ``step`` for five time constants."""
+        (:meth:`switch`). Otherwise (the paper's or constant thresholds, lossy links, a
+        roster that is no longer strongly connected), the rule of
+        :attr:`RosterPlan.hold_steps`: the old roster's thresholds at ``step`` for five
+        time constants, then the new roster's."""
         before, after = self.plan(old), self.plan(new)
-        held = before.thresholds_at(step, row)
-        excess = self._transition_excess(old, new)
-        if excess is None:
-            return held, step + after.hold_steps
-        var, steps = excess
+        switch = self.switch(old, new, step)
+        if switch is None:
+            return (before.thresholds_at(step, row), step + after.hold_steps,
+                    after.steady[row].copy())
+        held, settle, steady = switch
+        out, row_steady = np.full(self.m, np.nan), after.steady[row].copy()
+        if not after.live[row]:
+            return out, step, row_steady
         live = np.flatnonzero(after.live)
-        fdi = self.scenario.fdi
-        q = th.chi_quantile(fdi.false_alarm_rate, self.dt, len(live), self.dim)
-        out = np.full(self.m, np.nan)
-        if after.live[row]:
-            out[live] = q * np.sqrt(var[np.searchsorted(live, row)])
-        decay = held - before.steady[row]   # the old roster's initial-error term at step
-        return out + np.where(np.isnan(decay), 0.0, decay), step + steps
+        p = int(np.searchsorted(live, row))
+        out[live] = held[p]
+        row_steady[live] = steady[p]
+        return out, step + int(settle[p]), row_steady
 
-    TRANSITION_MAX_M = 64   # largest roster whose switch is computed (dense, m^4 per step)
+    TRANSITION_MAX_M = 64   # largest roster whose switch variance is exact (dense, m^4 per step)
+    SWITCH_TOLERANCE = 1e-3   # a switch's excess variance is held until under this of the new
+    SWITCH_CACHE = 4          # switches kept (one per step of a batch's trials)
+
+    def switch(self, old: frozenset[int], new: frozenset[int],
+               step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """A switch at ``step`` (see :meth:`transition`), for the new roster's live robots:
+        the thresholds held (m_n, m_n) [observer, robot], per observer the steps (m_n,) they
+        are held, and the steady thresholds (m_n, m_n) after; None where not derived.
+
+        After the switch the residual is the sum of the new roster's stationary process,
+        what the old roster's noise carried over (its variance exact up to
+        :attr:`TRANSITION_MAX_M` robots, :func:`~swarmftc.core.errordynamics.transition_excess`,
+        bounded above, :func:`~swarmftc.core.errordynamics.switch_excess_bound`) and the
+        initial error as the old roster left it
+        (:func:`~swarmftc.core.errordynamics.switched_initial_response`). The held
+        thresholds are the new quantile times the largest standard deviation plus the
+        largest initial-error part, until the transient has passed (the excess variance
+        under :attr:`SWITCH_TOLERANCE` of the new one, or, above
+        :attr:`TRANSITION_MAX_M`, the step from which its bound only decreases; the initial
+        error's fast part gone); the steady thresholds after add what is left of both
+        bounds then (the quantile times the deviation's bound, and where the initial
+        error's part is above the new roster's own term, the difference)."""
+        key = ("switch", old, new, int(step))
+        if key in self._analysis:
+            return self._analysis[key]
+        noise = self._transition_excess(old, new)
+        result = None
+        if noise is not None:
+            var, steps, slow = noise
+            a_old, a_new = self.analysis(old), self.analysis(new)
+            live_old, live_new = self._live(old), self._live(new)
+            keep = np.flatnonzero(live_new[live_old])
+            m_n = len(keep)
+            q = th.chi_quantile(self.scenario.fdi.false_alarm_rate, self.dt, m_n, self.dim)
+            initial = ed.switched_initial_response(a_old["lap"], a_new["lap"], keep, self.ko,
+                                                   self.dt, step)
+            factor = self.initial_error_bound / math.sqrt(self.m)   # ||e_k|| at t = 0
+            fast = initial.end if initial.is_exact or initial.end <= initial.start else (
+                initial.start)
+            after = max(int(steps.max()), fast)
+            thr = self.threshold_set(new)
+            own = thr.decay   # the new roster's own term, read at step + t
+            left = factor * np.abs(initial.at(after))   # >= every later |d[t]|
+            extra = left
+            if initial.start <= after < initial.end and own.start <= step + after < own.end:
+                # both in their geometric tails: left - own stays below its value at
+                # `after` times the rates' ratio over the rest of the run
+                ratio = max(1.0, (initial.rate / own.rate) ** max(self.n_steps - step - after,
+                                                                  0))
+                extra = np.maximum(left * ratio - np.abs(own.at(step + after)), 0.0)
+            held = q * np.sqrt(var) + factor * initial.peak()
+            steady = thr.steady + q * slow + extra
+            result = (np.maximum(held, steady), np.full(m_n, after), steady)
+        with self._lock:
+            switches = [k for k in self._analysis if isinstance(k, tuple) and k[0] == "switch"]
+            for k in switches[: max(len(switches) - self.SWITCH_CACHE + 1, 0)]:
+                self._analysis.pop(k, None)
+            self._analysis[key] = result
+        return result
 
     def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
-        """(variance (m_n, m_n) after the switch at its largest, steps) or None where the
-        exact switch is not computed (see :meth:`transition`)."""
+        """(variance (m_n, m_n) after the switch at its largest, steps per observer (m_n,)
+        after which its excess is negligible or bounded by the third item, a standard
+        deviation (m_n, m_n)) or None where the switch is not derived (see
+        :meth:`transition`): exact up to
+        :attr:`TRANSITION_MAX_M` robots (:func:`~swarmftc.core.errordynamics.transition_excess`),
+        an upper bound above (:func:`~swarmftc.core.errordynamics.switch_excess_bound`)."""
         key = ("transition", old, new)
         if key in self._analysis:
             return self._analysis[key]
@@ -287,16 +348,21 @@ class TeamDesign:
         live_old, live_new = self._live(old), self._live(new)
         if (fdi.thresholds != "statistical" or np.any(self.edge_loss > 0)
                 or self.scenario.noise.std <= 0 or not old <= new
-                or live_old.sum() > self.TRANSITION_MAX_M
                 or not self.topology.is_strongly_connected(live_new)):
             result = None
         else:
             a_old, a_new = self.analysis(old), self.analysis(new)
             keep = np.flatnonzero(live_new[live_old])
-            excess, steps = ed.transition_excess(a_old["lap"], a_new["lap"], keep, self.ko,
-                                                 self.dt, self.scenario.noise.std,
-                                                 process=self.model_error * self.dt)
-            result = (a_new["variance"] + excess, steps)
+            args = (a_old["lap"], a_new["lap"], keep, self.ko, self.dt, self.scenario.noise.std)
+            process = self.model_error * self.dt
+            if live_old.sum() <= self.TRANSITION_MAX_M:
+                excess, steps = ed.transition_excess(*args, process=process,
+                                                     rtol=self.SWITCH_TOLERANCE)
+                result = (a_new["variance"] + excess, np.full(len(keep), steps),
+                          np.zeros_like(excess))
+            else:
+                result = ed.switch_excess_bound(*args, a_new["variance"], process=process,
+                                                rtol=self.SWITCH_TOLERANCE)
         with self._lock:
             self._analysis[key] = result
         return result

@@ -165,14 +165,6 @@ def _notes(design, rep: dict) -> list[str]:
     sc, fdi = design.scenario, design.scenario.fdi
     notes = []
     t = rep["thresholds"]
-    if (fdi.thresholds == "statistical" and design.m - 1 > design.TRANSITION_MAX_M
-            and sc.faults):
-        notes.append(
-            f"WARNING: above {design.TRANSITION_MAX_M} robots the thresholds after a resize "
-            "are the previous ones held for five time constants, not derived for the switch: "
-            "at 100 robots with Delta_d_max = 3 s, healthy robots were falsely isolated and "
-            "excluded right after the faulty one's resize (issue 14). A larger "
-            "fdi.max_detection_delay delays the resize until the estimates have settled.")
     if fdi.thresholds == "paper":
         eta_true = 3.0 * sc.noise.std * math.sqrt(design.dim)
         honest = th.paper(design.analysis()["lap"], design.ko, design.dt, max(eta_true, 1e-12),

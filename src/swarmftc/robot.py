@@ -158,12 +158,16 @@ class RobotNode:
         (:meth:`~swarmftc.design.TeamDesign.transition` if the team switched at this step
         together, ``agreed``; else, as for a silent robot, which each robot judges on its
         own, the old plan's thresholds at ``step`` for the new plan's hold time)."""
+        steady = None
         if agreed:
-            held, until = self.design.transition(before, self.excluded, step, self.col)
+            held, until, steady = self.design.transition(before, self.excluded, step,
+                                                         self.col)
             self._ros.hold[0] = np.nan_to_num(held, nan=0.0)
         else:
             self._ros.hold[0] = np.nan_to_num(self.plan.thresholds_at(step, self.col), nan=0.0)
         self._use_plan(self.design.plan(self.excluded))
+        if steady is not None:   # the switch's steady row (the new roster's, or above)
+            self._ros.steady[0] = steady
         self._ros.hold_until[0] = until if agreed else step + self.plan.hold_steps
         self._resize_hold = self._ros.hold[0].copy()
         self._resize_until = int(self._ros.hold_until[0])

@@ -13,6 +13,7 @@ O(m nnz) by :func:`_a_times`).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -49,7 +50,8 @@ def spectral_abscissa(lap: np.ndarray) -> float:
         return float(min(np.linalg.eigvals(a_matrix(lap, k)).real.min() for k in range(m)))
     c = 1.0 / (float(np.max(np.diag(lap))) + 1.0)
     _, _, _, _, rate, status = _initial_envelope(
-        *_csr(lap), c, 0.0, 1, MAX_RESPONSE_STEPS, PERRON_TIGHTNESS, np.inf, True)
+        *_csr(lap), c, 0.0, 1, MAX_RESPONSE_STEPS, PERRON_TIGHTNESS, np.inf, True,
+        np.ones((m, m)))
     if status != 2:
         raise DesignError(f"the slowest observer mode of a {m}-robot team did not settle in "
                           f"{MAX_RESPONSE_STEPS} steps of the power iteration")
@@ -128,12 +130,13 @@ def nonnegative_steps(lap: np.ndarray, ko: float, dt: float) -> bool:
 
 @njit(cache=True, nogil=True)
 def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, span,
-                      tail_ok):  # pragma: no cover - compiled
-    """Rows ``W[s] = A_k F_k^s 1`` (see :func:`initial_response`). Returns (table, start,
-    end, base, rate, status): status 0 exact (every row stored, the last under
-    ``tol``), 1 cut at ``max_steps``, 2 a geometric tail from ``start``, 3 out of rows."""
+                      tail_ok, v0):  # pragma: no cover - compiled
+    """Rows ``W[s] = A_k F_k^s v0[:, k]`` (see :func:`initial_response`; ``v0`` (m, m) >= 0,
+    all ones there). Returns (table, start, end, base, rate, status): status 0 exact (every
+    row stored, the last under ``tol``), 1 cut at ``max_steps``, 2 a geometric tail from
+    ``start``, 3 out of rows."""
     m = deg.shape[0]
-    v = np.ones((m, m))
+    v = v0.copy()
     w = np.empty((m, m))
     prev = np.zeros((m, m))
     out = np.empty((min(rows_max + 1, 1024), m, m))
@@ -145,7 +148,7 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
         _a_times(deg, ptr, idx, v, w)   # w = W[s]
         if np.max(np.abs(w)) < tol:   # the first row under tol is the table's last
             if gap:   # the gap's row covers the steps up to s
-                np.maximum(out[count - 1], w, out[count - 1])
+                np.maximum(out[count - 1], np.abs(w), out[count - 1])
                 return out[:count], s + 1, s + 1, np.zeros((m, m)), 0.0, 0
             if count == out.shape[0]:
                 grown = np.empty((count + 1, m, m))
@@ -199,10 +202,10 @@ def _initial_envelope(deg, ptr, idx, dt_ko, tol, rows_max, max_steps, tight, spa
                     grown = np.empty((count + 1, m, m))
                     grown[:count] = out[:count]
                     out = grown
-                out[count] = w
+                out[count] = np.abs(w)
                 count += 1
             else:
-                np.maximum(out[count - 1], w, out[count - 1])
+                np.maximum(out[count - 1], np.abs(w), out[count - 1])
         else:
             return out[:count], count, count, np.zeros((m, m)), 0.0, 3
         prev[:] = w
@@ -304,7 +307,8 @@ def initial_response(lap: np.ndarray, ko: float, dt: float, tol: float = 1e-8,
     steps = MAX_RESPONSE_STEPS if horizon is None else max(int(horizon), 1)
     tail_ok = nonnegative_steps(lap, ko, dt)
     table, start, end, base, rate, status = _initial_envelope(
-        *_csr(lap), dt * ko, tol, rows_max, steps, TAIL_TIGHTNESS, float(span), tail_ok)
+        *_csr(lap), dt * ko, tol, rows_max, steps, TAIL_TIGHTNESS, float(span), tail_ok,
+        np.ones((m, m)))
     if status == 0 or (status == 1 and horizon is not None):
         return Decay.exact(table)
     if status == 2:
@@ -592,6 +596,281 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
         else:
             raise RuntimeError("the switched observer error does not settle")
     return excess, steps
+
+
+@njit(cache=True, nogil=True)
+def _powers_of_ones(lap, dt_ko, steps):  # pragma: no cover - compiled
+    """``F_k^steps 1`` for every k (column k), (m, m); ``lap``: :class:`LapCSR`."""
+    m = lap.deg.shape[0]
+    v = np.ones((m, m))
+    w = np.empty((m, m))
+    for _ in range(steps):
+        _a_times(lap.deg, lap.ptr, lap.idx, v, w)
+        v -= dt_ko * w
+    return v
+
+
+def switched_initial_response(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray,
+                              ko: float, dt: float, step: int, tol: float = 1e-8,
+                              max_steps: int = MAX_RESPONSE_STEPS) -> Decay:
+    """The initial error's part of the residuals after a switch at ``step`` (as
+    :func:`transition_excess`), per unit of initial error: ``A_new F_new^t u`` over the
+    steps ``t`` after it, ``u = (F_old^step 1)[keep]`` the old roster's initial error then,
+    as a :class:`~swarmftc.core.envelope.Decay` [t, observer, robot] (m_n, m_n), exact
+    where stored, its largest rows where not, then a certified geometric tail (every ``F``
+    nonnegative: :func:`initial_response`), or exact rows to ``tol`` otherwise.
+
+    The new roster's own term (:func:`initial_response` read at ``step + t``) is the same
+    quantity only for ``u = F_new^step 1``; where the old roster's slow mode has left a
+    different shape (a large team, whose initial error takes minutes to die down), the
+    residuals of the observers that heard a removed robot jump at the switch by what it
+    held of their sum (``A_new u`` against ``A_old`` of the same state): this is that jump
+    and its decay."""
+    keep = np.asarray(keep, dtype=np.int64)
+    u = _powers_of_ones(LapCSR(*_csr(lap_old)), dt * ko, int(step))
+    u = np.ascontiguousarray(np.maximum(u[np.ix_(keep, keep)], 0.0))
+    m = lap_new.shape[0]
+    tail_ok = nonnegative_steps(lap_new, ko, dt)
+    rows_max = 1 if tail_ok else max(TABLE_BUDGET_BYTES // (8 * m * m) - 1, 1)
+    table, start, end, base, rate, status = _initial_envelope(
+        *_csr(lap_new), dt * ko, tol, rows_max, max_steps, TAIL_TIGHTNESS, float(max_steps),
+        tail_ok, u)
+    if status in (0, 2):   # rows may be signed: the caller reads |d|
+        return Decay(table, base if status == 2 else np.zeros((m, m)), rate, start, end)
+    raise DesignError(f"the initial error after a switch of a {m}-robot team does not die "
+                      f"down in {max_steps} steps with dt k_o (d_max + 1) = "
+                      f"{dt * ko * (np.max(np.diag(lap_new)) + 1):.3g} > 1")
+
+
+SWITCH_TIGHTNESS = 1e-8   # a switch bound's geometric tail once the ratios agree to this
+
+
+def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray,
+                        ko: float, dt: float, std: float, steady: np.ndarray,
+                        process: float = 0.0, rtol: float = 1e-3,
+                        max_steps: int = MAX_RESPONSE_STEPS
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An upper bound on what a switch carries over (as :func:`transition_excess`) for any
+    team size, in ``O(steps nnz m)`` per changed observer: the largest variance
+    ``(m_n, m_n)`` m^2 each residual ``r[i, k]`` can have after the switch; per observer
+    (m_n,) the steps after which the standard deviation stays within the third result
+    ``(m_n, m_n)`` (m) of the new stationary ``sqrt(steady)`` ((m_n, m_n) m^2).
+
+    The kept part ``y = z_old[keep]`` of the old roster's error obeys the new recursion
+    driven by one more input: ``y(s+1) = F_new y(s) + w(s) + d(s)`` with
+    ``d_j = -dt k_o sum_{l in N_j removed} (z_j - z_l)``, nonzero only at the observers
+    ``J`` that heard a removed robot. So ``t`` steps after the switch the residual is the
+    new roster's stationary process plus ``sum_s A F^(t+s) d(-1-s)``, Gaussian, whose
+    standard deviation is at most ``b_t[i] = sum_j sigma_j sum_(q >= t) |A F^q e_j|_i``
+    (Minkowski), ``sigma_j`` the old roster's stationary deviation of ``d_j``; whatever
+    its correlation with the rest, ``Var r <= (sqrt(steady) + b_t)^2``. ``sigma`` comes
+    from the old roster's impulse responses (:func:`_difference_variance`), ``b_t`` from
+    the new one's (:func:`_switch_response`): with every ``F`` nonnegative
+    (:func:`nonnegative_steps`) each sum ends in closed form (a telescoped sum once
+    ``A F^q e_j >= 0``, whose value then also bounds every later ``b_t``; a certified
+    geometric tail for ``sigma``). Lossless links only.
+    """
+    m_o, m_n = lap_old.shape[0], lap_new.shape[0]
+    keep = np.asarray(keep, dtype=np.int64)
+    gone = np.setdiff1d(np.arange(m_o), keep)
+    new_of = np.full(m_o, -1, dtype=np.int64)
+    new_of[keep] = np.arange(m_n)
+    rows, ptr, idx = [], [0], []
+    for j in keep:
+        heard = [int(l) for l in gone if lap_old[j, l] != 0.0]
+        if heard:
+            rows.append(int(j))
+            idx.extend(heard)
+            ptr.append(len(idx))
+    if not rows:
+        return steady.copy(), np.zeros(m_n, dtype=np.int64), np.zeros((m_n, m_n))
+    changed = ChangedRows(np.array(rows, dtype=np.int64), np.array(ptr, dtype=np.int64),
+                          np.array(idx, dtype=np.int64))
+    dt_ko = dt * ko
+    sig2, ok = _difference_variance(LapCSR(*_csr(lap_old)), changed, dt_ko, std, process,
+                                    1e-12, SWITCH_TIGHTNESS,
+                                    nonnegative_steps(lap_old, ko, dt), max_steps)
+    if not ok:
+        raise RuntimeError("observer error does not decay: the graph or dt is not stable")
+    sigma = dt_ko * np.sqrt(np.maximum(sig2[:, keep], 0.0))    # (p, m_n) per axis
+    floor = (np.sqrt(1.0 + rtol) - 1.0) * np.sqrt(steady)
+    bump, closed, rest, ok = _switch_response(LapCSR(*_csr(lap_new)), new_of[changed.rows],
+                                              sigma, dt_ko, floor,
+                                              nonnegative_steps(lap_new, ko, dt), max_steps)
+    if not ok:
+        raise RuntimeError("the switched observer error does not settle")
+    return (np.sqrt(steady) + bump) ** 2, np.full(m_n, closed.max()), rest
+
+
+class ChangedRows(NamedTuple):
+    """The observers of a switch whose in-neighbours lose robots, in old positions:
+    ``rows`` (p,) and, in CSR (ptr (p + 1,), idx), the removed robots each one heard."""
+
+    rows: np.ndarray
+    ptr: np.ndarray
+    idx: np.ndarray
+
+
+@njit(cache=True, inline="always")
+def _geometric_squares(a, b, rho):  # pragma: no cover - compiled
+    """``sum_(t >= 0) rho^t (a + b t)^2`` for 0 <= rho < 1."""
+    one = 1.0 - rho
+    return a * a / one + 2.0 * a * b * rho / one**2 + b * b * rho * (1.0 + rho) / one**3
+
+
+@njit(cache=True, nogil=True)
+def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok,
+                         max_steps):  # pragma: no cover - compiled
+    """``Var(c_j . z_k)`` (p, m) m^2 per axis in the roster of ``lap`` (stationary), for
+    ``c_j = sum_(l in heard) (e_j - e_l)`` of each changed row (:class:`ChangedRows`) and
+    every robot k; and whether every column was summed.
+
+    ``z_k = sum_s F_k^s (b w + process 1 e)``, ``v_s = F_k^s b`` with ``b = dt k_o std e_k``;
+    the common part ``F_k^s 1 = 1 - sum_(q<s) v_q / std`` (``A_k 1 = e_k``) has
+    ``c . F^s 1 = -sum_(q<s) c . v_q / std`` since ``c . 1 = 0``. Once ``F_k`` is nonnegative
+    and the ratios ``v_(s+1) / v_s`` of a column lie in ``[lo, hi]`` within ``tight``,
+    ``|c . v_(s+t)| <= hi^t (|c . v_s| + t (1 - lo / hi) |c| . v_s / 2)`` for every later t
+    and both rests are summed in closed form (an upper bound)."""
+    deg, ptr, idx = lap.deg, lap.ptr, lap.idx
+    m = deg.shape[0]
+    p = changed.rows.shape[0]
+    v = np.eye(m) * (dt_ko * std)
+    w = np.empty((m, m))
+    acc = np.zeros((p, m))      # sum of (c . v_s)^2 + process^2 (c . F^s 1)^2
+    run = np.zeros((p, m))      # sum_(q < s) c . v_q
+    cv = np.empty(p)
+    cabs = np.empty(p)
+    open_col = np.ones(m, dtype=np.bool_)
+    left = m
+    pw = (process / std) ** 2
+    for step in range(max_steps):
+        _a_times(deg, ptr, idx, v, w)
+        for k in range(m):
+            if not open_col[k]:
+                continue
+            small = step >= m
+            for jj in range(p):
+                j = changed.rows[jj]
+                n = changed.ptr[jj + 1] - changed.ptr[jj]
+                c = n * v[j, k]
+                a = n * abs(v[j, k])
+                for e in range(changed.ptr[jj], changed.ptr[jj + 1]):
+                    c -= v[changed.idx[e], k]
+                    a += abs(v[changed.idx[e], k])
+                cv[jj], cabs[jj] = c, a
+                # every later term is below this once v has died down (no sign changes)
+                if a * a + pw * run[jj, k] ** 2 > rtol * acc[jj, k]:
+                    small = False
+            if small:
+                open_col[k] = False
+                left -= 1
+                continue
+            if tail_ok and step > 0:
+                lo, hi = np.inf, -np.inf
+                for i in range(m):
+                    if v[i, k] <= 0.0:
+                        lo = -np.inf
+                        break
+                    q = w[i, k] / v[i, k]
+                    lo, hi = min(lo, q), max(hi, q)
+                if lo > 0.0 and dt_ko * hi < 1.0 and hi - lo <= tight * lo:
+                    r_hi = min((1.0 - dt_ko * lo) * (1.0 + 1e-12), np.nextafter(1.0, 0.0))
+                    r_lo = 1.0 - dt_ko * hi
+                    slope = 0.5 * (1.0 - r_lo / r_hi)
+                    for jj in range(p):
+                        a, b = abs(cv[jj]), slope * cabs[jj]
+                        acc[jj, k] += _geometric_squares(a, b, r_hi * r_hi)
+                        if pw > 0.0:   # |c . F^(s+t) 1| <= sum_(q >= s+t) |c . v_q| / std
+                            one = 1.0 - r_hi
+                            a2 = a / one + b * r_hi / one**2
+                            acc[jj, k] += pw * _geometric_squares(a2, b / one, r_hi * r_hi)
+                    open_col[k] = False
+                    left -= 1
+                    continue
+            for jj in range(p):
+                acc[jj, k] += cv[jj] * cv[jj] + pw * run[jj, k] ** 2
+                run[jj, k] += cv[jj]
+        if left == 0:
+            return acc, True
+        v -= dt_ko * w
+    return acc, False
+
+
+SWITCH_REST = 0.02 / (math.sqrt(1.0 + 1e-3) - 1.0)   # b_s <= 2 % of sqrt(S) (floor units)
+SWITCH_SETTLE = 4   # ... or a column runs on at most 4 times the steps to its certificate
+
+
+@njit(cache=True, nogil=True)
+def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pragma: no cover
+    """``b_0[i, k] = sum_j sigma[j, k] sum_q |A_k F_k^q e_j|_i`` (m, m) over the changed
+    rows j (p,) of the new roster; per column the step ``s`` its sums closed (m,) and the
+    bound ``b_s`` (m, m) on every later ``b_t``; whether every column closed.
+    ``Y = F_k^q e_j`` for every k at once; once ``A Y >= 0`` in a column (then for every
+    later q, ``F`` being nonnegative), the rest telescopes:
+    ``sum_(q >= s) A F^q e_j = Y_s / (dt k_o)``, so ``b_t <= b_s = sum_j sigma_j Y_s /
+    (dt k_o)`` for t >= s; the column runs on while ``b_s`` falls (see
+    :data:`SWITCH_REST`). Without the certificate (or where it is reached later) a column
+    closes once every term is under 1e-12 of ``floor`` (m, m), with ``b_s = 0``."""
+    deg, ptr, idx = lap.deg, lap.ptr, lap.idx
+    m = deg.shape[0]
+    p = rows.shape[0]
+    y = np.zeros((p, m, m))
+    for jj in range(p):
+        y[jj, rows[jj], :] = 1.0
+    w = np.empty((p, m, m))
+    bump = np.zeros((m, m))
+    rest = np.zeros((m, m))
+    closed = np.full(m, -1, dtype=np.int64)   # -1 summing, -2 running on, >= 0 closed
+    first = np.zeros(m, dtype=np.int64)
+    left = m
+    for step in range(max_steps):
+        for jj in range(p):
+            _a_times(deg, ptr, idx, y[jj], w[jj])
+        for k in range(m):
+            if closed[k] >= 0:
+                continue
+            done = True      # A Y >= 0 everywhere in the column (certificate) ...
+            tiny = True      # ... or every term negligible
+            for jj in range(p):
+                for i in range(m):
+                    if w[jj, i, k] < 0.0:
+                        done = False
+                    if sigma[jj, k] * abs(w[jj, i, k]) > 1e-12 * floor[i, k]:
+                        tiny = False
+            if closed[k] == -2 or (tail_ok and done and step > 0):
+                # b_t <= b_s from here on; b_0 is complete at the first such step, and the
+                # column runs on (b_s only decreases) until b_s <= SWITCH_REST sqrt(S)
+                # or for SWITCH_SETTLE times the steps it took to get here
+                small = True
+                for i in range(m):
+                    r = 0.0
+                    for jj in range(p):
+                        r += sigma[jj, k] * y[jj, i, k] / dt_ko
+                    if closed[k] == -1:
+                        bump[i, k] += r
+                    rest[i, k] = r
+                    if r > SWITCH_REST * floor[i, k]:
+                        small = False
+                if closed[k] == -1:
+                    first[k] = step
+                    closed[k] = -2
+                if small or step >= SWITCH_SETTLE * first[k]:
+                    closed[k] = step
+                    left -= 1
+                continue
+            if tiny and step > m:
+                closed[k] = step
+                left -= 1
+                continue
+            for jj in range(p):
+                s = sigma[jj, k]
+                for i in range(m):
+                    bump[i, k] += s * abs(w[jj, i, k])
+        if left == 0:
+            return bump, closed, rest, True
+        for jj in range(p):
+            y[jj] -= dt_ko * w[jj]
+    return bump, closed, rest, False
 
 
 FINISH_AFTER = 1000          # steps a delay bound streams before it may solve the rest

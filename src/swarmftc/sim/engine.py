@@ -592,13 +592,12 @@ class BatchRunner:
         for i in sorted(set(rows)):  # thresholds held through the switch (design.transition)
             before = st.excluded[b][i]
             key = before.union(c for r, c in zip(rows, cols) if r == i)
-            new = d.plan(key)
-            held, until = d.transition(before, key, s, i)
+            held, until, steady = d.transition(before, key, s, i)
             ros.hold[i] = _finite(held)
             ros.hold_until[i] = until
             st.excluded[b][i] = key
             ros.pid[i] = self.plans.id(key)
-            ros.steady[i] = new.steady[i]
+            ros.steady[i] = steady
         for q, (i, l) in enumerate(zip(rows, cols)):
             ros.track[i, l] = False
             ros.pending[q] = (i, l)
