@@ -190,7 +190,8 @@ def main() -> None:
         return
     if args.false_alarm_hours:
         false_alarm_hours(12 if args.quick else 300, args.false_alarm_hours)
-    sizes, duration = ([12, 60], 6.0) if args.quick else (args.sizes, args.duration)
+    quick = ([12, 60], 12.0 if args.resize else 6.0)   # a resize needs 6 s + Delta_d_max
+    sizes, duration = quick if args.quick else (args.sizes, args.duration)
     print("swarmftc scale benchmark (2 cores; random survivable graph, mean in-degree 3; "
           f"{duration:g} s at 100 Hz, fault on robot 2 at {duration / 2:g} s)"
           + (" -- QUICK: sizes too small to mean anything" if args.quick else "") + "\n")

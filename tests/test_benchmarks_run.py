@@ -53,3 +53,13 @@ def test_bench_scale_runs():
     for fragment in ["mean in-degree", "check:", "run (design included)", "steps/s",
                      "step / copyto", "isolated by"]:
         assert fragment in proc.stdout
+
+
+def test_bench_scale_resize_runs():
+    """``--resize``: robot 2 dropped inside the run, the switch derived and reported."""
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_scale.py"),
+                           "--quick", "--resize"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for fragment in ["N = 12, Delta_d_max 3 s", "N = 60, Delta_d_max 3 s", "excluded [2]",
+                     "switch at", "held", "steady after / new"]:
+        assert fragment in proc.stdout

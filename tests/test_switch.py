@@ -178,7 +178,7 @@ def _swarm(size, delay=3.0, duration=60.0):
 
 
 def test_a_100_robot_swarm_excludes_only_the_faulty_robot():
-    """Before the switch was derived above 64 robots, observers 47, 88 and 56 (which hear
+    """Before the switch was derived for large teams, observers 47, 88 and 56 (which hear
     robot 2) isolated healthy robot 81 in the step robot 2 was excluded (their residuals
     about 81 lost robot 2's term, which held the old roster's slow initial error), and
     the team excluded it too."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -49,6 +50,34 @@ class RosterPlan:
 
     def thresholds_at(self, step: int, row: int) -> np.ndarray:
         return self.steady[row] + self.decay.row(step, row)
+
+
+EXCESS_CHUNK = 4_000_000   # entries of a switch's terms compared at once
+
+
+def _excess_over(term: Decay, own: Decay, step: int, start: int, horizon: int) -> np.ndarray:
+    """``max(0, sup_t (|term[t]| - |own[step + t]|))`` (m, m) over ``start <= t < horizon``:
+    step by step (in chunks of :data:`EXCESS_CHUNK` entries) up to where both are in their
+    geometric tails, then in closed form (their difference stays below its value there
+    times the rates' ratio over the rest)."""
+    m = term.shape[0]
+    out = np.zeros((m, m))
+    t = start
+    stop = min(horizon, max(start, term.start, own.start - step))
+    chunk = max(EXCESS_CHUNK // (m * m), 1)
+    while t < stop:
+        steps = np.arange(t, min(t + chunk, stop))
+        diff = np.abs(term.series(steps)) - np.abs(own.series(steps + step))
+        np.maximum(out, diff.max(axis=0), out=out)
+        t = int(steps[-1]) + 1
+    if t < horizon and t < term.end:
+        left = np.abs(term.at(t))
+        ratio = 1.0
+        if own.start <= step + t and step + horizon <= own.end and own.rate > 0:
+            ratio = max(1.0, (term.rate / own.rate) ** (horizon - t))
+            left = left * ratio - np.abs(own.at(step + t))
+        np.maximum(out, left, out=out)
+    return out
 
 
 class TeamDesign:
@@ -273,7 +302,7 @@ class TeamDesign:
         row_steady[live] = steady[p]
         return out, step + int(settle[p]), row_steady
 
-    TRANSITION_MAX_M = 64   # largest roster whose switch variance is exact (dense, m^4 per step)
+    TRANSITION_MAX_M = 20   # largest roster whose switch variance is exact (dense, m^4 per step)
     SWITCH_TOLERANCE = 1e-3   # a switch's excess variance is held until under this of the new
     SWITCH_CACHE = 4          # switches kept (one per step of a batch's trials)
 
@@ -299,31 +328,26 @@ class TeamDesign:
         key = ("switch", old, new, int(step))
         if key in self._analysis:
             return self._analysis[key]
-        noise = self._transition_excess(old, new)
         result = None
-        if noise is not None:
-            var, steps, slow = noise
+        if self._derives_switch(old, new):
             a_old, a_new = self.analysis(old), self.analysis(new)
             live_old, live_new = self._live(old), self._live(new)
             keep = np.flatnonzero(live_new[live_old])
             m_n = len(keep)
+            with ThreadPoolExecutor(1) as pool:   # compiled, without the GIL: both cores
+                later = pool.submit(ed.switched_initial_response, a_old["lap"], a_new["lap"],
+                                    keep, self.ko, self.dt, step)
+                var, steps, slow = self._transition_excess(old, new)
+                initial = later.result()
             q = th.chi_quantile(self.scenario.fdi.false_alarm_rate, self.dt, m_n, self.dim)
-            initial = ed.switched_initial_response(a_old["lap"], a_new["lap"], keep, self.ko,
-                                                   self.dt, step)
             factor = self.initial_error_bound / math.sqrt(self.m)   # ||e_k|| at t = 0
             fast = initial.end if initial.is_exact or initial.end <= initial.start else (
                 initial.start)
             after = max(int(steps.max()), fast)
             thr = self.threshold_set(new)
             own = thr.decay   # the new roster's own term, read at step + t
-            left = factor * np.abs(initial.at(after))   # >= every later |d[t]|
-            extra = left
-            if initial.start <= after < initial.end and own.start <= step + after < own.end:
-                # both in their geometric tails: left - own stays below its value at
-                # `after` times the rates' ratio over the rest of the run
-                ratio = max(1.0, (initial.rate / own.rate) ** max(self.n_steps - step - after,
-                                                                  0))
-                extra = np.maximum(left * ratio - np.abs(own.at(step + after)), 0.0)
+            extra = _excess_over(initial.scaled(factor), own, step, after,
+                                 self.n_steps + 1 - step)
             held = q * np.sqrt(var) + factor * initial.peak()
             steady = thr.steady + q * slow + extra
             result = (np.maximum(held, steady), np.full(m_n, after), steady)
@@ -333,6 +357,15 @@ class TeamDesign:
                 self._analysis.pop(k, None)
             self._analysis[key] = result
         return result
+
+    def _derives_switch(self, old: frozenset[int], new: frozenset[int]) -> bool:
+        """Whether a switch from the roster without ``old`` to the one without ``new`` is
+        derived (:meth:`switch`) rather than held by the rule of
+        :attr:`RosterPlan.hold_steps`."""
+        fdi = self.scenario.fdi
+        return bool(fdi.thresholds == "statistical" and not np.any(self.edge_loss > 0)
+                    and self.scenario.noise.std > 0 and old <= new
+                    and self.topology.is_strongly_connected(self._live(new)))
 
     def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
         """(variance (m_n, m_n) after the switch at its largest, steps per observer (m_n,)
@@ -344,11 +377,8 @@ class TeamDesign:
         key = ("transition", old, new)
         if key in self._analysis:
             return self._analysis[key]
-        fdi = self.scenario.fdi
         live_old, live_new = self._live(old), self._live(new)
-        if (fdi.thresholds != "statistical" or np.any(self.edge_loss > 0)
-                or self.scenario.noise.std <= 0 or not old <= new
-                or not self.topology.is_strongly_connected(live_new)):
+        if not self._derives_switch(old, new):
             result = None
         else:
             a_old, a_new = self.analysis(old), self.analysis(new)

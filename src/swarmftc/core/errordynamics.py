@@ -13,7 +13,6 @@ O(m nnz) by :func:`_a_times`).
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -796,10 +795,6 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
     return acc, False
 
 
-SWITCH_REST = 0.02 / (math.sqrt(1.0 + 1e-3) - 1.0)   # b_s <= 2 % of sqrt(S) (floor units)
-SWITCH_SETTLE = 4   # ... or a column runs on at most 4 times the steps to its certificate
-
-
 @njit(cache=True, nogil=True)
 def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pragma: no cover
     """``b_0[i, k] = sum_j sigma[j, k] sum_q |A_k F_k^q e_j|_i`` (m, m) over the changed
@@ -808,8 +803,7 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
     ``Y = F_k^q e_j`` for every k at once; once ``A Y >= 0`` in a column (then for every
     later q, ``F`` being nonnegative), the rest telescopes:
     ``sum_(q >= s) A F^q e_j = Y_s / (dt k_o)``, so ``b_t <= b_s = sum_j sigma_j Y_s /
-    (dt k_o)`` for t >= s; the column runs on while ``b_s`` falls (see
-    :data:`SWITCH_REST`). Without the certificate (or where it is reached later) a column
+    (dt k_o)`` for t >= s. Without the certificate (or where it is reached later) a column
     closes once every term is under 1e-12 of ``floor`` (m, m), with ``b_s = 0``."""
     deg, ptr, idx = lap.deg, lap.ptr, lap.idx
     m = deg.shape[0]
@@ -820,8 +814,7 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
     w = np.empty((p, m, m))
     bump = np.zeros((m, m))
     rest = np.zeros((m, m))
-    closed = np.full(m, -1, dtype=np.int64)   # -1 summing, -2 running on, >= 0 closed
-    first = np.zeros(m, dtype=np.int64)
+    closed = np.full(m, -1, dtype=np.int64)
     left = m
     for step in range(max_steps):
         for jj in range(p):
@@ -837,26 +830,15 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
                         done = False
                     if sigma[jj, k] * abs(w[jj, i, k]) > 1e-12 * floor[i, k]:
                         tiny = False
-            if closed[k] == -2 or (tail_ok and done and step > 0):
-                # b_t <= b_s from here on; b_0 is complete at the first such step, and the
-                # column runs on (b_s only decreases) until b_s <= SWITCH_REST sqrt(S)
-                # or for SWITCH_SETTLE times the steps it took to get here
-                small = True
+            if tail_ok and done and step > 0:   # b_t <= b_s from here on
                 for i in range(m):
                     r = 0.0
                     for jj in range(p):
                         r += sigma[jj, k] * y[jj, i, k] / dt_ko
-                    if closed[k] == -1:
-                        bump[i, k] += r
+                    bump[i, k] += r
                     rest[i, k] = r
-                    if r > SWITCH_REST * floor[i, k]:
-                        small = False
-                if closed[k] == -1:
-                    first[k] = step
-                    closed[k] = -2
-                if small or step >= SWITCH_SETTLE * first[k]:
-                    closed[k] = step
-                    left -= 1
+                closed[k] = step
+                left -= 1
                 continue
             if tiny and step > m:
                 closed[k] = step

@@ -29,7 +29,7 @@ design costs nothing for very large teams).
 After a resize, which the whole team makes at one step (:mod:`~swarmftc.core.agreement`),
 the stationary covariance of the old roster no longer bounds the residuals: the error
 carries the old roster's covariance and initial error into the new dynamics. The variance
-it carries over is exact up to 64 robots
+it carries over is exact up to 20 robots
 (:func:`~swarmftc.core.errordynamics.transition_excess`) and bounded above
 (:func:`~swarmftc.core.errordynamics.switch_excess_bound`), the initial error followed
 through the switch (:func:`~swarmftc.core.errordynamics.switched_initial_response`), and
