@@ -159,7 +159,50 @@ def _fault_report(design, fault) -> dict:
         "robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": size,
         "steady_signature": size / design.ko,
         "guaranteed_isolation_delay": None if math.isinf(worst) else worst * design.dt,
+        "information_bound": _information_bound(design, fault, p),
     }
+
+
+INFO_MAGNITUDES = (0.005, 0.01, 0.02, 0.05, 0.1, 0.5)   # m/s per axis
+INFO_MAX_ROBOTS = 30     # teams whose information bound check computes (dense responses)
+INFO_MAX_SAMPLES = 4096  # ... over at most this many samples after the fault
+
+
+def _information_bound(design, fault, p: int) -> dict | None:
+    """Per magnitude (m/s on every axis; the bound depends on the norm only): the least
+    delay (s) any detector at the design's false-alarm rate needs at the first and at the
+    last healthy observer (:mod:`~swarmftc.core.information`), and what the threshold
+    test guarantees (the worst healthy observer); None for a team above
+    :data:`INFO_MAX_ROBOTS`, without noise or without statistical thresholds."""
+    from .core import information as inf
+
+    sc = design.scenario
+    if design.m > INFO_MAX_ROBOTS or sc.noise.std <= 0 or sc.fdi.thresholds != "statistical":
+        return None
+    lap = design.analysis()["lap"]
+    log_g = inf.log_gamma(sc.fdi.false_alarm_rate, design.dt, design.m)
+    others = np.delete(np.arange(design.m), p)
+    norms = [a * math.sqrt(design.dim) for a in INFO_MAGNITUDES]   # a on every axis
+    samples = 256
+    while True:
+        h, g = inf.responses(lap, design.ko, design.dt, p, samples, others)
+        info = [inf.information(h[:, c], g[:, c], sc.noise.std) for c in range(len(others))]
+        bounds = [[inf.delay_bound(i, n, log_g) for i in info] for n in norms]
+        if all(b is not None for row in bounds for b in row) or samples >= INFO_MAX_SAMPLES:
+            break
+        samples *= 2
+    out = []
+    for a, n, row in zip(INFO_MAGNITUDES, norms, bounds):
+        steps = design.delay_bound_steps(n, start_step(fault.start, design.dt),
+                                         robots=np.array([p]))[:, 0]
+        test = float(np.max(np.delete(steps, p)))
+        first = [b for b in row if b is not None]
+        out.append({"per_axis": a, "norm": n,
+                    "bound_first": min(first) * design.dt if first else None,
+                    "bound_last": (max(row) * design.dt
+                                   if all(b is not None for b in row) else None),
+                    "threshold_test": None if math.isinf(test) else test * design.dt})
+    return {"log_gamma": log_g, "max_seconds": samples * design.dt, "magnitudes": out}
 
 def _notes(design, rep: dict) -> list[str]:
     sc, fdi = design.scenario, design.scenario.fdi
@@ -223,6 +266,18 @@ def _notes(design, rep: dict) -> list[str]:
             notes.append(
                 f"The fault on robot {f['robot']} at t = {f['start']:g} s is guaranteed "
                 f"isolated by every teammate within {delay:.3g} s.")
+        info = f.get("information_bound")
+        if info:
+            top = f">{info['max_seconds']:g}"
+            rows = "; ".join(
+                f"{r['per_axis']:g}: {_secs(r['bound_first'], top)}-"
+                f"{_secs(r['bound_last'], top)} (test {_secs(r['threshold_test'], 'none')})"
+                for r in info["magnitudes"])
+            notes.append(
+                f"Information bound (Lorden; log gamma = {info['log_gamma']:.1f}: the design "
+                f"rate over {design.m} tests per robot), a constant fault on robot "
+                f"{f['robot']} of m/s on every axis: least delay of any detector in s at the "
+                f"first-last teammate (the threshold test's guarantee): {rows}.")
     delay = rep["max_detection_delay"]["used"]
     if delay is not None:
         notes.append(f"Delta_d_max = {delay:.3g} s ({rep['max_detection_delay']['source']}).")
@@ -235,6 +290,10 @@ def _notes(design, rep: dict) -> list[str]:
                     "robots may resize before every teammate has isolated it, and the "
                     "others then see a changed graph (false alarms are likely).")
     return notes
+
+
+def _secs(x: float | None, none: str) -> str:
+    return f"{x:.2f}" if x is not None else none
 
 
 def _nan_none(x: float) -> float | None:
