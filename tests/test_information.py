@@ -56,7 +56,7 @@ def test_check_reports_the_bound_beside_the_threshold_test(paper_result):
     after 0.13-0.16 s, the bound there is 0.15-0.16 s (the threshold test is close to the
     best any detector can do for this large fault; not for small ones)."""
     d = paper_result.design
-    report = design_report(d)["faults"][0]
+    report = design_report(d, information=True)["faults"][0]
     info = report["information_bound"]
     assert [r["per_axis"] for r in info["magnitudes"]] == list(INFO_MAGNITUDES)
     paper = next(r for r in info["magnitudes"] if r["per_axis"] == 0.5)

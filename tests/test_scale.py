@@ -22,7 +22,7 @@ from swarmftc import graphs
 from swarmftc.connectivity import splitting_positions, strongly_connected
 from swarmftc.core import errordynamics as ed
 from swarmftc.core import thresholds as th
-from swarmftc.core.envelope import Decay, decay_at, tail_factor
+from swarmftc.core.envelope import Decay, add_decay_row, decay_at, tail_factor
 from swarmftc.design import TeamDesign
 
 
@@ -45,11 +45,20 @@ def _compiled_series(table, base, rate, start, end, steps, out):
                 out[q, i, k] = decay_at(table, base, start, f, steps[q], i, k)
 
 
+@njit(cache=True)
+def _compiled_rows(table, base, rate, start, end, steps, steady, out):
+    for q in range(steps.shape[0]):
+        f = tail_factor(rate, start, end, steps[q])
+        for i in range(out.shape[1]):
+            add_decay_row(table, base, start, f, steps[q], i, steady[i], out[q, i])
+
+
 @settings(max_examples=40, deadline=None)
 @given(rows=st.integers(1, 6), gap=st.integers(0, 5), tail=st.integers(0, 30),
        rate=st.floats(0.0, 0.999), seed=st.integers(0, 10_000))
 def test_compiled_lookup_equals_the_python_one(rows, gap, tail, rate, seed):
-    """decay_at (the loops') and Decay.at/series/row (Python) read the same term."""
+    """decay_at and add_decay_row (the loops') and Decay.at/series/row (Python) read the
+    same term, bit for bit."""
     rng = np.random.default_rng(seed)
     start = rows + gap if gap else rows
     d = Decay(rng.random((rows, 3, 3)), rng.random((3, 3)), rate, start, start + tail)
@@ -57,6 +66,10 @@ def test_compiled_lookup_equals_the_python_one(rows, gap, tail, rate, seed):
     out = np.empty((len(steps), 3, 3))
     _compiled_series(d.table, d.base, d.rate, d.start, d.end, steps, out)
     np.testing.assert_array_equal(out, d.series(steps))
+    steady = rng.random((3, 3))
+    rows_out = np.empty_like(out)
+    _compiled_rows(d.table, d.base, d.rate, d.start, d.end, steps, steady, rows_out)
+    np.testing.assert_array_equal(rows_out, steady[None] + out)
     for s in steps:
         np.testing.assert_array_equal(d.at(int(s)), out[s])
         np.testing.assert_array_equal(d.row(int(s), 1), out[s, 1])

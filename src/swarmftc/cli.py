@@ -400,7 +400,7 @@ def check(
     from .scenario import load_scenario
 
     try:
-        report = TeamDesign(load_scenario(scenario)).report()
+        report = TeamDesign(load_scenario(scenario)).report(information=True)
     except SwarmFTCError as exc:
         _fail(exc)
     if as_json:

@@ -504,12 +504,13 @@ class TeamDesign:
         return float(np.max(mdf[~np.eye(self.m, dtype=bool)]))
 
     # ------------------------------------------------------------- report
-    def report(self) -> dict:
+    def report(self, information: bool = False) -> dict:
         """The analysis ``swarmftc check`` prints (no simulation):
-        :func:`~swarmftc.design_report.design_report`."""
+        :func:`~swarmftc.design_report.design_report` (``information``: with the
+        information bound on detection delay, a few seconds more; ``check`` asks for it)."""
         from .design_report import design_report
 
-        return design_report(self)
+        return design_report(self, information=information)
 
     def notes(self) -> list[str]:
         """What the design implies for this scenario, in plain words (also in the summary)."""

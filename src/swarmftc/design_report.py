@@ -17,8 +17,9 @@ from .faults import magnitude, start_step
 from .validation import stability_limits
 
 
-def design_report(design) -> dict:
-    """The analysis ``swarmftc check`` prints (no simulation)."""
+def design_report(design, information: bool = False) -> dict:
+    """The analysis ``swarmftc check`` prints (no simulation); ``information``: each
+    constant fault's information bound on detection delay too (``_information_bound``)."""
     sc = design.scenario
     fdi = sc.fdi
     exact, gersh = stability_limits(design.topology, design.ko, [f.robot for f in sc.faults],
@@ -71,7 +72,7 @@ def design_report(design) -> dict:
         design.design_fault_size or float("nan")))
     rep["min_detectable_fault"] = {"eq37": design.paper_eq37,
                                    "thresholds_in_use": design.min_detectable_fault}
-    rep["faults"] = [_fault_report(design, f) for f in sc.faults]
+    rep["faults"] = [_fault_report(design, f, information) for f in sc.faults]
     notes += _robot_report(design, rep)
     notes += _safety_report(design, rep)
     notes += _notes(design, rep)
@@ -145,7 +146,7 @@ def _settle_time(design, thr: th.ThresholdSet) -> float:
     """First time (s) after which the decaying term is under 10 % of the steady one."""
     return float(thr.decay.settles(0.1 * thr.steady) * design.dt)
 
-def _fault_report(design, fault) -> dict:
+def _fault_report(design, fault, information: bool = False) -> dict:
     if fault.kind != "constant":
         return {"robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": None,
                 "steady_signature": None, "guaranteed_isolation_delay": None}
@@ -159,7 +160,7 @@ def _fault_report(design, fault) -> dict:
         "robot": fault.robot, "start": fault.start, "kind": fault.kind, "size": size,
         "steady_signature": size / design.ko,
         "guaranteed_isolation_delay": None if math.isinf(worst) else worst * design.dt,
-        "information_bound": _information_bound(design, fault, p),
+        "information_bound": _information_bound(design, fault, p) if information else None,
     }
 
 

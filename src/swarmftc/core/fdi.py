@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from .envelope import decay_at
+from .envelope import add_decay_row
 
 
 @njit(cache=True, inline="always")
@@ -63,11 +63,11 @@ def threshold_row(steady, table, base, start, factor, step, row, hold, hold_unti
     its previous thresholds ``hold`` (m,) until ``hold_until``, while its residuals still
     carry the previous graph's covariance.
     """
-    m = out.shape[0]
-    for k in range(m):
-        out[k] = steady[k] + decay_at(table, base, start, factor, step, row, k)
-        if step < hold_until and hold[k] > out[k]:
-            out[k] = hold[k]
+    add_decay_row(table, base, start, factor, step, row, steady, out)
+    if step < hold_until:
+        for k in range(out.shape[0]):
+            if hold[k] > out[k]:
+                out[k] = hold[k]
 
 
 @njit(cache=True, inline="always")
