@@ -129,7 +129,7 @@ def child_resize(m: int, duration: float) -> dict:
         base = new.steady[np.ix_(live, live)]
         ratio = steady / base
         out.update(switch_seconds=time.perf_counter() - t0, at=step * d.dt,
-                   held_s=float(settle.max() * d.dt), held_over_new=float((held / base).max()),
+                   held_s=float(settle * d.dt), held_over_new=float((held / base).max()),
                    steady_median=float(np.median(ratio)), steady_max=float(ratio.max()),
                    above_10=float((ratio > 1.1).mean()))
     return out

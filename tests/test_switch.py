@@ -97,11 +97,11 @@ def test_the_switch_bound_covers_the_exact_variance_at_every_step(case):
     excess, steady = _exact_excess(lap_old, lap_new, keep, ko, dt, std, process, 1)
     var, steps, rest = switch_excess_bound(lap_old, lap_new, keep, ko, dt, std, steady,
                                            process=process)
-    horizon = int(steps.max()) + 400
+    horizon = steps + 400
     excess, _ = _exact_excess(lap_old, lap_new, keep, ko, dt, std, process, horizon)
     total = steady[None] + excess
     assert np.all(var[None] >= total * (1 - 1e-9) - 1e-300)
-    after = np.sqrt(np.maximum(total[int(steps.max()):], 0.0))
+    after = np.sqrt(np.maximum(total[steps:], 0.0))
     allowed = np.sqrt(steady * (1 + 1e-3)) + rest
     assert np.all(after <= allowed[None] * (1 + 1e-9))
 
@@ -190,7 +190,7 @@ def test_a_100_robot_swarm_excludes_only_the_faulty_robot():
     # steady thresholds (a little above, where the bound is loose) apply
     d = res.design
     held, settle, steady = d.switch(frozenset(), frozenset({1}), res.resizes[0][0])
-    assert settle.max() * d.dt < 10.0
+    assert settle * d.dt < 10.0
     live = np.flatnonzero(d.plan(frozenset({1})).live)
     ratio = steady / d.plan(frozenset({1})).steady[np.ix_(live, live)]
     assert ratio.min() >= 1.0 and np.median(ratio) < 1.05

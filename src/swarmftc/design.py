@@ -300,17 +300,17 @@ class TeamDesign:
         p = int(np.searchsorted(live, row))
         out[live] = held[p]
         row_steady[live] = steady[p]
-        return out, step + int(settle[p]), row_steady
+        return out, step + settle, row_steady
 
     TRANSITION_MAX_M = 20   # largest roster whose switch variance is exact (dense, m^4 per step)
     SWITCH_TOLERANCE = 1e-3   # a switch's excess variance is held until under this of the new
     SWITCH_CACHE = 4          # switches kept (one per step of a batch's trials)
 
     def switch(self, old: frozenset[int], new: frozenset[int],
-               step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+               step: int) -> tuple[np.ndarray, int, np.ndarray] | None:
         """A switch at ``step`` (see :meth:`transition`), for the new roster's live robots:
-        the thresholds held (m_n, m_n) [observer, robot], per observer the steps (m_n,) they
-        are held, and the steady thresholds (m_n, m_n) after; None where not derived.
+        the thresholds held (m_n, m_n) [observer, robot], the steps they are held and the
+        steady thresholds (m_n, m_n) after; None where not derived.
 
         After the switch the residual is the sum of the new roster's stationary process,
         what the old roster's noise carried over (its variance exact up to
@@ -343,14 +343,14 @@ class TeamDesign:
             factor = self.initial_error_bound / math.sqrt(self.m)   # ||e_k|| at t = 0
             fast = initial.end if initial.is_exact or initial.end <= initial.start else (
                 initial.start)
-            after = max(int(steps.max()), fast)
+            after = max(steps, fast)
             thr = self.threshold_set(new)
             own = thr.decay   # the new roster's own term, read at step + t
             extra = _excess_over(initial.scaled(factor), own, step, after,
                                  self.n_steps + 1 - step)
             held = q * np.sqrt(var) + factor * initial.peak()
             steady = thr.steady + q * slow + extra
-            result = (np.maximum(held, steady), np.full(m_n, after), steady)
+            result = (np.maximum(held, steady), int(after), steady)
         with self._lock:
             switches = [k for k in self._analysis if isinstance(k, tuple) and k[0] == "switch"]
             for k in switches[: max(len(switches) - self.SWITCH_CACHE + 1, 0)]:
@@ -368,7 +368,7 @@ class TeamDesign:
                     and self.topology.is_strongly_connected(self._live(new)))
 
     def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
-        """(variance (m_n, m_n) after the switch at its largest, steps per observer (m_n,)
+        """(variance (m_n, m_n) after the switch at its largest, the steps
         after which its excess is negligible or bounded by the third item, a standard
         deviation (m_n, m_n)) or None where the switch is not derived (see
         :meth:`transition`): exact up to
@@ -388,7 +388,7 @@ class TeamDesign:
             if live_old.sum() <= self.TRANSITION_MAX_M:
                 excess, steps = ed.transition_excess(*args, process=process,
                                                      rtol=self.SWITCH_TOLERANCE)
-                result = (a_new["variance"] + excess, np.full(len(keep), steps),
+                result = (a_new["variance"] + excess, int(steps),
                           np.zeros_like(excess))
             else:
                 result = ed.switch_excess_bound(*args, a_new["variance"], process=process,

@@ -137,27 +137,6 @@ class Decay:
             step = max(step, min(self.start + int(np.ceil(t)), self.end))
         return step
 
-    def settles_rows(self, limit: np.ndarray) -> np.ndarray:
-        """Per row (m,): the first step from which ``|d[s, row]| <= limit[row]`` ((m, m))
-        at every later step."""
-        m = self.shape[0]
-        step = np.zeros(m, dtype=np.int64)
-        if len(self.table):
-            over = np.any(np.abs(self.table) > limit[None], axis=2)   # (R, m)
-            last = len(self.table) - 1 - np.argmax(over[::-1], axis=0)
-            hit = over.any(axis=0)
-            step = np.where(hit, last + 1, 0)
-            if self.start > len(self.table):   # the last row stands for every step to start
-                step = np.where(hit & (last == len(self.table) - 1), self.start, step)
-        big = np.abs(self.base) > limit
-        if self.end > self.start and big.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                need = np.log(limit / np.abs(self.base)) / np.log(self.rate)
-            t = np.nanmax(np.where(big, need, 0.0), axis=1)
-            tail = np.minimum(self.start + np.ceil(t), self.end).astype(np.int64)
-            step = np.where(big.any(axis=1), np.maximum(step, tail), step)
-        return step
-
     def peak(self) -> np.ndarray:
         """``max_s |d[s]|`` (m, m)."""
         top = np.abs(self.base) if self.end > self.start else np.zeros(self.shape)

@@ -648,11 +648,11 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
                         ko: float, dt: float, std: float, steady: np.ndarray,
                         process: float = 0.0, rtol: float = 1e-3,
                         max_steps: int = MAX_RESPONSE_STEPS
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        ) -> tuple[np.ndarray, int, np.ndarray]:
     """An upper bound on what a switch carries over (as :func:`transition_excess`) for any
     team size, in ``O(steps nnz m)`` per changed observer: the largest variance
-    ``(m_n, m_n)`` m^2 each residual ``r[i, k]`` can have after the switch; per observer
-    (m_n,) the steps after which the standard deviation stays within the third result
+    ``(m_n, m_n)`` m^2 each residual ``r[i, k]`` can have after the switch; the steps
+    after which the standard deviation stays within the third result
     ``(m_n, m_n)`` (m) of the new stationary ``sqrt(steady)`` ((m_n, m_n) m^2).
 
     The kept part ``y = z_old[keep]`` of the old roster's error obeys the new recursion
@@ -682,7 +682,7 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
             idx.extend(heard)
             ptr.append(len(idx))
     if not rows:
-        return steady.copy(), np.zeros(m_n, dtype=np.int64), np.zeros((m_n, m_n))
+        return steady.copy(), 0, np.zeros((m_n, m_n))
     changed = ChangedRows(np.array(rows, dtype=np.int64), np.array(ptr, dtype=np.int64),
                           np.array(idx, dtype=np.int64))
     dt_ko = dt * ko
@@ -698,7 +698,7 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
                                               nonnegative_steps(lap_new, ko, dt), max_steps)
     if not ok:
         raise RuntimeError("the switched observer error does not settle")
-    return (np.sqrt(steady) + bump) ** 2, np.full(m_n, closed.max()), rest
+    return (np.sqrt(steady) + bump) ** 2, int(closed.max()), rest
 
 
 class ChangedRows(NamedTuple):

@@ -23,8 +23,8 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular, toeplitz
 
 from .errordynamics import a_matrix
+from .thresholds import SECONDS_PER_HOUR
 
-SECONDS_PER_HOUR = 3600.0
 RESPONSE_TOL = 1e-13   # a noise response is summed until its terms are this small (relative)
 JITTER = 1e-12         # relative: added to the covariance's diagonal if Cholesky needs it
 
