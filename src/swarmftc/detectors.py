@@ -48,7 +48,9 @@ class Detectors:
             return no_detector(len(keys), self.design.m)
         rows = [self.rows(k) for k in keys]
         fields = ("deg", "gain", "inv_std", "fit", "mode", "curv", "gate", "alpha", "beta", "limit")
-        arrays = {f: np.stack([r[f] for r in rows]) for f in fields}
+        # C order whatever the rows' (the lag columns are fancy-indexed): one type
+        # signature of the compiled loops for every test, so one compilation
+        arrays = {f: np.ascontiguousarray(np.stack([r[f] for r in rows])) for f in fields}
         return Detector(self.kind, self.nu, self.lags, self.stride, **arrays)
 
     def arm_step(self) -> int:
