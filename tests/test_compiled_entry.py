@@ -11,7 +11,7 @@ from numba import njit
 
 import swarmftc
 import swarmftc.robot as robot
-from conftest import lossy_grace_dict
+from conftest import PAPER, lossy_grace_dict
 from swarmftc.core.records import CompiledEntry
 
 
@@ -57,3 +57,21 @@ def test_batch_loop_types_stay_those_of_the_first_call(monkeypatch):
     assert checked == unchecked
     assert [s["final"] for s in stepped] == [s["final"] for s in unchecked]
     assert all(s["resizes"] for s in checked)
+
+
+def test_every_test_on_the_residuals_hands_the_loops_the_same_types():
+    """The threshold test, cusum and glr share one compilation of each loop: their
+    :class:`~swarmftc.core.records.Detector` records type alike (a non-contiguous lag
+    column once made each test compile its own run_team, run_batch and node_period)."""
+    from numba import typeof
+
+    from swarmftc.design import TeamDesign
+
+    sc = swarmftc.load_scenario(PAPER)
+    types = {}
+    for test in ("threshold", "cusum", "glr"):
+        design = TeamDesign(sc.replace(fdi={"test": test}))
+        for excluded in ([frozenset()], [frozenset(), frozenset({2})]):
+            det = design.detectors.stacked(excluded)
+            types[test, len(excluded)] = typeof(det)
+    assert len(set(types.values())) == 1, types
