@@ -18,6 +18,9 @@ pytestmark = pytest.mark.skipif(testbed.available() is not None,
                                 reason=f"network namespaces: {testbed.available()}")
 
 
+LAG_ALLOWANCE = 0.5   # s: the silence timeout (1 s) less what a robot's steps may lag
+
+
 def scenario(tmp_path, *, faults=True, duration=20.0, silence=1.0):
     """5 robots on a ring with chords, 20 s, robot 2 faulty from 12 s (unless ``faults``
     is False)."""
@@ -64,7 +67,10 @@ def test_a_longer_cut_excludes_the_robot_as_silent_and_the_rest_reform(tmp_path)
     # robot 4, hearing nobody, excluded its own in-neighbours as silent (its side of the
     # partition); once it hears the rosters without itself it leaves
     assert {p for p in seen if p[0] == 4} <= {(4, 2), (4, 3)}
-    assert all(6.9 < r["time"] < 11.0 for r in s["resizes"]), s["resizes"]
+    # a resize's time is its robot's step, which under load lags the wall clock that the
+    # cut and the silence timeout run on (by 0.14 s, seen once in CI): not before the cut
+    # plus half the timeout, and soon after the cut plus the timeout
+    assert all(6.0 + LAG_ALLOWANCE < r["time"] < 11.0 for r in s["resizes"]), s["resizes"]
     assert s["final"]["team"] == [1, 2, 3, 5] and s["final"]["formation_error"] < 0.05
     assert "silent" in logs["robot-5.log"]
 
@@ -95,7 +101,7 @@ def test_a_split_leaves_each_side_consistent(tmp_path):
     each = excluded_by_each(s["resizes"])
     # ring with chords: 1 hears 4, 5; 2 hears 1, 5; 3 hears 1, 2; 4 hears 2, 3; 5 hears 3, 4
     assert each == {1: {4, 5}, 2: {4, 5}, 3: {1, 2}, 4: {1, 2}, 5: {1, 2}}, each
-    assert all(6.9 < r["time"] < 12.0 for r in s["resizes"]), s["resizes"]
+    assert all(6.0 + LAG_ALLOWANCE < r["time"] < 12.0 for r in s["resizes"]), s["resizes"]
     assert "silent" in logs["robot-1.log"] and "silent" in logs["robot-3.log"]
 
 

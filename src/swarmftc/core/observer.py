@@ -87,7 +87,7 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
         r = acc[self_col, a] - cnt[self_col] * own
         if measured:
             r = r + (meas[a] - U[a] - own)
-        uh = f * (xd_dot[self_col, a] + kc * (xd[self_col, a] - (own + ui[self_col, a])))
+        uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a], own + ui[self_col, a])
         yh_out[self_col, a] = own + dtko * r
         ui[self_col, a] += dt * uh
         sq += r * r
@@ -102,7 +102,7 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
         for a in range(n):
             own = yh[row, k, a]
             r = acc[k, a] - c * own                        # eq. 14: sum_j (yh[j,k] - yh[i,k])
-            uh = f * (xd_dot[k, a] + kc * (xd[k, a] - (own + ui[k, a])))  # eq. 12
+            uh = f * command(xd_dot[k, a], kc, xd[k, a], own + ui[k, a])  # eq. 12
             yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
             ui[k, a] += dt * uh
             sq += r * r
@@ -115,9 +115,17 @@ def _command_scale(yh, ui, xd, xd_dot, kc, u_max):  # pragma: no cover - compile
     above (else 1): its estimate ``yh + ui`` (n,) and desired position and rate (n,)."""
     sq = 0.0
     for a in range(yh.shape[0]):
-        uh = xd_dot[a] + kc * (xd[a] - (yh[a] + ui[a]))
+        uh = command(xd_dot[a], kc, xd[a], yh[a] + ui[a])
         sq += uh * uh
     return limit_factor(sq, u_max)
+
+
+@njit(cache=True, inline="always")
+def command(rate, kc, xd, y):  # pragma: no cover - compiled
+    """Eq. 12 on one axis, the one spelling every loop uses: ``rate + k_c (xd - y)``
+    (m/s) for the desired position ``xd`` (m) and rate ``rate`` (m/s) and the estimate
+    with its control integral ``y = yh + ui`` (m)."""
+    return rate + kc * (xd - y)
 
 
 @njit(cache=True, inline="always")

@@ -274,6 +274,12 @@ class BatchState:
         """(B, m, n) m: the positions the loops integrate (and measure)."""
         return self.plant.x
 
+    @property
+    def clipped(self) -> np.ndarray:
+        """(B, m) int64: each trial's periods with a unicycle's wheel clipped, per robot
+        (as :attr:`~swarmftc.sim.lanes.LaneState.clipped`)."""
+        return self.plant.clipped
+
     def scheduled(self) -> np.ndarray:
         """(B,) bool: the trials with a drop scheduled (their messages carry it)."""
         return (self.fdi.resize_at >= 0).any(axis=(1, 2))
@@ -518,8 +524,12 @@ class BatchRunner:
         lanes: the same every step), and (B, 0, m, 2) for plants without wheels."""
         d, b = self.design, len(self.inputs)
         if self._wheels is None:
-            k = (self._chunk_len if self._wheel_faults
-                 else (1 if self.lanes else self._chunk_len) if self.model == UNICYCLE else 0)
+            if self._wheel_faults or (self.model == UNICYCLE and not self.lanes):
+                k = self._chunk_len
+            elif self.model == UNICYCLE:
+                k = 1      # healthy wheels, the same every step
+            else:
+                k = 0
             self._wheels = (np.ones((b, k, d.m, 2)), np.zeros((b, k, d.m, 2)))
         wheel_gain, wheel_bias = self._wheels
         if self._wheel_faults:
@@ -615,7 +625,7 @@ class BatchRunner:
 
     def result(self, trial: int = 0) -> Result:
         if self.model == UNICYCLE:
-            clipped = self.state.clipped if self.lanes else self.state.plant.clipped
+            clipped = self.state.clipped
         else:
             clipped = getattr(self.plant, "clipped", None)
         return Result.from_run(self.design, self.rec[trial], self.events[trial],

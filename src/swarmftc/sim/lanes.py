@@ -46,7 +46,7 @@ from ..core.envelope import tail_factor
 from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
-from ..core.observer import limit_factor
+from ..core.observer import command, limit_factor
 from ..core.records import Observers, PlantState, Rosters, new_schedule, take
 from ..plants.inline import UNICYCLE
 from ..plants.unicycle import advance_unicycle, start_headings
@@ -229,14 +229,14 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                     for a in range(n):
                         for l in range(L):
                             xd = cen[s, a] + offsets[i, k, a, l]
-                            uh = cen_rate[s, a] + kc * (xd - (cur[i, k, a, l] + ui[i, k, a, l]))
+                            uh = command(cen_rate[s, a], kc, xd, cur[i, k, a, l] + ui[i, k, a, l])
                             sq[l] += uh * uh
                     for l in range(L):
                         scale[k, l] = limit_factor(sq[l], u_max)
             for a in range(n):  # the command (eq. 12, own component) and its integral
                 for l in range(L):
                     xd = cen[s, a] + offsets[i, i, a, l]  # desired position (J^-1 sigma_d)
-                    uh = cen_rate[s, a] + kc * (xd - (cur[i, i, a, l] + ui[i, i, a, l]))
+                    uh = command(cen_rate[s, a], kc, xd, cur[i, i, a, l] + ui[i, i, a, l])
                     if limiting:   # (loop-invariant: the compiler takes it out of the loop)
                         uh *= scale[i, l]
                     u[i, a, l] = uh if not out[i, l] else 0.0
@@ -247,7 +247,7 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                         nxt[i, k, a, l] = cur[i, k, a, l] + dtko * acc[k, a, l]
                     for l in range(L):
                         xd = cen[s, a] + offsets[i, k, a, l]
-                        uh = cen_rate[s, a] + kc * (xd - (cur[i, k, a, l] + ui[i, k, a, l]))
+                        uh = command(cen_rate[s, a], kc, xd, cur[i, k, a, l] + ui[i, k, a, l])
                         if limiting:
                             uh *= scale[k, l]
                         ui[i, k, a, l] += dt * uh
