@@ -65,3 +65,14 @@ def test_bench_scale_resize_runs():
     for fragment in ["N = 12, Delta_d_max 3 s", "N = 60, Delta_d_max 3 s", "excluded [2]",
                      "switch at", "held", "steady after / new"]:
         assert fragment in proc.stdout
+
+
+def test_bench_cold_runs():
+    """``--warm``: the stages on the checkout's cache (the fresh-cache run compiles every
+    kernel again: minutes, the benchmark's own job)."""
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_cold.py"),
+                           "--warm"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for fragment in ["one run of the paper scenario", "SIMD lanes", "per-trial loops",
+                     "cusum", "glr", "launch's kernels", "total", "process wall time"]:
+        assert fragment in proc.stdout

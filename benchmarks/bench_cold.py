@@ -1,0 +1,105 @@
+"""What a fresh install waits for: numba compiling the kernels into an empty cache.
+
+Prints, in a process of its own whose numba cache starts empty (``NUMBA_CACHE_DIR`` in a
+temporary directory; the checkout's cache is not touched), the time of each first use in
+the order a new user meets them, then the same again in a second process on that cache
+(what every later run pays: loading the compiled code):
+
+- ``import swarmftc`` and the paper scenario's design,
+- one run of the paper scenario (``swarmftc run``: the team loop),
+- a batch of 8 trials (the SIMD lanes) and the same in per-trial loops (``lanes=False``),
+- a batch with ``fdi.test = "cusum"`` and one with ``"glr"`` (per-trial loops: every test
+  shares the loops' compilation, so these load what the threshold test compiled),
+- one robot's period (``swarmftc launch`` compiles it once before it starts the robots).
+
+    python benchmarks/bench_cold.py [--warm]
+
+``--warm``: only the second process, on the checkout's own cache (no compilation if the
+suite or a run has filled it: what ``tests/test_benchmarks_run.py`` runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def stages() -> None:
+    """The first uses, timed one after another in this process (printed as they end)."""
+    t0 = time.perf_counter()
+
+    def done(label: str, start: float) -> float:
+        now = time.perf_counter()
+        print(f"  {label:44s} {now - start:7.1f} s", flush=True)
+        return now
+
+    import swarmftc
+    from swarmftc import Trial, simulate_batch
+    from swarmftc.design import TeamDesign
+    from swarmftc.runtime.robot_proc import load_kernels
+
+    sc = swarmftc.load_scenario(PAPER)
+    design = TeamDesign(sc)
+    design.plan()
+    t = done("import and the paper scenario's design", t0)
+    swarmftc.simulate(sc.replace(sim={"record_every": 100, "record_estimates": False}))
+    t = done("one run of the paper scenario", t)
+    trials = [Trial(seed=1 + b) for b in range(8)]
+    simulate_batch(sc, trials, record_every=1000, residuals=False)
+    t = done("a batch of 8 trials, SIMD lanes", t)
+    simulate_batch(sc, trials, record_every=1000, residuals=False, lanes=False)
+    t = done("the same, per-trial loops", t)
+    for test in ("cusum", "glr"):
+        simulate_batch(sc.replace(fdi={"test": test}), trials, record_every=1000,
+                       residuals=False)
+        t = done(f"the same with fdi.test = \"{test}\"", t)
+    load_kernels(design, 1)
+    t = done("one robot's period (launch's kernels)", t)
+    done("total", t0)
+
+
+def run_stages(cache: str | None) -> float:
+    """:func:`stages` in a fresh process with numba's cache at ``cache`` (None: the
+    checkout's); returns its wall time (s)."""
+    env = dict(os.environ)
+    if cache is not None:
+        env["NUMBA_CACHE_DIR"] = cache
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, __file__, "--stages"], env=env)
+    if proc.returncode:
+        raise SystemExit(proc.returncode)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--warm", action="store_true", help="only a process on the checkout's cache")
+    ap.add_argument("--stages", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.stages:
+        stages()
+        return
+    if args.warm:
+        print("on the checkout's numba cache:")
+        wall = run_stages(None)
+        print(f"process wall time {wall:.1f} s")
+        return
+    with tempfile.TemporaryDirectory() as cache:
+        print("fresh install (empty numba cache):")
+        cold = run_stages(cache)
+        print("\nsecond process on that cache:")
+        warm = run_stages(cache)
+    print(f"\nprocess wall time: fresh {cold:.1f} s, cached {warm:.1f} s "
+          f"({cold / warm:.1f}x)")
+
+
+if __name__ == "__main__":
+    main()
