@@ -42,7 +42,8 @@ def test_node_period_types_stay_those_of_the_first_period(monkeypatch):
 
 def test_batch_loop_types_stay_those_of_the_first_call(monkeypatch):
     """The per-trial loops (called at their entry by every period of a Python plant) over
-    chunks, plan changes (resizes) and grace clearances keep their argument types."""
+    chunks, plan changes (resizes) and grace clearances keep their argument types, for a
+    batch (run_batch) and for one trial (the team loop itself)."""
     import swarmftc.sim.engine as engine
     from swarmftc import Trial, simulate_batch
     from test_plants import SteppedSingleIntegrator
@@ -54,9 +55,13 @@ def test_batch_loop_types_stay_those_of_the_first_call(monkeypatch):
     checked = [r.summary() for r in simulate_batch(sc, trials, lanes=False)]
     stepped = [r.summary() for r in simulate_batch(sc, trials,
                                                    plant=SteppedSingleIntegrator)]
+    # one trial runs the team loop itself (not run_batch): the same numbers, the same types
+    alone = [simulate_batch(sc, trials[:1], lanes=False)[0].summary(),
+             simulate_batch(sc, trials[:1], plant=SteppedSingleIntegrator)[0].summary()]
     assert checked == unchecked
     assert [s["final"] for s in stepped] == [s["final"] for s in unchecked]
     assert all(s["resizes"] for s in checked)
+    assert alone[0] == unchecked[0] and alone[1]["final"] == unchecked[0]["final"]
 
 
 def test_every_test_on_the_residuals_hands_the_loops_the_same_types():

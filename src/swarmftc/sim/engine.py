@@ -422,7 +422,9 @@ class BatchRunner:
         self.recording = Recording(every, design.n_steps, *arrays,
                                    np.stack([r.columns for r in self.rec]))
         threaded = trials == 1 and m >= PARALLEL_FROM
-        self.loop = run_team_parallel if threaded else run_batch
+        # one trial runs the team loop itself: run_batch's parallel build of the same
+        # loop costs a fresh install about 70 s more to compile (benchmarks/bench_cold.py)
+        self.loop = (run_team_parallel if threaded else run_team) if trials == 1 else run_batch
         self.threads = get_num_threads() if threaded else 1
         self.events_rec = Events(np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64),
                                  np.zeros((trials, 1), dtype=np.int64))
@@ -438,6 +440,7 @@ class BatchRunner:
         self._agreed_at = np.full(trials, -1, dtype=np.int64)   # step of the last pass
         self._chunk = None
         self._batch_entry: CompiledEntry | None = None
+        self._one: tuple[tuple, list] | None = None   # one trial's records and their views
         self._wheels = None
         self._wheel_faults = any(has_wheel_faults(p.faults) for p in inputs)
         self._buffers = None
@@ -552,15 +555,27 @@ class BatchRunner:
             records = (st.plant, st.obs, st.ros, st.fdi, plans.tables, self.team, inputs,
                        self.recording, self.events_rec, scr)
             if self.loop is run_team_parallel:  # one large team: threads over observers
-                one = [r if r is plans.tables or r is self.team else take(r, 0)
-                       for r in records]
-                self.steps[0] = self.loop(int(self.steps[0]), end, *one)
+                self.steps[0] = self.loop(int(self.steps[0]), end, *self._one_trial(records))
+            elif self.loop is run_team:  # at the compiled entry, as the batch below
+                args = (int(self.steps[0]), end, *self._one_trial(records))
+                if self._batch_entry is None:
+                    self._batch_entry = CompiledEntry(run_team, args, check=CHECK_ENTRY_TYPES)
+                self.steps[0] = self._batch_entry(*args)
             else:  # at the compiled entry: a Python plant calls this every period
                 args = (self.steps, end, *records)
                 if self._batch_entry is None:
                     self._batch_entry = CompiledEntry(run_batch, args, check=CHECK_ENTRY_TYPES)
                 self._batch_entry(*args)
             self._collect()
+
+    def _one_trial(self, records: tuple) -> list:
+        """The records of the batch's one trial as the team loop takes them (trial 0's
+        views; the plans and the team as they are), made again only when a record is."""
+        if self._one is None or any(a is not b for a, b in zip(self._one[0], records)):
+            tables, team = self.plans.tables, self.team
+            self._one = (records, [r if r is tables or r is team else take(r, 0)
+                                   for r in records])
+        return self._one[1]
 
     def _advance_lanes(self, end: int, first: int, gain, bias, wheel_gain, wheel_bias) -> None:
         st, L = self.state, self.lane_count
