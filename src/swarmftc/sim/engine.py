@@ -423,7 +423,7 @@ class BatchRunner:
                                    np.stack([r.columns for r in self.rec]))
         threaded = trials == 1 and m >= PARALLEL_FROM
         # one trial runs the team loop itself: run_batch's parallel build of the same
-        # loop costs a fresh install about 70 s more to compile (benchmarks/bench_cold.py)
+        # loop costs a fresh install about 55 s more to compile (benchmarks/bench_cold.py)
         self.loop = (run_team_parallel if threaded else run_team) if trials == 1 else run_batch
         self.threads = get_num_threads() if threaded else 1
         self.events_rec = Events(np.zeros((trials, max(4 * m * m, 1024), 4), dtype=np.int64),
