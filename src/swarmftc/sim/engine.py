@@ -439,7 +439,7 @@ class BatchRunner:
         self._agreeing = np.zeros(trials, dtype=bool)   # a drop still spreading (agreement)
         self._agreed_at = np.full(trials, -1, dtype=np.int64)   # step of the last pass
         self._chunk = None
-        self._batch_entry: CompiledEntry | None = None
+        self._entry: CompiledEntry | None = None   # the loop's (run_team or run_batch)
         self._one: tuple[tuple, list] | None = None   # one trial's records and their views
         self._wheels = None
         self._wheel_faults = any(has_wheel_faults(p.faults) for p in inputs)
@@ -556,16 +556,15 @@ class BatchRunner:
                        self.recording, self.events_rec, scr)
             if self.loop is run_team_parallel:  # one large team: threads over observers
                 self.steps[0] = self.loop(int(self.steps[0]), end, *self._one_trial(records))
-            elif self.loop is run_team:  # at the compiled entry, as the batch below
-                args = (int(self.steps[0]), end, *self._one_trial(records))
-                if self._batch_entry is None:
-                    self._batch_entry = CompiledEntry(run_team, args, check=CHECK_ENTRY_TYPES)
-                self.steps[0] = self._batch_entry(*args)
             else:  # at the compiled entry: a Python plant calls this every period
-                args = (self.steps, end, *records)
-                if self._batch_entry is None:
-                    self._batch_entry = CompiledEntry(run_batch, args, check=CHECK_ENTRY_TYPES)
-                self._batch_entry(*args)
+                one = self.loop is run_team   # one trial: its step comes back
+                args = ((int(self.steps[0]), end, *self._one_trial(records)) if one
+                        else (self.steps, end, *records))
+                if self._entry is None:
+                    self._entry = CompiledEntry(self.loop, args, check=CHECK_ENTRY_TYPES)
+                step = self._entry(*args)
+                if one:
+                    self.steps[0] = step
             self._collect()
 
     def _one_trial(self, records: tuple) -> list:
