@@ -18,10 +18,13 @@ pytestmark = pytest.mark.skipif(testbed.available() is not None,
                                 reason=f"network namespaces: {testbed.available()}")
 
 
-LAG_ALLOWANCE = 0.5   # s: the silence timeout (1 s) less what a robot's steps may lag
+SILENCE = 1.0   # s: the scenario's silence timeout
+# s: a silent robot is judged at most REALTIME_WAIT periods (0.2 s) after its period's start,
+# and its last message arrived up to a period before the cut
+JUDGE_SLACK = 0.3
 
 
-def scenario(tmp_path, *, faults=True, duration=20.0, silence=1.0):
+def scenario(tmp_path, *, faults=True, duration=20.0, silence=SILENCE):
     """5 robots on a ring with chords, 20 s, robot 2 faulty from 12 s (unless ``faults``
     is False)."""
     data = base_dict(sim={"duration": duration, "dt": 0.01, "seed": 4},
@@ -41,6 +44,19 @@ def _run(tmp_path, *, faults=True, **faults_between_hosts):
                                                   [1, 2, 3, 4, 5], tmp_path / "hosts",
                                                   **faults_between_hosts)
     return res.summary(), codes, events, logs
+
+
+def resize_walls(tmp_path, resizes) -> list[float]:
+    """Each resize's wall time, s after the run's ``t0``: the start of the observer's period
+    (``t0 + (s + 1/2) dt`` plus its logged lag). A resize's ``time`` is its robot's step,
+    and under load a realtime team runs behind its clock, paced by its messages (by 3 s,
+    seen once in CI), while the cut and the silence timeout run on the wall clock."""
+    out = []
+    for r in resizes:
+        log = np.load(tmp_path / "hosts" / f"robot-{r['observer']}" / f"robot-{r['observer']}.npz")
+        step = round(r["time"] / 0.01)
+        out.append((step + 0.5) * 0.01 + float(log["lag"][step]))
+    return out
 
 
 def test_a_cut_shorter_than_the_silence_timeout_excludes_nobody(tmp_path):
@@ -67,10 +83,9 @@ def test_a_longer_cut_excludes_the_robot_as_silent_and_the_rest_reform(tmp_path)
     # robot 4, hearing nobody, excluded its own in-neighbours as silent (its side of the
     # partition); once it hears the rosters without itself it leaves
     assert {p for p in seen if p[0] == 4} <= {(4, 2), (4, 3)}
-    # a resize's time is its robot's step, which under load lags the wall clock that the
-    # cut and the silence timeout run on (by 0.14 s, seen once in CI): not before the cut
-    # plus half the timeout, and soon after the cut plus the timeout
-    assert all(6.0 + LAG_ALLOWANCE < r["time"] < 11.0 for r in s["resizes"]), s["resizes"]
+    # by the wall clock: not before the cut plus the silence timeout, and soon after it
+    walls = resize_walls(tmp_path, s["resizes"])
+    assert all(6.0 + SILENCE - JUDGE_SLACK < w < 11.0 for w in walls), (walls, s["resizes"])
     assert s["final"]["team"] == [1, 2, 3, 5] and s["final"]["formation_error"] < 0.05
     assert "silent" in logs["robot-5.log"]
 
@@ -101,7 +116,8 @@ def test_a_split_leaves_each_side_consistent(tmp_path):
     each = excluded_by_each(s["resizes"])
     # ring with chords: 1 hears 4, 5; 2 hears 1, 5; 3 hears 1, 2; 4 hears 2, 3; 5 hears 3, 4
     assert each == {1: {4, 5}, 2: {4, 5}, 3: {1, 2}, 4: {1, 2}, 5: {1, 2}}, each
-    assert all(6.0 + LAG_ALLOWANCE < r["time"] < 12.0 for r in s["resizes"]), s["resizes"]
+    walls = resize_walls(tmp_path, s["resizes"])
+    assert all(6.0 + SILENCE - JUDGE_SLACK < w < 12.0 for w in walls), (walls, s["resizes"])
     assert "silent" in logs["robot-1.log"] and "silent" in logs["robot-3.log"]
 
 
