@@ -4,19 +4,22 @@ PY     := $(VENV)/bin/python
 STAMP_RUN  := $(VENV)/.installed-run
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: run test bench lint docs clean clean-cache
+# the dependency set CI tests (constraints.txt); pip install swarmftc alone is unpinned
+PIP := $(PY) -m pip install -q -c constraints.txt
+
+.PHONY: run test bench lint docs clean clean-cache constraints
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 
 # every extra (runtime, dask, physics): every command the README shows works after make run
-$(STAMP_RUN): pyproject.toml | $(PY)
-	$(PY) -m pip install -q -e '.[all]'
+$(STAMP_RUN): pyproject.toml constraints.txt | $(PY)
+	$(PIP) -e '.[all]'
 	touch $@
 
-$(STAMP_TEST): pyproject.toml | $(PY)
-	$(PY) -m pip install -q -e '.[dev]'
+$(STAMP_TEST): pyproject.toml constraints.txt | $(PY)
+	$(PIP) -e '.[dev]'
 	touch $@ $(STAMP_RUN)
 
 ## run: the paper's scenario (Section 5): summary, time series and Figures 1-3 in out/paper
@@ -46,3 +49,10 @@ clean-cache:
 
 clean: clean-cache
 	rm -rf $(VENV) out .pytest_cache site
+
+## constraints: renew constraints.txt from this .venv (newest versions: `pip install -U`
+## what you want first, then run the whole suite before committing it)
+constraints: $(STAMP_TEST)
+	{ grep '^#' constraints.txt; $(PY) -m pip freeze --exclude-editable \
+	  | sed 's/$$/ ; python_version == "3.11"/'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt

@@ -210,3 +210,57 @@ def test_every_readme_command_works_after_make_run(tmp_path):
                           cwd=repo, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (repo / "out" / "example" / "timeseries.nc").exists()
+
+
+def _pins() -> dict[str, str]:
+    """constraints.txt's ``name == version`` pins, names normalised (PEP 503)."""
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if not line.strip() or line.startswith("#"):
+            continue
+        req = Requirement(line)
+        (spec,) = req.specifier
+        assert spec.operator == "==" and str(req.marker) == 'python_version == "3.11"', line
+        pins[canonicalize_name(req.name)] = spec.version
+    return pins
+
+
+def test_constraints_pin_every_requirement_within_its_range():
+    """Every requirement of pyproject.toml (the package's and every extra's) has a pin in
+    constraints.txt that its range allows: what ``make`` installs on CI's Python."""
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:   # Python 3.10
+        import tomli as tomllib
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    reqs = [*project["dependencies"], *(r for extra in project["optional-dependencies"].values()
+                                        for r in extra)]
+    pins = _pins()
+    env = {"python_version": "3.11", "extra": ""}
+    for text in reqs:
+        req = Requirement(text)
+        if req.marker is not None and not req.marker.evaluate(env):
+            continue
+        name = canonicalize_name(req.name)
+        assert name in pins, f"constraints.txt: no pin for {text!r}"
+        assert req.specifier.contains(pins[name], prereleases=True), (text, pins[name])
+
+
+@pytest.mark.skipif(sys.version_info[:2] != (3, 11) or Path(sys.prefix) != ROOT / ".venv",
+                    reason="make's .venv on CPython 3.11 (where the constraints apply)")
+def test_make_installed_the_pinned_versions():
+    from importlib.metadata import distributions
+
+    from packaging.utils import canonicalize_name
+
+    pins = _pins()
+    installed = {canonicalize_name(d.metadata["Name"]): d.version for d in distributions()}
+    wrong = {name: (installed[name], pin) for name, pin in pins.items()
+             if name in installed and installed[name] != pin}
+    assert not wrong, f"installed vs constraints.txt: {wrong} (make test reinstalls)"
