@@ -47,8 +47,9 @@ def _node_period(s, col, heard, obs, ros, fdi, plans, team, scr,
         if fdi.decide_at[0, k] == s:
             due[1] = s
     desired_positions(s, team, plans, scr)
-    if observer_period(s, 0, col, heard, obs, ros, fdi, plans, team, scr, 0, decide):
-        observer_schedule(s, 0, col, obs, fdi, scr, team, 0, decide)
+    slot = np.int64(0)   # not a literal: observer_schedule's types are the team loop's
+    if observer_period(s, slot, col, heard, obs, ros, fdi, plans, team, scr, slot, decide):
+        observer_schedule(s, slot, col, obs, fdi, scr, team, slot, decide)
     if team.safety[0] > 0.0 and not ros.out[0]:
         return filter_own_command(0, col, obs, ros.track[0], fdi.suspect[0], team, scr)
     return 0

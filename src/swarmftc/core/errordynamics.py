@@ -88,7 +88,8 @@ class LapCSR(NamedTuple):
 
 def _csr(lap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """In-degrees (m,) and in-neighbour CSR (ptr, idx) of a dense Laplacian."""
-    deg = np.ascontiguousarray(np.diag(lap), dtype=np.float64)
+    deg = np.diag(lap).astype(np.float64)   # a copy: np.diag's view is read-only, and
+    # the kernels would compile once more for a read-only array
     rows, cols = np.nonzero(lap - np.diag(np.diag(lap)))
     ptr = np.zeros(lap.shape[0] + 1, dtype=np.int64)
     np.add.at(ptr, rows + 1, 1)
@@ -694,7 +695,7 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
     sigma = dt_ko * np.sqrt(np.maximum(sig2[:, keep], 0.0))    # (p, m_n) per axis
     floor = (np.sqrt(1.0 + rtol) - 1.0) * np.sqrt(steady)
     bump, closed, rest, ok = _switch_response(LapCSR(*_csr(lap_new)), new_of[changed.rows],
-                                              sigma, dt_ko, floor,
+                                              np.ascontiguousarray(sigma), dt_ko, floor,
                                               nonnegative_steps(lap_new, ko, dt), max_steps)
     if not ok:
         raise RuntimeError("the switched observer error does not settle")
@@ -980,4 +981,4 @@ def detection_delay(lap: np.ndarray, ko: float, dt: float, steady: np.ndarray, d
     finish = nonnegative_steps(lap, ko, dt)
     return _fault_crossing(LapCSR(*_csr(lap)), cols, dt * ko, ko, float(size),
                            np.ascontiguousarray(steady, dtype=float), decay.term(), int(start),
-                           int(max_steps), never, finish)
+                           int(max_steps), np.ascontiguousarray(never), finish)

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 FEASIBLE_TOL = 1e-12  # m^2/s: slack a candidate may violate a constraint by (rounding)
@@ -148,7 +149,8 @@ def safe_command(i, u, x, v, trusted, present, safety, u_max, dt, a, b):  # prag
         k = kept
     if k == 0:
         return True
-    ux, uy, feasible = project_halfplanes(u[0], u[1], a, b, k)
+    # int64: numba may type k as the literal 0 on one path and compile twice
+    ux, uy, feasible = project_halfplanes(u[0], u[1], a, b, np.int64(k))
     norm = math.sqrt(ux * ux + uy * uy)
     f = u_max / norm if norm > u_max else 1.0
     u[0], u[1] = f * ux, f * uy

@@ -106,10 +106,14 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
         links = Heard(cur, sent, heard_ptr, heard, heard)
         for i in prange(m):
             t = thread_id()
-            if observer_period(s, i, i, links, now, ros, fdi, plans, team, scr, t, True):
-                observer_schedule(s, i, i, now, fdi, scr, team, t, True)
+            # int64 and a bool, in both builds and in the robot's (prange's index is
+            # uint64, constants are literals): the called kernels compile once
+            slot, decide = np.int64(i), np.bool_(True)
+            if observer_period(s, slot, slot, links, now, ros, fdi, plans, team, scr, t,
+                               decide):
+                observer_schedule(s, slot, slot, now, fdi, scr, team, t, decide)
             if r >= 0:
-                _record_observer(r, i, now, mu[t], rec)
+                _record_observer(r, slot, now, mu[t], rec)
         _bookkeeping(s, fdi, scr, events)
         if safe:
             safety_period(plant, now, ros, fdi, team, scr)
@@ -217,8 +221,9 @@ def _record_estimates(r, obs, plant, track, rec):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def thread_id():  # pragma: no cover - compiled
-    """Scratch row of the serial build (numba's get_thread_id cannot be cached)."""
-    return 0
+    """Scratch row of the serial build (numba's get_thread_id cannot be cached); int64,
+    not a literal 0, so that the kernels it is passed to compile once for both builds."""
+    return np.int64(0)
 
 
 # One code object, two compilations: serial (cached) for small teams, the period inlined;
