@@ -226,11 +226,12 @@ def thread_id():  # pragma: no cover - compiled
     return np.int64(0)
 
 
-# One code object, two compilations: serial (cached) for small teams, the period inlined;
-# threads over observer rows for large ones, with numba's thread id, the observer's period
+# One code object, two compilations: serial for small teams, the period inlined; threads
+# over observer rows for large ones, with numba's thread id and the observer's period
 # called (inlined there the kernels ran about 40% slower at N = 1000, and without reference
-# counts the lossy 256-robot golden case lost events) and no on-disk cache (it would
-# collide).
+# counts the lossy 256-robot golden case lost events). Both cached: the threaded copies
+# carry names of their own (numba names a cache file by the function's qualified name,
+# and the same name would load the other build).
 #
 # _nrt=False: the loop allocates nothing, and every array it touches belongs to the records
 # its caller holds for the whole call, so it needs no reference counts. With them, numba
@@ -238,11 +239,20 @@ def thread_id():  # pragma: no cover - compiled
 # pruning pass leaves in place across the kernels' branches): 73 counter calls per robot
 # and period at N = 5 (callgrind), almost half the period's time (1.75 -> 0.92 us).
 run_team = njit(cache=True, _nrt=False)(_run_team)
-_CALLED = {name: njit(cache=False, _nrt=False)(fn.py_func) for name, fn in [
-    ("observer_period", observer_period)]}
-run_team_parallel = njit(cache=False, parallel=True, _nrt=False)(types.FunctionType(
-    _run_team.__code__, {**globals(), **_CALLED, "thread_id": get_thread_id},
-    "_run_team_parallel"))
+
+
+def _renamed(fn, name: str, namespace: dict | None = None):
+    """A copy of the function ``fn`` named ``name`` (its cache files are its own), with
+    its globals and ``namespace`` over them."""
+    copy = types.FunctionType(fn.__code__, {**fn.__globals__, **(namespace or {})}, name)
+    copy.__qualname__ = name
+    return copy
+
+
+_CALLED = {"observer_period": njit(cache=True, _nrt=False)(
+    _renamed(observer_period.py_func, "observer_period_called"))}
+run_team_parallel = njit(cache=True, parallel=True, _nrt=False)(_renamed(
+    _run_team, "_run_team_parallel", {**_CALLED, "thread_id": get_thread_id}))
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead
 DRAW_THREADS = os.cpu_count() or 1   # threads drawing a batch's noise
 CHUNK_VALUES = 2**23  # largest batch noise chunk, values (64 MiB; bias the same, gain less)
