@@ -10,7 +10,9 @@ the order a new user meets them, then the same again in a second process on that
 - a batch of 8 trials (the SIMD lanes) and the same in per-trial loops (``lanes=False``),
 - a batch with ``fdi.test = "cusum"`` and one with ``"glr"`` (per-trial loops: every test
   shares the loops' compilation, so these load what the threshold test compiled),
-- one robot's period (``swarmftc launch`` compiles it once before it starts the robots).
+- one robot's period (``swarmftc launch`` compiles it once before it starts the robots),
+- a run of 300 robots (``scenarios/swarm_1000.toml`` at that size, 2 s, no fault; its
+  design included): one trial of 256 robots or more runs the threaded team loop.
 
     python benchmarks/bench_cold.py [--warm]
 
@@ -28,8 +30,14 @@ import tempfile
 import time
 from pathlib import Path
 
+try:
+    import tomllib
+except ModuleNotFoundError:   # Python 3.10
+    import tomli as tomllib
+
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
+SWARM = ROOT / "scenarios" / "swarm_1000.toml"
 
 
 def stages() -> None:
@@ -63,6 +71,12 @@ def stages() -> None:
         t = done(f"the same with fdi.test = \"{test}\"", t)
     load_kernels(design, 1)
     t = done("one robot's period (launch's kernels)", t)
+    data = tomllib.loads(SWARM.read_text())
+    data["team"]["size"], data["faults"] = 300, []
+    data["fdi"]["max_detection_delay"] = 6.0   # s (no fault to derive it from)
+    data["sim"].update(duration=2.0, record_every=100, record_estimates=False)
+    swarmftc.simulate(swarmftc.scenario_from_dict(data, source=str(SWARM)))
+    t = done("300 robots, 2 s (threaded team loop, design)", t)
     done("total", t0)
 
 

@@ -80,3 +80,53 @@ def test_every_test_on_the_residuals_hands_the_loops_the_same_types():
             det = design.detectors.stacked(excluded)
             types[test, len(excluded)] = typeof(det)
     assert len(set(types.values())) == 1, types
+
+
+ONE_PROCESS = r'''
+import sys
+import numba.core.registry
+import swarmftc
+from swarmftc import Trial, simulate_batch
+from swarmftc.design import TeamDesign
+from swarmftc.runtime.robot_proc import load_kernels
+from conftest import PAPER, lossy_grace_dict
+
+sc = swarmftc.scenario_from_dict(lossy_grace_dict(20.0, 6.0, 11.0))
+paper = swarmftc.load_scenario(PAPER).replace(sim={"duration": 70.0})
+swarmftc.simulate(sc)                                       # one trial: the team loop
+simulate_batch(sc, [Trial(1), Trial(2)], lanes=False)       # run_batch
+simulate_batch(sc, [Trial(1), Trial(2)])                    # the lanes
+simulate_batch(paper.replace(fdi={"test": "cusum"}), [Trial(1), Trial(2)])   # lossless
+swarmftc.simulate(sc, backend="nodes")                      # the robot's period
+load_kernels(TeamDesign(sc), 1)
+seen = set()
+for name, module in list(sys.modules.items()):
+    if not name.startswith("swarmftc"):
+        continue
+    for attr, value in vars(module).items():
+        if isinstance(value, numba.core.registry.CPUDispatcher) and id(value) not in seen:
+            seen.add(id(value))
+            if len(value.signatures) > 1:
+                print(f"{name}.{attr}: {value.signatures}")
+'''
+
+# compiled for two layouts on purpose: rows of P and of its transpose (no copy at N = 1,000)
+TWO_LAYOUTS = {"swarmftc.core.errordynamics._mean_a_rows"}
+
+
+def test_each_kernel_compiles_once_in_a_process(tmp_path):
+    """One process that runs a trial, a batch in per-trial loops and in lanes, cusum (on the
+    paper's scenario: lossless links) and the robot's period (with resizes, lost messages
+    and a grace clearance) compiles each kernel for one signature: prange's uint64 index, a
+    literal constant, a read-only or F-order array would each make numba compile (and a
+    fresh install wait for) another copy."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    proc = subprocess.run([sys.executable, "-c", ONE_PROCESS], cwd=tests, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    twice = [ln for ln in proc.stdout.splitlines() if ln.split(":")[0] not in TWO_LAYOUTS]
+    assert not twice, "\n".join(twice)
