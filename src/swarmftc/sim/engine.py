@@ -221,8 +221,8 @@ def _record_estimates(r, obs, plant, track, rec):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def thread_id():  # pragma: no cover - compiled
-    """Scratch row of the serial build (numba's get_thread_id cannot be cached); int64,
-    not a literal 0, so that the kernels it is passed to compile once for both builds."""
+    """Scratch row of the serial build (the threaded build calls numba's get_thread_id);
+    int64, not a literal 0, so that the kernels it is passed to compile once for both."""
     return np.int64(0)
 
 
