@@ -30,11 +30,6 @@ import tempfile
 import time
 from pathlib import Path
 
-try:
-    import tomllib
-except ModuleNotFoundError:   # Python 3.10
-    import tomli as tomllib
-
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
 SWARM = ROOT / "scenarios" / "swarm_1000.toml"
@@ -71,11 +66,11 @@ def stages() -> None:
         t = done(f"the same with fdi.test = \"{test}\"", t)
     load_kernels(design, 1)
     t = done("one robot's period (launch's kernels)", t)
-    data = tomllib.loads(SWARM.read_text())
-    data["team"]["size"], data["faults"] = 300, []
-    data["fdi"]["max_detection_delay"] = 6.0   # s (no fault to derive it from)
-    data["sim"].update(duration=2.0, record_every=100, record_estimates=False)
-    swarmftc.simulate(swarmftc.scenario_from_dict(data, source=str(SWARM)))
+    swarm = swarmftc.load_scenario(SWARM).replace(
+        team={"ids": list(range(1, 301))}, faults=[],
+        fdi={"max_detection_delay": 6.0},   # s (no fault to derive it from)
+        sim={"duration": 2.0, "record_every": 100, "record_estimates": False})
+    swarmftc.simulate(swarm)
     t = done("300 robots, 2 s (threaded team loop, design)", t)
     done("total", t0)
 

@@ -5,6 +5,10 @@ partial rosters in messages) shows it for the node's records, with the same numb
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numba import njit
@@ -114,19 +118,14 @@ for name, module in list(sys.modules.items()):
 TWO_LAYOUTS = {"swarmftc.core.errordynamics._mean_a_rows"}
 
 
-def test_each_kernel_compiles_once_in_a_process(tmp_path):
+def test_each_kernel_compiles_once_in_a_process():
     """One process that runs a trial, a batch in per-trial loops and in lanes, cusum (on the
     paper's scenario: lossless links) and the robot's period (with resizes, lost messages
     and a grace clearance) compiles each kernel for one signature: prange's uint64 index, a
     literal constant, a read-only or F-order array would each make numba compile (and a
     fresh install wait for) another copy."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    tests = Path(__file__).parent
-    proc = subprocess.run([sys.executable, "-c", ONE_PROCESS], cwd=tests, capture_output=True,
-                          text=True, timeout=900)
+    proc = subprocess.run([sys.executable, "-c", ONE_PROCESS], cwd=Path(__file__).parent,
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     twice = [ln for ln in proc.stdout.splitlines() if ln.split(":")[0] not in TWO_LAYOUTS]
     assert not twice, "\n".join(twice)

@@ -18,6 +18,7 @@ pytestmark = pytest.mark.skipif(testbed.available() is not None,
                                 reason=f"network namespaces: {testbed.available()}")
 
 
+DT = 0.01       # s: the scenario's period
 SILENCE = 1.0   # s: the scenario's silence timeout
 # s: a silent robot is judged at most REALTIME_WAIT periods (0.2 s) after its period's start,
 # and its last message arrived up to a period before the cut
@@ -27,7 +28,7 @@ JUDGE_SLACK = 0.3
 def scenario(tmp_path, *, faults=True, duration=20.0, silence=SILENCE):
     """5 robots on a ring with chords, 20 s, robot 2 faulty from 12 s (unless ``faults``
     is False)."""
-    data = base_dict(sim={"duration": duration, "dt": 0.01, "seed": 4},
+    data = base_dict(sim={"duration": duration, "dt": DT, "seed": 4},
                      runtime={"silence_timeout": silence})
     data["graph"] = {"kind": "ring_chords"}
     if faults:
@@ -51,12 +52,10 @@ def resize_walls(tmp_path, resizes) -> list[float]:
     (``t0 + (s + 1/2) dt`` plus its logged lag). A resize's ``time`` is its robot's step,
     and under load a realtime team runs behind its clock, paced by its messages (by 3 s,
     seen once in CI), while the cut and the silence timeout run on the wall clock."""
-    out = []
-    for r in resizes:
-        log = np.load(tmp_path / "hosts" / f"robot-{r['observer']}" / f"robot-{r['observer']}.npz")
-        step = round(r["time"] / 0.01)
-        out.append((step + 0.5) * 0.01 + float(log["lag"][step]))
-    return out
+    lags = {i: np.load(tmp_path / "hosts" / f"robot-{i}" / f"robot-{i}.npz")["lag"]
+            for i in {r["observer"] for r in resizes}}
+    steps = [round(r["time"] / DT) for r in resizes]
+    return [(s + 0.5) * DT + float(lags[r["observer"]][s]) for r, s in zip(resizes, steps)]
 
 
 def test_a_cut_shorter_than_the_silence_timeout_excludes_nobody(tmp_path):

@@ -88,8 +88,8 @@ class LapCSR(NamedTuple):
 
 def _csr(lap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """In-degrees (m,) and in-neighbour CSR (ptr, idx) of a dense Laplacian."""
-    deg = np.diag(lap).astype(np.float64)   # a copy: np.diag's view is read-only, and
-    # the kernels would compile once more for a read-only array
+    # a writable copy: np.diag's view is read-only, for which the kernels compile again
+    deg = np.diag(lap).astype(np.float64)
     rows, cols = np.nonzero(lap - np.diag(np.diag(lap)))
     ptr = np.zeros(lap.shape[0] + 1, dtype=np.int64)
     np.add.at(ptr, rows + 1, 1)
