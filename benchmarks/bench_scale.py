@@ -9,7 +9,9 @@ thresholds at 1e-3 false alarms per robot-hour. Prints per N:
   the guaranteed isolation delay of the fault and ``Delta_d_max``;
 - ``run``: ``swarmftc.simulate`` end to end (design included), time and peak RSS;
 - the loop alone: steps per second, and one step's time over one ``numpy.copyto`` of the
-  (N, N, n) estimate array, measured alternately in the same process (target <= 3);
+  (N, N, n) estimate array, repeated (from the cache where it fits) and from memory
+  (``bench_sim.step_and_copy_times``), measured alternately in the same process
+  (target <= 3);
 - the measured isolation delays: first and last healthy observer to isolate robot 2, how
   many did before the run ended, false alarms, who was excluded.
 
@@ -90,9 +92,10 @@ def child_run(m: int, duration: float) -> dict:
     delays = sorted(t - start for t in first.values())
     # the loop alone, and one step over one copyto of the estimate array, alternately
     design = TeamDesign(swarmftc.scenario_from_dict(scenario_dict(m, duration)))
-    steps, copies = step_and_copy_times(TeamRunner(design), 20, 20, 6)
+    steps, copies, cold = step_and_copy_times(TeamRunner(design), 20, 20, 6)
     return {"seconds": seconds, "peak_mib": peak, "steps_per_s": 1.0 / min(steps),
             "step_over_copy": min(steps) / min(copies),
+            "step_over_copy_from_memory": min(steps) / min(cold),
             "step_over_copy_median": float(np.median(np.array(steps) / np.array(copies))),
             "isolated_by": len(delays), "healthy": m - 1,
             "first_delay": delays[0] if delays else None,
@@ -223,7 +226,8 @@ def main() -> None:
               f"{r['peak_mib']:7.0f} MiB")
         print(f"  loop: {r['steps_per_s']:8.1f} steps/s; step / copyto of the ({m}, {m}, 2) "
               f"estimates: best {r['step_over_copy']:.2f}, median "
-              f"{r['step_over_copy_median']:.2f} (target <= 3)")
+              f"{r['step_over_copy_median']:.2f}; from memory: best "
+              f"{r['step_over_copy_from_memory']:.2f} (target <= 3)")
         print(f"  isolated by {r['isolated_by']} of {r['healthy']} healthy robots: first "
               f"after {_seconds(r['first_delay'])}, last after {_seconds(r['last_delay'])}; "
               f"false alarms {r['false_alarms']}; final team {r['final_team_size']}\n")

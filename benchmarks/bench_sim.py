@@ -3,7 +3,8 @@
 Prints: steps per second for N in {5, 20, 100, 1000}; the vectorised simulator's speed-up
 over stepping N RobotNodes (N = 5, 20; target >= 30x); the paper scenario's real-time factor
 (target >= 2,000x: 120 s simulated in < 60 ms); for N = 1000 one step's time over one
-``numpy.copyto`` of the (N, N, n) estimate array (target <= 6); peak memory for N = 1000.
+``numpy.copyto`` of the (N, N, n) estimate array, repeated (from the cache) and from memory
+(target <= 6); peak memory for N = 1000.
 
 Every time is the best of several repetitions, and each ratio is formed from two timings
 taken alternately in the same loop, so that the load on a shared machine affects both.
@@ -73,15 +74,32 @@ def steps_per_second(design: TeamDesign, warm: int, steps: int, repeat: int = 5)
     return steps / min(times)
 
 
+def last_level_cache_bytes() -> int:
+    """The largest CPU cache's size in bytes (Linux sysfs; 64 MiB if it cannot be read)."""
+    sizes = []
+    for f in Path("/sys/devices/system/cpu/cpu0/cache").glob("index*/size"):
+        text = f.read_text().strip().upper()
+        unit = {"K": 2**10, "M": 2**20, "G": 2**30}.get(text[-1:], 1)
+        digits = text.rstrip("KMG")
+        if digits.isdigit():
+            sizes.append(int(digits) * unit)
+    return max(sizes) if sizes else 64 * 2**20
+
+
 def step_and_copy_times(runner: TeamRunner, start: int, k: int,
-                        rounds: int) -> tuple[list[float], list[float]]:
-    """Seconds per step of ``runner`` (run to ``start`` first) and per ``numpy.copyto`` of
-    its (N, N, n) estimate array, ``rounds`` pairs of ``k`` each, taken alternately."""
+                        rounds: int) -> tuple[list[float], list[float], list[float]]:
+    """Seconds per step of ``runner`` (run to ``start`` first), per ``numpy.copyto`` of
+    its (N, N, n) estimate array repeated (source and destination stay in the caches if
+    they fit), and per copy of it from memory (the caches flushed first, untimed, by
+    writing a buffer four times the largest cache: as a step finds its arrays once they
+    outgrow the cache, three (N, N, n) arrays at N = 1,000 against 32 MiB); ``rounds``
+    rounds of ``k`` steps, ``k`` copies and one copy from memory, taken alternately."""
     d = runner.design
     runner.run(until=start)
     src = np.ones((d.m, d.m, d.dim))
     dst = np.empty_like(src)
-    steps, copies = [], []
+    flush = np.zeros(4 * last_level_cache_bytes() // 8)
+    steps, copies, cold = [], [], []
     for r in range(rounds):
         t0 = time.perf_counter()
         runner.run(until=start + (r + 1) * k)
@@ -90,7 +108,11 @@ def step_and_copy_times(runner: TeamRunner, start: int, k: int,
         for _ in range(k):
             np.copyto(dst, src)
         copies.append((time.perf_counter() - t0) / k)
-    return steps, copies
+        flush += 1.0
+        t0 = time.perf_counter()
+        np.copyto(dst, src)
+        cold.append(time.perf_counter() - t0)
+    return steps, copies, cold
 
 
 def main(quick: bool = False) -> None:
@@ -146,15 +168,19 @@ def main(quick: bool = False) -> None:
     m = big
     d = team(m, duration=2.0, thresholds="constant", faults=False, record_every=200,
              spread=0.0)
-    step_times, copy_times = step_and_copy_times(TeamRunner(d), 5, 10, 2 if quick else 12)
-    src = np.ones((m, m, 2))
+    step_times, copy_times, cold_times = step_and_copy_times(TeamRunner(d), 5, 10,
+                                                             2 if quick else 12)
+    src = np.ones((m, m, 2))   # the estimate array's size, for the memory line below
     ratio_best = min(step_times) / min(copy_times)
     ratio_median = float(np.median(np.array(step_times) / np.array(copy_times)))
+    ratio_cold = min(step_times) / min(cold_times)
     print(f"\nN = {m}: one step {min(step_times) * 1e3:.2f} ms, one copyto of the "
-          f"({m}, {m}, 2) estimates {min(copy_times) * 1e3:.2f} ms")
+          f"({m}, {m}, 2) estimates {min(copy_times) * 1e3:.2f} ms (repeated: from the "
+          f"cache), {min(cold_times) * 1e3:.2f} ms from memory")
     print(f"  step / copyto: best {ratio_best:.2f}, median of paired rounds {ratio_median:.2f}"
-          "  (target <= 6)")
+          f"; step / copyto from memory: best {ratio_cold:.2f}  (target <= 6)")
     rows.append((f"N={m} step/copyto", ratio_best))
+    rows.append((f"N={m} step/copyto from memory", ratio_cold))
 
     # 5. peak memory for N = 1000
     tracemalloc.start()

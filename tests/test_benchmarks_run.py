@@ -12,7 +12,8 @@ def test_bench_sim_runs():
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_sim.py"), "--quick"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    for fragment in ["steps/s", "speed-up", "real-time factor", "step / copyto", "peak memory"]:
+    for fragment in ["steps/s", "speed-up", "real-time factor", "step / copyto",
+                     "from memory", "peak memory"]:
         assert fragment in proc.stdout
 
 
@@ -53,7 +54,7 @@ def test_bench_scale_runs():
                            "--quick"], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for fragment in ["mean in-degree", "check:", "run (design included)", "steps/s",
-                     "step / copyto", "isolated by"]:
+                     "step / copyto", "from memory", "isolated by"]:
         assert fragment in proc.stdout
 
 
