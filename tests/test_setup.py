@@ -1,7 +1,8 @@
 """Set-up covers every command (issue 16, item 1).
 
 ``make run`` installs every extra, so that every command the README shows works after it:
-one test builds a fresh ``make run`` environment from a copy of the repository and runs each
+one test builds a fresh ``make run`` environment from a copy of the repository (with the
+checkout's compiled kernels: the suite compiles each of them cold already) and runs each
 README command's ``--help`` and a short real invocation there. Without an extra (``pip
 install swarmftc`` alone), a command that needs one ends with one line naming the extra and
 exits 2: tested by hiding the extra's modules from the import system.
@@ -119,6 +120,21 @@ def _copy_repository(dest: Path) -> None:
             shutil.copy2(src, dest / name)
 
 
+def _copy_compiled_kernels(dest: Path) -> int:
+    """The checkout's numba caches (``src/**/__pycache__/*.nbi``, ``*.nbc``) into the copy,
+    times kept; returns how many files. numba keys each cache on its source file's time and
+    size, which ``_copy_repository`` keeps, so the copy loads what the suite has compiled
+    instead of compiling it again (about three minutes: every kernel's cold compile is
+    already every CI run's first use of it, and ``bench_cold``'s)."""
+    count = 0
+    for f in (ROOT / "src").rglob("__pycache__/*.nb[ic]"):
+        target = dest / f.relative_to(ROOT)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(f, target)
+        count += 1
+    return count
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -141,6 +157,7 @@ def _short_scenario(repo: Path) -> Path:
 def test_every_readme_command_works_after_make_run(tmp_path):
     repo = tmp_path / "repo"
     _copy_repository(repo)
+    kernels = _copy_compiled_kernels(repo)
     base = getattr(sys, "_base_executable", None) or shutil.which("python3")
     env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
@@ -149,7 +166,8 @@ def test_every_readme_command_works_after_make_run(tmp_path):
     made = subprocess.run(["make", "run", f"PYTHON={base}"], cwd=repo, env=env,
                           capture_output=True, text=True, timeout=1800)
     assert made.returncode == 0, made.stdout[-3000:] + made.stderr[-3000:]
-    print(f"make run in a fresh copy: {time.monotonic() - started:.0f} s")
+    print(f"make run in a fresh copy ({kernels} compiled-kernel cache files copied): "
+          f"{time.monotonic() - started:.0f} s")
     assert (repo / "out" / "paper" / "summary.json").exists()
     exe = repo / ".venv" / "bin" / "swarmftc"
 
