@@ -91,9 +91,10 @@ def step_and_copy_times(runner: TeamRunner, start: int, k: int,
     """Seconds per step of ``runner`` (run to ``start`` first), per ``numpy.copyto`` of
     its (N, N, n) estimate array repeated (source and destination stay in the caches if
     they fit), and per copy of it from memory (the caches flushed first, untimed, by
-    writing a buffer four times the largest cache: as a step finds its arrays once they
-    outgrow the cache, three (N, N, n) arrays at N = 1,000 against 32 MiB); ``rounds``
-    rounds of ``k`` steps, ``k`` copies and one copy from memory, taken alternately."""
+    writing a buffer four times the largest cache: how a step finds its arrays once they
+    outgrow the cache; at N = 1,000 the estimates, their next period and the input
+    integrals alone are 48 MB); ``rounds`` rounds of ``k`` steps, ``k`` copies and one copy
+    from memory, taken alternately."""
     d = runner.design
     runner.run(until=start)
     src = np.ones((d.m, d.m, d.dim))
