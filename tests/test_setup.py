@@ -124,8 +124,8 @@ def _copy_compiled_kernels(dest: Path) -> int:
     """The checkout's numba caches (``src/**/__pycache__/*.nbi``, ``*.nbc``) into the copy,
     times kept; returns how many files. numba keys each cache on its source file's time and
     size, which ``_copy_repository`` keeps, so the copy loads what the suite has compiled
-    instead of compiling it again (about three minutes: every kernel's cold compile is
-    already every CI run's first use of it, and ``bench_cold``'s)."""
+    instead of compiling it again (every kernel's cold compile is already every CI run's
+    first use of it, and ``bench_cold``'s)."""
     count = 0
     for f in (ROOT / "src").rglob("__pycache__/*.nb[ic]"):
         target = dest / f.relative_to(ROOT)
