@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -95,3 +97,23 @@ def lossy_grace_dict(duration: float = 30.0, first: float = 12.0,
                               "kind": "constant", "value": [0.5, 0.5]},
                              {"robot": 4, "start": second, "kind": "constant",
                               "value": [-0.4, 0.3]}])
+
+
+def copy_checkout(dest: Path, skip: tuple[str, ...] = (), compiled: bool = False) -> int:
+    """Copy into ``dest`` what git tracks or would (less paths starting with ``skip``), file
+    times kept; with ``compiled``, also the checkout's numba caches
+    (``src/**/__pycache__/*.nbi``, ``*.nbc``). numba keys each cache on its source file's
+    time and size, both kept, so the copy loads what the suite has compiled instead of
+    compiling it again (every kernel's cold compile is already every CI run's first use of
+    it, and ``bench_cold``'s). Returns how many cache files were copied."""
+    names = subprocess.run(["git", "ls-files", "-z", "--cached", "--others",
+                            "--exclude-standard"], cwd=ROOT, capture_output=True,
+                           check=True).stdout.decode().split("\0")
+    files = [ROOT / name for name in filter(None, names) if not name.startswith(skip)]
+    caches = list((ROOT / "src").rglob("__pycache__/*.nb[ic]")) if compiled else []
+    for src in files + caches:
+        if src.is_file():
+            target = dest / src.relative_to(ROOT)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, target)
+    return len(caches)

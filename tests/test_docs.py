@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import copy_checkout
 from swarmftc.reference import (
     _meanings,
     cli_commands,
@@ -84,23 +85,13 @@ def test_site_builds_with_warnings_as_errors(tmp_path):
     assert "simulate" in api and "write_report" in api
 
 
-def _copy(dest: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others",
-                            "--exclude-standard"], cwd=ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file() and not name.startswith(("docs/", "tests/")):
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, dest / name)
-
-
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(),
                     reason="needs a git checkout")
 def test_the_tutorial_runs_as_written(tmp_path):
     blocks = _blocks(DOCS / "tutorial.md")
     assert len(blocks) >= 6
     repo = tmp_path / "repo"
-    _copy(repo)
+    copy_checkout(repo, skip=("docs/", "tests/"))
     (repo / "out").mkdir()
     env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ['PATH']}")
     ran = 0

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import copy_checkout
 from swarmftc.errors import MissingExtra
 from swarmftc.extras import EXTRAS, missing, require
 
@@ -109,32 +110,6 @@ def test_missing_extra_from_python_is_an_import_error():
         missing("no-such-extra")
 
 
-def _copy_repository(dest: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others",
-                            "--exclude-standard"], cwd=ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
-        src = ROOT / name
-        if src.is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / name)
-
-
-def _copy_compiled_kernels(dest: Path) -> int:
-    """The checkout's numba caches (``src/**/__pycache__/*.nbi``, ``*.nbc``) into the copy,
-    times kept; returns how many files. numba keys each cache on its source file's time and
-    size, which ``_copy_repository`` keeps, so the copy loads what the suite has compiled
-    instead of compiling it again (every kernel's cold compile is already every CI run's
-    first use of it, and ``bench_cold``'s)."""
-    count = 0
-    for f in (ROOT / "src").rglob("__pycache__/*.nb[ic]"):
-        target = dest / f.relative_to(ROOT)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(f, target)
-        count += 1
-    return count
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -156,8 +131,7 @@ def _short_scenario(repo: Path) -> Path:
                     reason="needs make and a git checkout (the copy: what git tracks or would)")
 def test_every_readme_command_works_after_make_run(tmp_path):
     repo = tmp_path / "repo"
-    _copy_repository(repo)
-    kernels = _copy_compiled_kernels(repo)
+    kernels = copy_checkout(repo, compiled=True)
     base = getattr(sys, "_base_executable", None) or shutil.which("python3")
     env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
