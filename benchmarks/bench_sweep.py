@@ -5,8 +5,9 @@ lanes, blocks over the cores; target: under 20 s on 2 cores) and the speed-up ov
 the same trials one by one (target: at least 10x); the same 1,000 trials as a sweep on
 the local process pool and on a local Dask cluster of 2 worker processes; then the tests
 on the residuals side by side on the same trials (``--test-trials``, the paper scenario with
-a 0.01 m/s fault per axis): the threshold test batched as lanes and in per-trial loops,
-cusum and glr (per-trial loops; target: at most 1.5x the threshold test).
+a 0.01 m/s fault per axis): each test batched as SIMD lanes (the default) and in per-trial
+loops (target of the sequential tests cusum and glr: at most 1.5x the threshold test in
+lanes).
 
     python benchmarks/bench_sweep.py [--trials 1000] [--test-trials 200]
 """
@@ -44,9 +45,8 @@ def compare_tests(n: int) -> None:
         fdi={"design_fault": 0.0141},
         faults=[{"robot": 2, "start": 60.0, "kind": "constant", "value": [0.01, 0.01]}])
     trials = [Trial(seed=20_000 + b) for b in range(n)]
-    runs = [("threshold, lanes", "threshold", None), ("threshold, per-trial loops",
-                                                      "threshold", False),
-            ("cusum", "cusum", None), ("glr", "glr", None)]
+    runs = [(f"{test}, {'lanes' if lanes else 'per-trial loops'}", test, lanes)
+            for test in ("threshold", "cusum", "glr") for lanes in (True, False)]
     print(f"\ntests on the residuals: {n} trials of the paper scenario, 0.01 m/s per axis")
     times = {}
     for label, test, lanes in runs:

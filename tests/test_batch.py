@@ -90,3 +90,31 @@ def test_lanes_equal_the_per_trial_loops(paper_scenario, recovery, loss):
     if recovery["strategy"] == "grace":  # the fault of 1 s is cleared: the team whole
         assert all(r.summary()["final"]["team"] == [1, 2, 3, 4, 5] for r in lanes[2::4])
         assert all(r.summary()["recoveries"] for r in lanes[2::4])
+
+
+@pytest.mark.parametrize("test,recovery", [("cusum", {"strategy": "exclude"}),
+                                           ("glr", {"strategy": "grace", "grace": 5.0})])
+def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, test, recovery):
+    """The sequential tests in SIMD lanes (``sim.lanes_sequential``: lanes at one sample
+    count, then apart once a test restarts after an isolation or a resize) against each
+    trial in its own loop: every recorded number, isolation and resize, with small faults
+    (found by the sequential test only), the paper's, and one that stops (under grace:
+    cleared in some)."""
+    sc = paper_scenario.replace(
+        fdi={"test": test, "design_fault": 0.014}, recovery=recovery, sim={"duration": 50.0},
+        faults=[{"robot": 2, "start": 30.0, "kind": "constant", "value": [0.02, 0.02]}])
+    kinds = [None, (), ({"robot": 3, "start": 31.0, "end": 32.0, "kind": "constant",
+                         "value": [0.5, 0.5]},),
+             ({"robot": 1, "start": 30.5, "kind": "constant", "value": [0.01, -0.01]},
+              {"robot": 4, "start": 36.0, "kind": "constant", "value": [0.5, 0.0]})]
+    trials = [Trial(seed=300 + b, faults=kinds[b % len(kinds)]) for b in range(19)]
+    lanes = simulate_batch(sc, trials, record_every=5, lanes=True)
+    loops = simulate_batch(sc, trials, record_every=5, lanes=False)
+    for a, b in zip(lanes, loops):
+        for name in ["x", "u", "r_norm", "mu", "est_err"]:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert a.isolations == b.isolations and a.resizes == b.resizes
+    finals = {tuple(r.summary()["final"]["team"]) for r in lanes}
+    assert len(finals) >= 3  # the lanes' rosters (and tests' sample counts) did diverge
+    if recovery["strategy"] == "grace":   # the fault of 1 s was cleared (at least once:
+        assert any(r.summary()["recoveries"] for r in lanes[2::4])   # see test_sequential)

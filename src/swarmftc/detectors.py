@@ -84,9 +84,12 @@ class Detectors:
         settled, if later."""
         if not self.active:
             return
-        fdi.seq_zh[slot] = 0.0
-        for k in range(self.design.m):
-            sq.restart_test(fdi, slot, k)
+        fdi.seq_zh[slot] = 0.0   # restart_test for every robot (numpy: ``fdi`` may be views)
+        fdi.seq_count[slot] = 0
+        fdi.seq_stat[slot] = -np.inf
+        fdi.seq_total[slot] = 0.0
+        fdi.seq_power[slot] = 0.0
+        fdi.seq_sums[slot] = 0.0
         fdi.seq_limit[slot] = self.rows(excluded)["limit"]
         fdi.seq_arm_at[slot] = max(int(until), self.rearm_step(excluded, int(step)))
 

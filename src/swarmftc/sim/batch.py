@@ -62,8 +62,8 @@ def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
     record_every: sample spacing in steps (default ``sim.record_every``); residuals and
     estimates: whether to record residual norms/thresholds and every observer's estimates;
     lanes: trials as SIMD lanes (:mod:`swarmftc.sim.lanes`; default for 2+ trials of a
-    small team on single integrators or unicycles, without ``[safety]``, with the
-    threshold test) or each trial in its own loop (the same numbers, slower); plant: the robot
+    small team on single integrators or unicycles, without ``[safety]``, any
+    ``fdi.test``) or each trial in its own loop (the same numbers, slower); plant: the robot
     model (:func:`~swarmftc.plants.plant_factory`; one that is not compiled into the loop
     steps every trial from Python each period, in per-trial loops).
     """

@@ -32,6 +32,7 @@ from ..core.records import (
     PlantState,
     Recording,
     Rosters,
+    Schedule,
     Scratch,
     new_schedule,
     new_scratch,
@@ -315,6 +316,10 @@ class BatchState:
         """Trial b's roster state (views)."""
         return TrialView(take(self.ros, b), self.fdi.resize_at[b])
 
+    def trial_schedule(self, b: int) -> Schedule:
+        """Trial b's FDI schedule (views; its resizes restart the sequential tests)."""
+        return take(self.fdi, b)
+
 
 class PlanTable:
     """The rosters in use (shared by every trial of a batch), stacked for the compiled loop
@@ -392,19 +397,18 @@ class BatchRunner:
                  estimates: bool | None = None, lanes: bool | None = None, plant=None):
         """lanes: run the trials as SIMD lanes (:mod:`swarmftc.sim.lanes`); default for
         two or more trials of a team under ``PARALLEL_FROM`` robots with a plant stepped
-        inline (single integrators or unicycles), no ``[safety]`` and the threshold test."""
+        inline (single integrators or unicycles) and no ``[safety]``, whatever the test."""
         sc = design.scenario
         m, n = design.m, design.dim
         self.design = design
         self.n_trials = len(inputs)
         self.model = inline_model(plant, design)   # -1: a plant outside the loops
         compiled = self.model >= 0
-        plain = (self.model in (SINGLE_INTEGRATOR, UNICYCLE) and sc.safety is None
-                 and not design.detectors.active)
+        plain = self.model in (SINGLE_INTEGRATOR, UNICYCLE) and sc.safety is None
         if lanes and not plain:  # what the lanes implement
             raise ValueError("lanes need a plant stepped inline (single integrators or "
-                             "unicycles), no [safety] and the threshold test; others run "
-                             "the trials in per-trial loops")
+                             "unicycles) and no [safety]; others run the trials in "
+                             "per-trial loops")
         self.lanes = (len(inputs) >= 2 and m < PARALLEL_FROM and plain) if lanes is None \
             else lanes
         if self.lanes:  # whole blocks: padded with copies of the last trial, not reported
@@ -639,8 +643,8 @@ class BatchRunner:
             before = st.excluded[b][i]
             key = before.union(c for r, c in zip(rows, cols) if r == i)
             held, until, steady = d.transition(before, key, s, i)
-            if d.detectors.active:   # (never in lanes: they run the threshold test)
-                d.detectors.restart(take(st.fdi, b), i, key, s, until)
+            if d.detectors.active:
+                d.detectors.restart(st.trial_schedule(b), i, key, s, until)
             ros.hold[i] = _finite(held)
             ros.hold_until[i] = until
             st.excluded[b][i] = key

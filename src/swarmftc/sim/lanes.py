@@ -47,7 +47,15 @@ from ..core.fdi import grace_decisions, isolation_events, register_isolation
 from ..core.links import delivered
 from ..core.normals import fill_lane_normals, step_key
 from ..core.observer import command, limit_factor
-from ..core.records import Observers, PlantState, Rosters, new_schedule, take
+from ..core.records import (
+    Observers,
+    PlantState,
+    Rosters,
+    Schedule,
+    Sequential,
+    new_schedule,
+    take,
+)
 from ..plants.inline import UNICYCLE
 from ..plants.unicycle import advance_unicycle, start_headings
 from .events import (
@@ -58,6 +66,7 @@ from .events import (
     release_rosters,
     sample_row,
 )
+from .lanes_sequential import lane_detector, lane_scratch, restart_lane, sequential_lanes
 
 LANES = 64  # trials per block, at most: longer lane loops, fewer of them (a multiple of 8)
 
@@ -159,6 +168,10 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
     out_l = np.zeros((m, m, L), dtype=np.int64)
     dec = np.empty(L)
     flag = np.zeros(L, dtype=np.bool_)
+    sequential = plans.det_kind > 0   # the sequential tests (lanes_sequential)
+    det = lane_detector(plans, pid)
+    seq_scr = lane_scratch(m if sequential else 0, n, L)
+    armed = np.zeros((m, L), dtype=np.bool_)   # whose sequential tests decide, per lane
     while s < s_end:
         stop = False
         for l in range(L):
@@ -283,12 +296,29 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                     mu[i, k, l] = h if (s < hold_until[i, l]) & (h > v) else v
                 for l in range(L):
                     flag[l] |= (track[i, k, l] & (rn[i, k, l] > mu[i, k, l])) | cond_prev[i, k, l]
+            if sequential:  # thresholds until armed, then the sequential tests decide
+                sequential_lanes(s, i, cur[i], nxt[i], track[i], fdi, plans, det, pid[i], team,
+                                 seq_scr)
+                stat, limit = fdi.seq_stat, fdi.seq_limit
+                for l in range(L):
+                    armed[i, l] = seq_scr.armed[l]
+                    if armed[i, l]:
+                        flag[l] = False
+                        for k in range(m):
+                            flag[l] |= ((track[i, k, l] & (stat[i, k, l] > limit[i, k, l]))
+                                        | cond_prev[i, k, l])
             for l in range(L):
                 n_iso[i, l] = 0
                 if flag[l] and not out[i, l]:  # a robot that has left makes no decisions
-                    n_iso[i, l] = isolation_events(rn[i, :, l], mu[i, :, l], track[i, :, l],
-                                                   suspect[i, :, l], cond_prev[i, :, l],
-                                                   out_l[i, :, l])
+                    if armed[i, l]:
+                        n_iso[i, l] = isolation_events(fdi.seq_stat[i, :, l],
+                                                       fdi.seq_limit[i, :, l], track[i, :, l],
+                                                       suspect[i, :, l], cond_prev[i, :, l],
+                                                       out_l[i, :, l])
+                    else:
+                        n_iso[i, l] = isolation_events(rn[i, :, l], mu[i, :, l],
+                                                       track[i, :, l], suspect[i, :, l],
+                                                       cond_prev[i, :, l], out_l[i, :, l])
             if r >= 0:
                 for l in range(L):
                     if rec.rn.shape[1] > 0:
@@ -302,6 +332,9 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                 for c in range(n_iso[i, l]):
                     lk = out_l[i, c, l]
                     n_ev[l, 0] = record_event(ev[l], n_ev[l, 0], s, i, lk, ISOLATED)
+                    if (sequential and s >= fdi.seq_arm_at[i, l]
+                            and not suspect[i, lk, l]):   # a first isolation by a
+                        restart_lane(fdi, i, lk, l)      # sequential test: it starts again
                     d = register_isolation(i, lk, s, suspect[i, :, l], fdi.resize_at[i, :, l],
                                            team.delay_steps, fdi.decide_at[i, :, l],
                                            team.grace_steps)
@@ -312,7 +345,7 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
         for l in range(L):
             if s == due[l, 1]:  # end of grace times (rare): decide, find the next one
                 for i in range(m):
-                    _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l)
+                    _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l, sequential)
                 due[l, 1] = next_decision(fdi.decide_at[:, :, l], s)
         # the plant, fault effects of this step: single integrators (eq. 1,
         # :func:`~swarmftc.plants.integrate` lane last: x += dt (gain u + bias)) or unicycles
@@ -355,12 +388,20 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
 
 
 @njit(cache=True)
-def _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l):  # pragma: no cover - compiled
+def _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l,
+                sequential):  # pragma: no cover - compiled
     """Observer ``i``'s grace decisions in lane ``l`` at step ``s``
-    (:func:`~swarmftc.core.fdi.grace_decisions`), their events and the next resize."""
-    cleared, due = grace_decisions(s, rn[i, :, l], mu[i, :, l], fdi.suspect[i, :, l],
+    (:func:`~swarmftc.core.fdi.grace_decisions`; on the sequential tests' statistics once
+    armed, and a cleared robot's test starts again, as in
+    :func:`~swarmftc.core.period.observer_schedule`), their events and the next resize."""
+    testing = sequential and s >= fdi.seq_arm_at[i, l]
+    value, bound = (fdi.seq_stat, fdi.seq_limit) if testing else (rn, mu)
+    cleared, due = grace_decisions(s, value[i, :, l], bound[i, :, l], fdi.suspect[i, :, l],
                                    fdi.decide_at[i, :, l], fdi.resize_at[i, :, l],
                                    team.delay_steps, out_l[i, :, l])
+    if testing:
+        for c in range(cleared):
+            restart_lane(fdi, i, out_l[i, c, l], l)
     for c in range(cleared):
         events.count[l, 0] = record_event(events.rows[l], events.count[l, 0], s, i,
                                           out_l[i, c, l], CLEARED)
@@ -439,7 +480,12 @@ class LaneState:
                            np.ascontiguousarray(np.broadcast_to(steady[None, :, :, None],
                                                                 (g, m, m, L))),
                            np.zeros((g, m, m, L)), np.zeros((g, m, L), dtype=np.int64))
-        self.fdi = new_schedule((g, m, m, L), (g, L))
+        seq = None
+        if design.detectors.active:   # each trial's state (B, ...), the lane axis last
+            seq = Sequential(*(np.ascontiguousarray(np.moveaxis(
+                f.reshape(g, L, *f.shape[1:]), 1, -1))
+                for f in design.detectors.state((b, m))))
+        self.fdi = new_schedule((g, m, m, L), (g, L), seq=seq)
         self.excluded = [[frozenset() for _ in range(m)] for _ in range(b)]
 
     @property
@@ -483,6 +529,13 @@ class LaneState:
         resize_at = self.fdi.resize_at
         at = steps.reshape(len(resize_at), self.lanes)  # each block is at one step
         return (resize_at == at[:, None, None, :]).any(axis=(1, 2)).reshape(-1)
+
+    def trial_schedule(self, b: int) -> Schedule:
+        """Trial b's FDI schedule, sequential tests' state included, as views laid out as
+        :class:`~swarmftc.sim.engine.BatchState` has them (its resizes restart the tests)."""
+        g, l = divmod(b, self.lanes)
+        return Schedule(*(f[g, l] if name == "due" else f[g, ..., l]
+                          for name, f in zip(Schedule._fields, self.fdi)))
 
     def trial(self, b: int):
         """Trial b's roster state and resize schedule as views

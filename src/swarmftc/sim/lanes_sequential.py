@@ -1,0 +1,301 @@
+"""The sequential tests (``fdi.test = "cusum" | "glr"``) in the SIMD lanes' layout.
+
+:func:`sequential_lanes` is :func:`~swarmftc.core.sequential.sequential_row` for one
+observer of a block of lanes (:mod:`swarmftc.sim.lanes`), the trial axis innermost: the
+same operations in the same order per lane, so that each lane's statistics are those of its
+trial run alone (``tests/test_batch.py`` holds them equal, bit for bit). Where the
+per-trial code skips work (a robot off the roster, a test not armed, its first sample) the
+lanes compute and keep the old value instead (a subtraction of 0.0 where it skips one: the
+same bits). The prefix sums' slots depend on each lane's sample count; while every lane of
+the block is at the same count (no test restarted since the block's tests armed: the common
+case) the slots are the same for every lane and the loops run over contiguous lanes.
+
+Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
+(m, m, m, n, L) [observer, robot, state, axis]; ``seq_total`` (m, m, n, L); ``seq_power``
+(m, m, 2, L); ``seq_count``, ``seq_stat``, ``seq_limit`` (m, m, L); ``seq_sums`` (m, m,
+levels, ring, 2, n, L); ``seq_arm_at`` (m, L). The roster plans' constants each lane uses
+(its observer's plan) are gathered once per call into a :class:`LaneDetector`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..core.sequential import cusum_log_ratio
+
+
+class LaneDetector(NamedTuple):
+    """The :class:`~swarmftc.core.records.Detector` rows of each lane's plan, lane last:
+    deg (m, m, L) [observer, state]: in-degrees; gain (m, m, m, L) [observer, robot,
+    state]; inv_std, mode (m, m, L) [observer, robot]; fit (m, m, 2, L); gate (m, m, G, L).
+    Zero-size for the threshold test."""
+
+    deg: np.ndarray
+    gain: np.ndarray
+    inv_std: np.ndarray
+    mode: np.ndarray
+    fit: np.ndarray
+    gate: np.ndarray
+
+
+@njit(cache=True)
+def lane_detector(plans, pid):  # pragma: no cover - compiled
+    """The :class:`LaneDetector` of a block whose observers use the plans ``pid`` (m, L)
+    (zero-size arrays for the threshold test, ``plans.det_kind == 0``)."""
+    m, L = pid.shape
+    if plans.det_kind == 0:
+        m = 0
+    G = plans.det_lags.shape[0] if m else 0
+    det = LaneDetector(np.empty((m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, L)),
+                       np.empty((m, m, L)), np.empty((m, m, 2, L)), np.empty((m, m, G, L)))
+    for i in range(m):
+        for l in range(L):
+            p = pid[i, l]
+            for k in range(m):
+                det.deg[i, k, l] = plans.det_deg[p, k]
+                det.inv_std[i, k, l] = plans.det_inv_std[p, i, k]
+                det.mode[i, k, l] = plans.det_mode[p, i, k]
+                det.fit[i, k, 0, l] = plans.det_fit[p, i, k, 0]
+                det.fit[i, k, 1, l] = plans.det_fit[p, i, k, 1]
+                for j in range(m):
+                    det.gain[i, k, j, l] = plans.det_gain[p, i, k, j]
+                for g in range(G):
+                    det.gate[i, k, g, l] = plans.det_gate[p, i, k, g]
+    return det
+
+
+class LaneScratch(NamedTuple):
+    """Scratch of :func:`sequential_lanes` for one block: tmp (m, n, L); e, x, sxx, coef,
+    norm, best, dd, vals (L,) floats; u, top (L,) int64; armed, live (L,) bool."""
+
+    tmp: np.ndarray
+    e: np.ndarray
+    x: np.ndarray
+    sxx: np.ndarray
+    coef: np.ndarray
+    norm: np.ndarray
+    best: np.ndarray
+    dd: np.ndarray
+    vals: np.ndarray
+    u: np.ndarray
+    top: np.ndarray
+    armed: np.ndarray
+    live: np.ndarray
+
+
+@njit(cache=True)
+def lane_scratch(m, n, L):  # pragma: no cover - compiled
+    """A :class:`LaneScratch` for a block of ``L`` lanes of ``m`` robots in ``n`` axes."""
+    return LaneScratch(np.empty((m, n, L)), np.empty(L), np.empty(L), np.empty(L), np.empty(L),
+                       np.empty(L), np.empty(L), np.empty(L), np.empty(L),
+                       np.empty(L, dtype=np.int64),
+                       np.empty(L, dtype=np.int64), np.empty(L, dtype=np.bool_),
+                       np.empty(L, dtype=np.bool_))
+
+
+@njit(cache=True)
+def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
+                     scr):  # pragma: no cover - compiled
+    """Observer ``i``'s sequential tests at step ``s`` in every lane of a block (module
+    docstring): :func:`~swarmftc.core.sequential.sequential_row` lane by lane. own, nxt
+    (m, n, L) m: its estimate row before and after this period's update; track (m, L): its
+    roster; fdi: the block's :class:`~swarmftc.core.records.Schedule`; plans: the shared
+    :class:`~swarmftc.core.records.Plans`; det: the block's :class:`LaneDetector`; pid
+    (L,): its plan per lane; team: the graph and gains; scr: a :class:`LaneScratch`.
+    Writes ``fdi.seq_stat[i]`` and, per lane, whether the tests decide (armed) into
+    ``scr.armed``."""
+    zh, total, counts, sums = fdi.seq_zh[i], fdi.seq_total[i], fdi.seq_count[i], \
+        fdi.seq_sums[i]
+    power, stat, limit = fdi.seq_power[i], fdi.seq_stat[i], fdi.seq_limit[i]
+    deg, gain, inv, mode = det.deg[i], det.gain[i], det.inv_std[i], det.mode[i]
+    fit, gate = det.fit[i], det.gate[i]
+    ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
+    inv_dtko = 1.0 / dtko
+    lags, stride, kind, nu = plans.det_lags, plans.det_stride, plans.det_kind, \
+        plans.det_design
+    tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
+        scr.norm, scr.best
+    us, tops, armed, live, dd, vals = scr.u, scr.top, scr.armed, scr.live, scr.dd, \
+        scr.vals
+    m, n, L = own.shape
+    G = lags.shape[0]
+    levels = sums.shape[1]
+    mask = sums.shape[2] - 1   # RING slots per level, a power of two
+    for l in range(L):
+        armed[l] = s >= fdi.seq_arm_at[i, l]
+    for k in range(m):
+        # which lanes test k, and how many samples each has (the lags due depend on it)
+        uniform = True
+        top_max = 0
+        last, top = -1, 0
+        for l in range(L):
+            u = counts[k, l]
+            us[l] = u
+            live[l] = track[k, l] & armed[l] & (u > 0)
+            uniform &= live[l] & (u == counts[k, 0])
+            if u != last:   # (lanes mostly share their count)
+                last, top = u, 0
+                while top < G and lags[top] <= u and (u & (stride[top] - 1)) == 0:
+                    top += 1
+            tops[l] = top
+            top_max = max(top_max, top if live[l] else 0)
+        # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on each lane's roster
+        for i2 in range(m):
+            one = 1.0 if i2 == k else 0.0
+            for a in range(n):
+                for l in range(L):
+                    tmp[i2, a, l] = (deg[i2, l] + one) * zh[k, i2, a, l]
+            for jj in range(ptr[i2], ptr[i2 + 1]):
+                j = idx[jj]
+                for a in range(n):
+                    for l in range(L):
+                        tmp[i2, a, l] -= zh[k, j, a, l] if track[j, l] else 0.0
+            for a in range(n):
+                for l in range(L):
+                    tmp[i2, a, l] = zh[k, i2, a, l] - dtko * tmp[i2, a, l]
+        for l in range(L):   # the slow mode's regressor mode^u, less what came before
+            u = us[l]
+            x = power[k, 0, l] * mode[k, l] if u > 0 else 1.0
+            sxx = power[k, 1, l]
+            coef = x / sxx if u > 0 else 0.0
+            xs[l] = x
+            sxxs[l] = sxx
+            coefs[l] = coef
+            norms[l] = inv[k, l] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
+        for a in range(n):
+            for l in range(L):
+                e[l] = ((nxt[k, a, l] - own[k, a, l]) - (zh[k, i, a, l] - tmp[i, a, l])) \
+                    * inv_dtko
+            for i2 in range(m):
+                for l in range(L):
+                    upd = tmp[i2, a, l] + gain[k, i2, l] * e[l]
+                    zh[k, i2, a, l] = upd if track[i2, l] & track[k, l] else zh[k, i2, a, l]
+            if uniform:   # one slot for every lane: contiguous loops
+                u = us[0]
+                cur, prev, v = u & mask, (u - 1) & mask, u - 1
+                for l in range(L):
+                    w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
+                    sums[k, 0, cur, 0, a, l] = sums[k, 0, prev, 0, a, l] + w
+                    sums[k, 0, cur, 1, a, l] = sums[k, 0, prev, 1, a, l] + v * w
+                for l in range(L):
+                    total[k, a, l] += xs[l] * e[l]
+            else:
+                for l in range(L):
+                    if not (track[k, l] & armed[l]):
+                        continue
+                    u = us[l]
+                    if u > 0:
+                        cur, prev, v = u & mask, (u - 1) & mask, u - 1
+                        w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
+                        sums[k, 0, cur, 0, a, l] = sums[k, 0, prev, 0, a, l] + w
+                        sums[k, 0, cur, 1, a, l] = sums[k, 0, prev, 1, a, l] + v * w
+                    total[k, a, l] += xs[l] * e[l]
+        if uniform:   # level r keeps P at every 2^r-th u: at slot (u >> r) & mask
+            u = us[0]
+            cur = u & mask
+            r = 1
+            while r < levels and (u & ((1 << r) - 1)) == 0:
+                slot_r = (u >> r) & mask
+                for c in range(2):
+                    for a in range(n):
+                        for l in range(L):
+                            sums[k, r, slot_r, c, a, l] = sums[k, 0, cur, c, a, l]
+                r += 1
+        for l in range(L):
+            if live[l] and not uniform:
+                u = us[l]
+                cur = u & mask
+                r = 1
+                while r < levels and (u & ((1 << r) - 1)) == 0:
+                    slot_r = (u >> r) & mask
+                    for a in range(n):
+                        sums[k, r, slot_r, 0, a, l] = sums[k, 0, cur, 0, a, l]
+                        sums[k, r, slot_r, 1, a, l] = sums[k, 0, cur, 1, a, l]
+                    r += 1
+            if track[k, l] & armed[l]:
+                power[k, 0, l] = xs[l]
+                power[k, 1, l] = sxxs[l] + xs[l] * xs[l]
+                counts[k, l] = us[l] + 1
+            best[l] = -np.inf
+        r = 0
+        for g in range(top_max):   # every lane's lag g (masked where not due): gathers
+            lag = lags[g]
+            while (1 << r) < stride[g]:
+                r += 1
+            for l in range(L):
+                dd[l] = 0.0
+            if uniform:   # one slot for every lane: contiguous loops
+                u = us[0]
+                cur, old = u & mask, ((u - lag) >> r) & mask
+                start = (u - 1) - lag + 1.0
+                for a in range(n):
+                    for l in range(L):
+                        d0 = sums[k, 0, cur, 0, a, l] - sums[k, r, old, 0, a, l]
+                        da = fit[k, 0, l] * d0 + fit[k, 1, l] * (
+                            sums[k, 0, cur, 1, a, l] - sums[k, r, old, 1, a, l] - start * d0)
+                        dd[l] += da * da
+            for a in range(n if not uniform else 0):
+                for l in range(L):
+                    u = us[l]
+                    cur = u & mask
+                    old = ((u - lag) >> r) & mask   # P(v - lag) at level r (in range
+                    start = (u - 1) - lag + 1.0     # whatever u: masked below)
+                    d0 = sums[k, 0, cur, 0, a, l] - sums[k, r, old, 0, a, l]
+                    da = fit[k, 0, l] * d0 + fit[k, 1, l] * (
+                        sums[k, 0, cur, 1, a, l] - sums[k, r, old, 1, a, l] - start * d0)
+                    dd[l] += da * da
+            hit = False
+            for l in range(L):
+                val = limit[k, l] * dd[l] * gate[k, g, l]
+                due = live[l] & (g < tops[l])
+                vals[l] = val if due else -np.inf
+                hit |= due & (val >= limit[k, l])
+            if hit:   # the simple bound reaches the threshold: the statistic (rare)
+                for l in range(L):
+                    if vals[l] >= limit[k, l]:
+                        vals[l] = _exact(plans, pid[l], i, k, g, dd[l], kind, nu, n)
+            for l in range(L):
+                best[l] = vals[l] if vals[l] > best[l] else best[l]
+        for l in range(L):
+            stat[k, l] = best[l] if track[k, l] else -np.inf
+
+
+@njit(cache=True, inline="always")
+def _exact(plans, p, i, k, g, dd, kind, nu, n):  # pragma: no cover - compiled
+    """The test's ``log Lambda`` of lag ``g`` for observer ``i`` about ``k`` under plan
+    ``p``, with ``|D|^2 = dd`` (:func:`~swarmftc.core.sequential.sequential_row`'s)."""
+    cl = plans.det_curv[p, i, k, g]
+    if kind == 1:
+        return cusum_log_ratio(dd, cl, nu, n)
+    val = -np.inf
+    for j in range(plans.det_alpha.shape[4]):
+        y = plans.det_alpha[p, i, k, g, j] * dd - plans.det_beta[p, i, k, g, j]
+        if y > val:
+            val = y
+    return val
+
+
+@njit(cache=True)
+def restart_lane(fdi, i, k, l):  # pragma: no cover - compiled
+    """:func:`~swarmftc.core.sequential.restart_test` in lane ``l``: observer ``i``'s test
+    of robot ``k`` starts again."""
+    fdi.seq_count[i, k, l] = 0
+    fdi.seq_stat[i, k, l] = -np.inf
+    for a in range(fdi.seq_total.shape[2]):
+        fdi.seq_total[i, k, a, l] = 0.0
+    fdi.seq_power[i, k, 0, l] = 0.0
+    fdi.seq_power[i, k, 1, l] = 0.0
+    sums = fdi.seq_sums[i, k]
+    for r in range(sums.shape[0]):
+        for c in range(sums.shape[1]):
+            for b in range(sums.shape[2]):
+                for a in range(sums.shape[3]):
+                    sums[r, c, b, a, l] = 0.0
+
+
+__all__ = ["LaneDetector", "LaneScratch", "lane_detector", "lane_scratch", "restart_lane",
+           "sequential_lanes"]
