@@ -334,6 +334,13 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     :class:`~swarmftc.core.records.Plans` (its ``det_*`` constants); pid: its roster plan;
     team: the graph (``F_k`` is applied through it) and gains; tmp (m, n): scratch.
 
+    The prefix sums ``P`` are kept by step: level 0 holds ``P`` after step ``s`` at slot
+    ``s & mask``, level ``r`` at every ``2^r``-th step; a lag of stride ``2^r`` is tested
+    at the steps ``2^r`` divides (each trial of a batch at the same steps, whatever its
+    restarts). A test starts from a zeroed ring and its first sample (``u = 0``) writes no
+    ``P``, so the slot before its first ``w`` reads ``P(-1) = 0``; a lag needs ``L <= u``,
+    and ``L / stride < RING`` keeps its old slot from being overwritten.
+
     Only the comparison with the threshold matters, so a lag whose simple upper bound
     (``|D|^2 / 2C`` for glr, ``nu |D| - nu^2 C / 2`` for cusum) is under the threshold is
     not evaluated: that is ``|D|^2 * gate < 1`` (``det_gate``), and below the threshold
@@ -362,13 +369,13 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
             stat[k] = -np.inf
             continue
         u = counts[k]     # samples of this test since it (re)started
-        v = u - 1         # P(v), the prefix sum of samples 1..u, is at level 0's slot u
-        cur = u & mask
-        prev = v & mask
+        v = u - 1         # P(v), the prefix sum of samples 0..v, is at level 0's slot s
+        cur = s & mask    # (slots by step, not by sample: the same for every trial of a
+        prev = (s - 1) & mask   # batch, restarted or not, which the SIMD lanes use)
         # the lags tested now: those whose stride (a power of two, nondecreasing) divides
-        # u, and that reach back no further than the first sample: a prefix of the grid
+        # s, and that reach back no further than the first sample: a prefix of the grid
         top = 0
-        while top < lags.shape[0] and lags[top] <= u and (u & (stride[top] - 1)) == 0:
+        while top < lags.shape[0] and lags[top] <= u and (s & (stride[top] - 1)) == 0:
             top += 1
         zk = zh[k]
         for i2 in range(m):   # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on the roster
@@ -398,13 +405,13 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                 continue
             if u > 0:
                 w = (e - total[k, a] * coef) * norm
-                sums[k, 0, cur, 0, a] = sums[k, 0, prev, 0, a] + w   # P(-1) = 0: slot 0
+                sums[k, 0, cur, 0, a] = sums[k, 0, prev, 0, a] + w   # P(-1) = 0 (below)
                 sums[k, 0, cur, 1, a] = sums[k, 0, prev, 1, a] + v * w
             total[k, a] += x * e
-        if armed and u > 0:   # level r keeps P at every 2^r-th u: at slot (u >> r) & mask
+        if armed and u > 0:   # level r keeps P at every 2^r-th s: at slot (s >> r) & mask
             r = 1
-            while r < levels and (u & ((1 << r) - 1)) == 0:
-                slot_r = (u >> r) & mask
+            while r < levels and (s & ((1 << r) - 1)) == 0:
+                slot_r = (s >> r) & mask
                 for a in range(n):
                     sums[k, r, slot_r, 0, a] = sums[k, 0, cur, 0, a]
                     sums[k, r, slot_r, 1, a] = sums[k, 0, cur, 1, a]
@@ -423,8 +430,8 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                 while (1 << r) < stride[g]:
                     r += 1
                 start = v - lag + 1.0
-                old = ((u - lag) >> r) & mask   # P(v - lag) at level r (u - lag: a multiple
-                dd = 0.0                        # of 2^r, as lag and u are)
+                old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
+                dd = 0.0                        # of 2^r, as lag and s are)
                 for a in range(n):
                     d0 = sums[k, 0, cur, 0, a] - sums[k, r, old, 0, a]
                     da = p * d0 + q * (sums[k, 0, cur, 1, a] - sums[k, r, old, 1, a]

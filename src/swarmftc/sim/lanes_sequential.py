@@ -6,9 +6,9 @@ same operations in the same order per lane, so that each lane's statistics are t
 trial run alone (``tests/test_batch.py`` holds them equal, bit for bit). Where the
 per-trial code skips work (a robot off the roster, a test not armed, its first sample) the
 lanes compute and keep the old value instead (a subtraction of 0.0 where it skips one: the
-same bits). The prefix sums' slots depend on each lane's sample count; while every lane of
-the block is at the same count (no test restarted since the block's tests armed: the common
-case) the slots are the same for every lane and the loops run over contiguous lanes.
+same bits). The prefix sums' slots and the lags due go by the step, which every lane of a
+block shares, not by each test's sample count (which restarts differ), so every loop runs
+over contiguous lanes; a lag longer than a lane's samples is masked.
 
 Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
 (m, m, m, n, L) [observer, robot, state, axis]; ``seq_total`` (m, m, n, L); ``seq_power``
@@ -70,7 +70,7 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
 
 class LaneScratch(NamedTuple):
     """Scratch of :func:`sequential_lanes` for one block: tmp (m, n, L); e, x, sxx, coef,
-    norm, best, dd, vals (L,) floats; u, top (L,) int64; armed, live (L,) bool."""
+    norm, best, dd, vals (L,) floats; u (L,) int64; armed, live (L,) bool."""
 
     tmp: np.ndarray
     e: np.ndarray
@@ -82,7 +82,6 @@ class LaneScratch(NamedTuple):
     dd: np.ndarray
     vals: np.ndarray
     u: np.ndarray
-    top: np.ndarray
     armed: np.ndarray
     live: np.ndarray
 
@@ -92,7 +91,6 @@ def lane_scratch(m, n, L):  # pragma: no cover - compiled
     """A :class:`LaneScratch` for a block of ``L`` lanes of ``m`` robots in ``n`` axes."""
     return LaneScratch(np.empty((m, n, L)), np.empty(L), np.empty(L), np.empty(L), np.empty(L),
                        np.empty(L), np.empty(L), np.empty(L), np.empty(L),
-                       np.empty(L, dtype=np.int64),
                        np.empty(L, dtype=np.int64), np.empty(L, dtype=np.bool_),
                        np.empty(L, dtype=np.bool_))
 
@@ -119,30 +117,29 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
         plans.det_design
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
-    us, tops, armed, live, dd, vals = scr.u, scr.top, scr.armed, scr.live, scr.dd, \
-        scr.vals
+    us, armed, live, dd, vals = scr.u, scr.armed, scr.live, scr.dd, scr.vals
     m, n, L = own.shape
     G = lags.shape[0]
     levels = sums.shape[1]
     mask = sums.shape[2] - 1   # RING slots per level, a power of two
     for l in range(L):
         armed[l] = s >= fdi.seq_arm_at[i, l]
+    cur, prev = s & mask, (s - 1) & mask   # the slots by step: every lane's
+    top_s = 0   # the lags whose stride divides s (a prefix of the grid)
+    while top_s < G and (s & (stride[top_s] - 1)) == 0:
+        top_s += 1
     for k in range(m):
-        # which lanes test k, and how many samples each has (the lags due depend on it)
-        uniform = True
+        # which lanes test k, and how many samples each has (a lag needs L <= u)
         top_max = 0
-        last, top = -1, 0
         for l in range(L):
             u = counts[k, l]
             us[l] = u
             live[l] = track[k, l] & armed[l] & (u > 0)
-            uniform &= live[l] & (u == counts[k, 0])
-            if u != last:   # (lanes mostly share their count)
-                last, top = u, 0
-                while top < G and lags[top] <= u and (u & (stride[top] - 1)) == 0:
+            if live[l]:
+                top = top_max
+                while top < top_s and lags[top] <= u:
                     top += 1
-            tops[l] = top
-            top_max = max(top_max, top if live[l] else 0)
+                top_max = top
         # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on each lane's roster
         for i2 in range(m):
             one = 1.0 if i2 == k else 0.0
@@ -174,76 +171,41 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 for l in range(L):
                     upd = tmp[i2, a, l] + gain[k, i2, l] * e[l]
                     zh[k, i2, a, l] = upd if track[i2, l] & track[k, l] else zh[k, i2, a, l]
-            if uniform:   # one slot for every lane: contiguous loops
-                u = us[0]
-                cur, prev, v = u & mask, (u - 1) & mask, u - 1
-                for l in range(L):
-                    w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
-                    sums[k, 0, cur, 0, a, l] = sums[k, 0, prev, 0, a, l] + w
-                    sums[k, 0, cur, 1, a, l] = sums[k, 0, prev, 1, a, l] + v * w
-                for l in range(L):
-                    total[k, a, l] += xs[l] * e[l]
-            else:
-                for l in range(L):
-                    if not (track[k, l] & armed[l]):
-                        continue
-                    u = us[l]
-                    if u > 0:
-                        cur, prev, v = u & mask, (u - 1) & mask, u - 1
-                        w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
-                        sums[k, 0, cur, 0, a, l] = sums[k, 0, prev, 0, a, l] + w
-                        sums[k, 0, cur, 1, a, l] = sums[k, 0, prev, 1, a, l] + v * w
-                    total[k, a, l] += xs[l] * e[l]
-        if uniform:   # level r keeps P at every 2^r-th u: at slot (u >> r) & mask
-            u = us[0]
-            cur = u & mask
-            r = 1
-            while r < levels and (u & ((1 << r) - 1)) == 0:
-                slot_r = (u >> r) & mask
-                for c in range(2):
-                    for a in range(n):
-                        for l in range(L):
-                            sums[k, r, slot_r, c, a, l] = sums[k, 0, cur, c, a, l]
-                r += 1
+            for l in range(L):   # (lanes that do not test k keep their sums)
+                w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
+                s0 = sums[k, 0, prev, 0, a, l] + w
+                s1 = sums[k, 0, prev, 1, a, l] + (us[l] - 1) * w
+                sums[k, 0, cur, 0, a, l] = s0 if live[l] else sums[k, 0, cur, 0, a, l]
+                sums[k, 0, cur, 1, a, l] = s1 if live[l] else sums[k, 0, cur, 1, a, l]
+            for l in range(L):
+                t = total[k, a, l] + xs[l] * e[l]
+                total[k, a, l] = t if track[k, l] & armed[l] else total[k, a, l]
+        r = 1   # level r keeps P at every 2^r-th step: at slot (s >> r) & mask
+        while r < levels and (s & ((1 << r) - 1)) == 0:
+            slot_r = (s >> r) & mask
+            for c in range(2):
+                for a in range(n):
+                    for l in range(L):
+                        sums[k, r, slot_r, c, a, l] = (sums[k, 0, cur, c, a, l] if live[l]
+                                                       else sums[k, r, slot_r, c, a, l])
+            r += 1
         for l in range(L):
-            if live[l] and not uniform:
-                u = us[l]
-                cur = u & mask
-                r = 1
-                while r < levels and (u & ((1 << r) - 1)) == 0:
-                    slot_r = (u >> r) & mask
-                    for a in range(n):
-                        sums[k, r, slot_r, 0, a, l] = sums[k, 0, cur, 0, a, l]
-                        sums[k, r, slot_r, 1, a, l] = sums[k, 0, cur, 1, a, l]
-                    r += 1
             if track[k, l] & armed[l]:
                 power[k, 0, l] = xs[l]
                 power[k, 1, l] = sxxs[l] + xs[l] * xs[l]
                 counts[k, l] = us[l] + 1
             best[l] = -np.inf
         r = 0
-        for g in range(top_max):   # every lane's lag g (masked where not due): gathers
+        for g in range(top_max):   # lag g in every lane (masked where not due)
             lag = lags[g]
             while (1 << r) < stride[g]:
                 r += 1
-            for l in range(L):
+            old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
+            for l in range(L):              # of 2^r, as lag and s are)
                 dd[l] = 0.0
-            if uniform:   # one slot for every lane: contiguous loops
-                u = us[0]
-                cur, old = u & mask, ((u - lag) >> r) & mask
-                start = (u - 1) - lag + 1.0
-                for a in range(n):
-                    for l in range(L):
-                        d0 = sums[k, 0, cur, 0, a, l] - sums[k, r, old, 0, a, l]
-                        da = fit[k, 0, l] * d0 + fit[k, 1, l] * (
-                            sums[k, 0, cur, 1, a, l] - sums[k, r, old, 1, a, l] - start * d0)
-                        dd[l] += da * da
-            for a in range(n if not uniform else 0):
+            for a in range(n):
                 for l in range(L):
-                    u = us[l]
-                    cur = u & mask
-                    old = ((u - lag) >> r) & mask   # P(v - lag) at level r (in range
-                    start = (u - 1) - lag + 1.0     # whatever u: masked below)
+                    start = (us[l] - 1) - lag + 1.0
                     d0 = sums[k, 0, cur, 0, a, l] - sums[k, r, old, 0, a, l]
                     da = fit[k, 0, l] * d0 + fit[k, 1, l] * (
                         sums[k, 0, cur, 1, a, l] - sums[k, r, old, 1, a, l] - start * d0)
@@ -251,7 +213,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             hit = False
             for l in range(L):
                 val = limit[k, l] * dd[l] * gate[k, g, l]
-                due = live[l] & (g < tops[l])
+                due = live[l] & (lag <= us[l])
                 vals[l] = val if due else -np.inf
                 hit |= due & (val >= limit[k, l])
             if hit:   # the simple bound reaches the threshold: the statistic (rare)
