@@ -176,3 +176,35 @@ def test_lanes_equal_the_per_trial_loops_for_any_team_and_faults(batch):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-9, rtol=0,
                                        err_msg=name)
         assert a.isolations == b.isolations and a.resizes == b.resizes
+
+
+@settings(deadline=None, max_examples=8, suppress_health_check=[HealthCheck.too_slow])
+@given(teams(), st.sampled_from(["cusum", "glr"]), st.sampled_from(["exclude", "grace"]),
+       st.data())
+def test_sequential_lanes_equal_the_per_trial_loops_for_any_team(team, test, strategy, data):
+    """The sequential tests in SIMD lanes against each trial in its own loop, for random
+    graphs, sizes, dimensions and relabelled robots, faults of any kind from just after the
+    tests arm (so that they isolate, restart and resize at different steps in each lane):
+    the same recorded numbers, events and resizes."""
+    ids, dim, edges, *_ = team
+    base = base_dict(m=len(ids), dim=dim)
+    base["team"]["ids"] = ids
+    base["graph"]["edges"] = edges
+    base["faults"] = []
+    base["fdi"] = {**base.get("fdi", {}), "test": test, "design_fault": 0.05}
+    base["recovery"] = {"strategy": strategy, "grace": 1.0}
+    base["sim"] = {"duration": 5.0, "dt": 0.01, "seed": 0, "record_estimates": False}
+    armed = TeamDesign(swarmftc.scenario_from_dict(base)).detectors.arm_step() * 0.01
+    base["sim"]["duration"] = round(armed + 12.0, 2)
+    sc = swarmftc.scenario_from_dict(base)
+    trials = [swarmftc.Trial(seed=data.draw(st.integers(0, 2**31)), faults=tuple(
+        {**f, "start": round(f["start"] + armed - 2.0, 2),
+         **({"end": round(f["end"] + armed - 2.0, 2)} if "end" in f else {})}
+        for f in data.draw(st.lists(faults(data.draw(st.sampled_from(ids)), dim), max_size=2))))
+        for _ in range(data.draw(st.integers(9, 17)))]
+    lanes = swarmftc.simulate_batch(sc, trials, record_every=3, lanes=True)
+    loops = swarmftc.simulate_batch(sc, trials, record_every=3, lanes=False)
+    for a, b in zip(lanes, loops):
+        for name in ["x", "u", "r_norm", "mu", "est_err"]:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert a.isolations == b.isolations and a.resizes == b.resizes

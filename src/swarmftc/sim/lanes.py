@@ -2,8 +2,10 @@
 
 :func:`run_blocks` is a second compiled path for batches of trials of one (small) team.
 Per trial it performs the operations of :func:`~swarmftc.sim.engine.run_team` (that is,
-of :func:`~swarmftc.core.observer.robot_step`, :func:`~swarmftc.core.fdi.threshold_row`
-and :func:`~swarmftc.core.observer.apply_input`) in the same order, on arrays whose last
+of :func:`~swarmftc.core.observer.robot_step`, :func:`~swarmftc.core.fdi.threshold_row`,
+for ``fdi.test = "cusum" | "glr"`` :func:`~swarmftc.core.sequential.sequential_row`
+(:mod:`swarmftc.sim.lanes_sequential`), and
+:func:`~swarmftc.core.observer.apply_input`) in the same order, on arrays whose last
 axis is the trial's lane, so the compiler runs several trials per vector instruction and
 each trial's numbers are those of the trial run alone (``tests/test_batch.py`` holds them
 equal). Detection, isolation, grace decisions and resize scheduling are rare and
@@ -22,7 +24,8 @@ full event buffer.
 Layout of a block: the records of :mod:`swarmftc.core.records` with the lane axis last
 for the per-robot state, x, U, u, meas (m, n, L); heading, clipped (m, L); yh, yh_next, ui
 (m, m, n, L); rn, track, sent, steady, hold, suspect, cond_prev, resize_at, decide_at
-(m, m, L) as [observer, robot]; out, pid, hold_until (m, L); and lane first for each
+(m, m, L) as [observer, robot]; out, pid, hold_until (m, L); the sequential tests' state
+as :mod:`~swarmftc.sim.lanes_sequential` lays it out; and lane first for each
 trial's own rows,
 ``Rosters.pending`` (L, P, 2), ``Schedule.due`` (L, 2), the recording (L, R, ...) and the
 events (L, E, 4), (L, 1). A batch holds G blocks, block first.
