@@ -8,8 +8,8 @@ the order a new user meets them, then the same again in a second process on that
 - ``import swarmftc`` and the paper scenario's design,
 - one run of the paper scenario (``swarmftc run``: the team loop),
 - a batch of 8 trials (the SIMD lanes) and the same in per-trial loops (``lanes=False``),
-- a batch with ``fdi.test = "cusum"`` and one with ``"glr"`` (per-trial loops: every test
-  shares the loops' compilation, so these load what the threshold test compiled),
+- a batch with ``fdi.test = "cusum"`` and one with ``"glr"`` (SIMD lanes: every test
+  shares the lanes' compilation, so these load what the threshold test compiled),
 - one robot's period (``swarmftc launch`` compiles it once before it starts the robots),
 - a run of 300 robots (``scenarios/swarm_1000.toml`` at that size, 2 s, no fault; its
   design included): one trial of 256 robots or more runs the threaded team loop.
