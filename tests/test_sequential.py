@@ -247,13 +247,13 @@ def test_sweep_reports_the_bound_and_draws_it(tmp_path):
 def test_grace_clears_a_fault_that_stopped(end, excluded):
     """The grace strategy with glr: the test starts again at the isolation, so after the
     grace time it weighs only what came since; a fault that stopped is cleared, one that
-    goes on is excluded. A fault that stopped moved its robot: its test (like the
-    threshold test, 14 times in this run) isolates it again while the observers re-converge
-    (those isolations count as false alarms), never another robot: the teammates no more
-    once their test has restarted at the clearing and the transient is over; the robot
-    itself (which never clears itself, nor drops itself) no more once no window of its
-    test (``fdi.window``, 20 s) reaches back to the fault's end (the transient left by then
-    is 15 time constants old)."""
+    goes on is excluded (the grace decision weighs the short lags, tested every period: is
+    the fault still there?). A fault that stopped moved its robot: the teammates, whose
+    tests restarted at the clearing, do not isolate it again; the robot itself (which never
+    clears itself, nor drops itself) does (those isolations count as false alarms), no
+    more once no window of its test (``fdi.window``, 20 s) reaches back to the fault's end
+    (the transient left by then is 15 time constants old). Each isolation is one event: a
+    test's statistic holds each lag's last value between its tests."""
     fault = {"value": [0.5, 0.5]} if end is None else {"value": [0.5, 0.5], "end": end}
     sc = _paper("glr", **fault).replace(recovery={"strategy": "grace", "grace": 5.0})
     s = swarmftc.simulate(sc).summary()
@@ -264,7 +264,6 @@ def test_grace_clears_a_fault_that_stopped(end, excluded):
     else:
         cleared = [r["time"] for r in s["recoveries"] if r["robot"] == 2]
         assert len(cleared) == 4   # by each teammate, once
-        mates = [f["time"] for f in s["false_alarms"] if f["observer"] != 2]
-        own = [f["time"] for f in s["false_alarms"] if f["observer"] == 2]
-        assert max(mates) < max(cleared) + 12.0
-        assert max(own) <= end + sc.fdi.window
+        assert all(f["observer"] == 2 for f in s["false_alarms"])
+        own = [f["time"] for f in s["false_alarms"]]
+        assert 0 < len(own) < 10 and max(own) <= end + sc.fdi.window

@@ -90,6 +90,7 @@ class Detectors:
         fdi.seq_total[slot] = 0.0
         fdi.seq_power[slot] = 0.0
         fdi.seq_sums[slot] = 0.0
+        fdi.seq_held[slot] = -np.inf
         fdi.seq_limit[slot] = self.rows(excluded)["limit"]
         fdi.seq_arm_at[slot] = max(int(until), self.rearm_step(excluded, int(step)))
 

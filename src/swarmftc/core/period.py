@@ -112,8 +112,8 @@ def observer_schedule(s, slot, col, obs, fdi, scr, team, t,
             if decide_at[k] == s:
                 decide_at[k] = s + 1
     elif grace_steps >= 0:
-        if testing:   # a sequential test decides
-            rn, mu = fdi.seq_stat[slot], fdi.seq_limit[slot]
+        if testing:   # a sequential test decides, on its short lags (tested every period:
+            rn, mu = fdi.seq_held[slot, :, 0], fdi.seq_limit[slot]   # is it still there?)
         cleared, due = grace_decisions(s, rn, mu, suspect, decide_at, resize_at, delay_steps,
                                        clr)
         if testing:   # a cleared robot's test starts again: the fault that stopped left a

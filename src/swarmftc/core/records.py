@@ -110,8 +110,10 @@ class Sequential(NamedTuple):
         prefix sums ``sum e`` and ``sum u e``, at level ``r`` of ``R`` those of every
         ``2^r``-th sample, the last ``RING`` (:func:`~swarmftc.core.sequential.lag_grid`).
     arm_at (m,) int64: step from which the test decides (before: the thresholds).
-    stat (m, m): this period's statistic (log likelihood ratio); limit (m, m): its
-        threshold per robot, of each observer's roster (inf: off it).
+    stat (m, m): the statistic (log likelihood ratio), the largest of ``held``; limit
+        (m, m): its threshold per robot, of each observer's roster (inf: off it).
+    held (m, m, R): per stride level, the largest statistic of its lags at their last test
+        (a lag of stride ``2^r`` is tested every ``2^r`` steps; -inf before any).
     """
 
     zh: np.ndarray
@@ -122,6 +124,7 @@ class Sequential(NamedTuple):
     arm_at: np.ndarray
     stat: np.ndarray
     limit: np.ndarray
+    held: np.ndarray
 
 
 def new_sequential(lead: tuple[int, ...], m: int = 0, levels: int = 0, dim: int = 0,
@@ -134,7 +137,8 @@ def new_sequential(lead: tuple[int, ...], m: int = 0, levels: int = 0, dim: int 
                       np.zeros((*lead, m, 2)), np.zeros((*lead, m), dtype=np.int64),
                       np.zeros((*lead, m, levels if dim else 0, ring, 2, dim)),
                       np.full(lead, arm_at, dtype=np.int64), np.zeros((*lead, m)),
-                      np.full((*lead, m), np.inf))
+                      np.full((*lead, m), np.inf),
+                      np.full((*lead, m, levels if dim else 0), -np.inf))
 
 
 class Schedule(NamedTuple):
@@ -162,6 +166,7 @@ class Schedule(NamedTuple):
     seq_arm_at: np.ndarray
     seq_stat: np.ndarray
     seq_limit: np.ndarray
+    seq_held: np.ndarray
 
 
 class Detector(NamedTuple):

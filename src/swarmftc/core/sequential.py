@@ -349,7 +349,7 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     zh, total, counts, sums = (fdi.seq_zh[slot], fdi.seq_total[slot], fdi.seq_count[slot],
                                fdi.seq_sums[slot])
     power, mode = fdi.seq_power[slot], plans.det_mode[pid, col]
-    stat = fdi.seq_stat[slot]
+    stat, held = fdi.seq_stat[slot], fdi.seq_held[slot]
     armed = s >= fdi.seq_arm_at[slot]
     deg, gain, inv = plans.det_deg[pid], plans.det_gain[pid, col], plans.det_inv_std[pid, col]
     ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
@@ -420,10 +420,14 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
             power[k, 0] = x
             power[k, 1] = sxx + x * x
             counts[k] = u + 1
-        best = -np.inf
         if armed and u > 0:
             p, q = fit[k, 0], fit[k, 1]
             cut = limit[k]
+            r = 1   # the levels tested now start again
+            held[k, 0] = -np.inf
+            while r < levels and (s & ((1 << r) - 1)) == 0:
+                held[k, r] = -np.inf
+                r += 1
             r = 0
             for g in range(top):
                 lag = lags[g]
@@ -448,8 +452,12 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                             y = alpha[k, g, j] * dd - beta[k, g, j]
                             if y > val:
                                 val = y
-                if val > best:
-                    best = val
+                if val > held[k, r]:
+                    held[k, r] = val
+        best = -np.inf   # each lag at its last test (-inf before any: not armed, restarted)
+        for r in range(levels):
+            if held[k, r] > best:
+                best = held[k, r]
         stat[k] = best
     return armed
 
@@ -465,6 +473,8 @@ def restart_test(fdi, slot, k):  # pragma: no cover - compiled
         fdi.seq_total[slot, k, a] = 0.0
     fdi.seq_power[slot, k, 0] = 0.0
     fdi.seq_power[slot, k, 1] = 0.0
+    for r in range(fdi.seq_held.shape[2]):
+        fdi.seq_held[slot, k, r] = -np.inf
     sums = fdi.seq_sums[slot, k]
     for r in range(sums.shape[0]):
         for c in range(sums.shape[1]):

@@ -394,12 +394,15 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
 def _grace_lane(s, i, l, rn, mu, fdi, team, events, out_l,
                 sequential):  # pragma: no cover - compiled
     """Observer ``i``'s grace decisions in lane ``l`` at step ``s``
-    (:func:`~swarmftc.core.fdi.grace_decisions`; on the sequential tests' statistics once
-    armed, and a cleared robot's test starts again, as in
+    (:func:`~swarmftc.core.fdi.grace_decisions`; once armed, on the sequential tests' short
+    lags, and a cleared robot's test starts again, as in
     :func:`~swarmftc.core.period.observer_schedule`), their events and the next resize."""
     testing = sequential and s >= fdi.seq_arm_at[i, l]
-    value, bound = (fdi.seq_stat, fdi.seq_limit) if testing else (rn, mu)
-    cleared, due = grace_decisions(s, value[i, :, l], bound[i, :, l], fdi.suspect[i, :, l],
+    if testing:   # on the short lags, as observer_schedule
+        value, bound = fdi.seq_held[i, :, 0, l], fdi.seq_limit[i, :, l]
+    else:
+        value, bound = rn[i, :, l], mu[i, :, l]
+    cleared, due = grace_decisions(s, value, bound, fdi.suspect[i, :, l],
                                    fdi.decide_at[i, :, l], fdi.resize_at[i, :, l],
                                    team.delay_steps, out_l[i, :, l])
     if testing:

@@ -13,8 +13,9 @@ over contiguous lanes; a lag longer than a lane's samples is masked.
 Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
 (m, m, m, n, L) [observer, robot, state, axis]; ``seq_total`` (m, m, n, L); ``seq_power``
 (m, m, 2, L); ``seq_count``, ``seq_stat``, ``seq_limit`` (m, m, L); ``seq_sums`` (m, m,
-levels, ring, 2, n, L); ``seq_arm_at`` (m, L). The roster plans' constants each lane uses
-(its observer's plan) are gathered once per call into a :class:`LaneDetector`.
+levels, ring, 2, n, L); ``seq_arm_at`` (m, L); ``seq_held`` (m, m, levels, L). The roster
+plans' constants each lane uses (its observer's plan) are gathered once per call into a
+:class:`LaneDetector`.
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
     zh, total, counts, sums = fdi.seq_zh[i], fdi.seq_total[i], fdi.seq_count[i], \
         fdi.seq_sums[i]
     power, stat, limit = fdi.seq_power[i], fdi.seq_stat[i], fdi.seq_limit[i]
+    held = fdi.seq_held[i]
     deg, gain, inv, mode = det.deg[i], det.gain[i], det.inv_std[i], det.mode[i]
     fit, gate = det.fit[i], det.gate[i]
     ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
@@ -194,7 +196,11 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 power[k, 0, l] = xs[l]
                 power[k, 1, l] = sxxs[l] + xs[l] * xs[l]
                 counts[k, l] = us[l] + 1
-            best[l] = -np.inf
+        r = 0   # the levels tested now start again (in the lanes that test k)
+        while r < levels and (s & ((1 << r) - 1)) == 0:
+            for l in range(L):
+                held[k, r, l] = -np.inf if live[l] else held[k, r, l]
+            r += 1
         r = 0
         for g in range(top_max):   # lag g in every lane (masked where not due)
             lag = lags[g]
@@ -220,8 +226,13 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 for l in range(L):
                     if vals[l] >= limit[k, l]:
                         vals[l] = _exact(plans, pid[l], i, k, g, dd[l], kind, nu, n)
+            for l in range(L):   # (-inf where not due: held unchanged)
+                held[k, r, l] = vals[l] if vals[l] > held[k, r, l] else held[k, r, l]
+        for l in range(L):   # each lag at its last test
+            best[l] = -np.inf
+        for r in range(levels):
             for l in range(L):
-                best[l] = vals[l] if vals[l] > best[l] else best[l]
+                best[l] = held[k, r, l] if held[k, r, l] > best[l] else best[l]
         for l in range(L):
             stat[k, l] = best[l] if track[k, l] else -np.inf
 
@@ -251,6 +262,8 @@ def restart_lane(fdi, i, k, l):  # pragma: no cover - compiled
         fdi.seq_total[i, k, a, l] = 0.0
     fdi.seq_power[i, k, 0, l] = 0.0
     fdi.seq_power[i, k, 1, l] = 0.0
+    for r in range(fdi.seq_held.shape[2]):
+        fdi.seq_held[i, k, r, l] = -np.inf
     sums = fdi.seq_sums[i, k]
     for r in range(sums.shape[0]):
         for c in range(sums.shape[1]):
