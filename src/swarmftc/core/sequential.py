@@ -223,6 +223,21 @@ def cusum_log_ratio(dd, curv, nu, n):  # pragma: no cover - compiled
     return -0.5 * nu * nu * curv + log_sphere_mean(nu * math.sqrt(dd), n)
 
 
+@njit(cache=True, inline="always")
+def lag_log_ratio(plans, p, i, k, g, dd, n):  # pragma: no cover - compiled
+    """The test's ``log Lambda`` (``plans.det_kind`` 1: cusum, 2: glr) of lag ``g`` for
+    observer ``i`` about robot ``k`` under roster plan ``p``, with ``|D|^2 = dd``, in ``n``
+    axes (:func:`sequential_row`, once a lag's simple bound reaches the threshold)."""
+    if plans.det_kind == 1:
+        return cusum_log_ratio(dd, plans.det_curv[p, i, k, g], plans.det_design, n)
+    val = -np.inf
+    for j in range(plans.det_alpha.shape[4]):
+        y = plans.det_alpha[p, i, k, g, j] * dd - plans.det_beta[p, i, k, g, j]
+        if y > val:
+            val = y
+    return val
+
+
 @njit(cache=True)
 def cusum_log_ratios(dd, curv, nu, n):  # pragma: no cover - compiled
     """:func:`cusum_log_ratio` of arrays ``dd``, ``curv`` (G,) (for :func:`log_ratio`)."""
@@ -318,8 +333,8 @@ def arm_step(decay, std: np.ndarray, horizon: int) -> int:
 
 
 __all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "glr_coefficients",
-           "lag_grid", "log_ratio", "log_sphere_mean", "log_threshold", "restart_test",
-           "roster_detector", "sequential_row", "signature_curvature", "whitening"]
+           "lag_grid", "lag_log_ratio", "log_ratio", "log_sphere_mean", "log_threshold",
+           "restart_test", "roster_detector", "sequential_row", "signature_curvature", "whitening"]
 
 
 @njit(cache=True, inline="always")
@@ -355,11 +370,8 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
     inv_dtko = 1.0 / dtko
     limit = fdi.seq_limit[slot]
-    fit, curv, gate = plans.det_fit[pid, col], plans.det_curv[pid, col], \
-        plans.det_gate[pid, col]
-    alpha, beta = plans.det_alpha[pid, col], plans.det_beta[pid, col]
-    lags, stride, kind, nu = plans.det_lags, plans.det_stride, plans.det_kind, \
-        plans.det_design
+    fit, gate = plans.det_fit[pid, col], plans.det_gate[pid, col]
+    lags, stride = plans.det_lags, plans.det_stride
     m = track.shape[0]
     n = own.shape[1]
     levels = sums.shape[1]
@@ -423,8 +435,7 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
         if armed and u > 0:
             p, q = fit[k, 0], fit[k, 1]
             cut = limit[k]
-            r = 1   # the levels tested now start again
-            held[k, 0] = -np.inf
+            r = 0   # the levels tested now start again
             while r < levels and (s & ((1 << r) - 1)) == 0:
                 held[k, r] = -np.inf
                 r += 1
@@ -443,15 +454,7 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                     dd += da * da
                 val = cut * dd * gate[k, g]
                 if val >= cut:   # the simple bound reaches the threshold: the statistic
-                    cl = curv[k, g]
-                    if kind == 1:
-                        val = cusum_log_ratio(dd, cl, nu, n)
-                    else:
-                        val = -np.inf
-                        for j in range(alpha.shape[2]):
-                            y = alpha[k, g, j] * dd - beta[k, g, j]
-                            if y > val:
-                                val = y
+                    val = lag_log_ratio(plans, pid, col, k, g, dd, n)
                 if val > held[k, r]:
                     held[k, r] = val
         best = -np.inf   # each lag at its last test (-inf before any: not armed, restarted)

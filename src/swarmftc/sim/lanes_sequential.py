@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..core.sequential import cusum_log_ratio
+from ..core.sequential import lag_log_ratio
 
 
 class LaneDetector(NamedTuple):
@@ -115,8 +115,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
     fit, gate = det.fit[i], det.gate[i]
     ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
     inv_dtko = 1.0 / dtko
-    lags, stride, kind, nu = plans.det_lags, plans.det_stride, plans.det_kind, \
-        plans.det_design
+    lags, stride = plans.det_lags, plans.det_stride
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
     us, armed, live, dd, vals = scr.u, scr.armed, scr.live, scr.dd, scr.vals
@@ -225,7 +224,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             if hit:   # the simple bound reaches the threshold: the statistic (rare)
                 for l in range(L):
                     if vals[l] >= limit[k, l]:
-                        vals[l] = _exact(plans, pid[l], i, k, g, dd[l], kind, nu, n)
+                        vals[l] = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
             for l in range(L):   # (-inf where not due: held unchanged)
                 held[k, r, l] = vals[l] if vals[l] > held[k, r, l] else held[k, r, l]
         for l in range(L):   # each lag at its last test
@@ -235,21 +234,6 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 best[l] = held[k, r, l] if held[k, r, l] > best[l] else best[l]
         for l in range(L):
             stat[k, l] = best[l] if track[k, l] else -np.inf
-
-
-@njit(cache=True, inline="always")
-def _exact(plans, p, i, k, g, dd, kind, nu, n):  # pragma: no cover - compiled
-    """The test's ``log Lambda`` of lag ``g`` for observer ``i`` about ``k`` under plan
-    ``p``, with ``|D|^2 = dd`` (:func:`~swarmftc.core.sequential.sequential_row`'s)."""
-    cl = plans.det_curv[p, i, k, g]
-    if kind == 1:
-        return cusum_log_ratio(dd, cl, nu, n)
-    val = -np.inf
-    for j in range(plans.det_alpha.shape[4]):
-        y = plans.det_alpha[p, i, k, g, j] * dd - plans.det_beta[p, i, k, g, j]
-        if y > val:
-            val = y
-    return val
 
 
 @njit(cache=True)
