@@ -83,8 +83,10 @@ def _listen(port: int, until: threading.Event, got: dict, info: dict) -> None:
 def test_a_client_receives_the_live_run(tmp_path):
     text = (ROOT / "scenarios" / "paper.toml").read_text()
     scenario = tmp_path / "live.toml"
-    scenario.write_text(text.replace("duration = 120.0", "duration = 12.0")
-                        .replace("start = 60.0", "start = 3.0"))
+    # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the robots'
+    # or the view's first periods are slow (a 3 s window once saw none in CI)
+    scenario.write_text(text.replace("duration = 120.0", "duration = 14.0")
+                        .replace("start = 60.0", "start = 5.0"))
     port = _free_port()
     got: dict[str, list] = {}
     info: dict[str, list] = {}
@@ -104,7 +106,7 @@ def test_a_client_receives_the_live_run(tmp_path):
     # every topic arrived, decodable as its ROS 2 type
     decoded = {t: [ros2.decode(b, k) for k, b in msgs] for t, msgs in got.items()}
     assert set(decoded) == set(topics(ids))
-    assert len(decoded["/team/markers"]) >= 20          # 10 Hz over most of 12 s
+    assert len(decoded["/team/markers"]) >= 20          # 10 Hz over most of 14 s
     scene = decoded["/team/markers"][-1]
     assert len(next(mk for mk in scene.markers if mk.ns == "robots").points) == len(ids)
     residuals = [m.data for m in decoded["/observer_1/residual_norm"]]
