@@ -26,12 +26,10 @@ $(STAMP_TEST): pyproject.toml constraints.txt | $(PY)
 run: $(STAMP_RUN)
 	$(VENV)/bin/swarmftc run scenarios/paper.toml --out out/paper
 
-## test: the whole suite, lint included: two workers, then the wall-clock runs (marked
-## realtime: robot processes asserted on the wall clock) alone on the machine
+## test: the whole suite, lint included
 test: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks
-	$(PY) -m pytest -q -n 2 -m "not realtime" --durations=25
-	$(PY) -m pytest -q -m realtime --durations=10
+	$(PY) -m pytest -q --durations=30
 
 ## bench: speed and memory targets, printed side by side
 bench: $(STAMP_TEST)

@@ -18,7 +18,6 @@ from swarmftc.mcaplog import ros2, topics
 from swarmftc.runtime.launch import launch
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.realtime   # a live run watched on the wall clock: run alone
 SUBPROTOCOL = "foxglove.sdk.v1"   # what the Foxglove SDK's server speaks (and Foxglove)
 
 

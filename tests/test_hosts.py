@@ -14,9 +14,8 @@ from test_scenario_errors import _toml
 pytest.importorskip("zenoh")
 from swarmftc.runtime import testbed
 
-pytestmark = [pytest.mark.realtime,
-              pytest.mark.skipif(testbed.available() is not None,
-                                 reason=f"network namespaces: {testbed.available()}")]
+pytestmark = pytest.mark.skipif(testbed.available() is not None,
+                                reason=f"network namespaces: {testbed.available()}")
 
 
 DT = 0.01       # s: the scenario's period

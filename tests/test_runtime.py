@@ -13,7 +13,6 @@ from conftest import base_dict
 from test_scenario_errors import _toml
 
 pytest.importorskip("zenoh")
-pytestmark = pytest.mark.realtime   # wall-clock runs: make test runs them alone
 
 
 def _short(tmp_path, **sections):
