@@ -77,3 +77,13 @@ def test_bench_cold_runs():
     for fragment in ["one run of the paper scenario", "SIMD lanes", "per-trial loops",
                      "cusum", "glr", "launch's kernels", "total", "process wall time"]:
         assert fragment in proc.stdout
+
+
+def test_bench_step_order_runs():
+    """The minimal kernel's two orders are checked equal inside the script."""
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_step_order.py"),
+                           "--quick"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for fragment in ["from memory", "the simulator's step", "observer by observer",
+                     "tiles of 32 columns", "copies (target <= 3)"]:
+        assert fragment in proc.stdout
