@@ -82,8 +82,10 @@ def _listen(port: int, until: threading.Event, got: dict, info: dict) -> None:
 def test_a_client_receives_the_live_run(tmp_path):
     text = (ROOT / "scenarios" / "paper.toml").read_text()
     scenario = tmp_path / "live.toml"
-    # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the robots'
-    # or the view's first periods are slow (a 3 s window once saw none in CI)
+    # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the first
+    # periods are slow (run first in a fresh pytest process right after a two-worker run of
+    # the rest of the suite, both a 3 s and this 5 s window saw none: not yet understood,
+    # docs/performance.md of 2026-12-23; serially and alone it passes)
     scenario.write_text(text.replace("duration = 120.0", "duration = 14.0")
                         .replace("start = 60.0", "start = 5.0"))
     port = _free_port()
