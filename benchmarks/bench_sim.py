@@ -86,6 +86,18 @@ def last_level_cache_bytes() -> int:
     return max(sizes) if sizes else 64 * 2**20
 
 
+class CacheFlush:
+    """Flushes the CPU caches, untimed: writing a buffer four times the largest cache, so
+    that what is timed next finds its arrays in memory (how a step finds them once they
+    outgrow the cache)."""
+
+    def __init__(self) -> None:
+        self.buffer = np.zeros(4 * last_level_cache_bytes() // 8)
+
+    def __call__(self) -> None:
+        self.buffer += 1.0
+
+
 def step_and_copy_times(runner: TeamRunner, start: int, k: int,
                         rounds: int) -> tuple[list[float], list[float], list[float]]:
     """Seconds per step of ``runner`` (run to ``start`` first), per ``numpy.copyto`` of
@@ -99,7 +111,7 @@ def step_and_copy_times(runner: TeamRunner, start: int, k: int,
     runner.run(until=start)
     src = np.ones((d.m, d.m, d.dim))
     dst = np.empty_like(src)
-    flush = np.zeros(4 * last_level_cache_bytes() // 8)
+    flush = CacheFlush()
     steps, copies, cold = [], [], []
     for r in range(rounds):
         t0 = time.perf_counter()
@@ -109,7 +121,7 @@ def step_and_copy_times(runner: TeamRunner, start: int, k: int,
         for _ in range(k):
             np.copyto(dst, src)
         copies.append((time.perf_counter() - t0) / k)
-        flush += 1.0
+        flush()
         t0 = time.perf_counter()
         np.copyto(dst, src)
         cold.append(time.perf_counter() - t0)

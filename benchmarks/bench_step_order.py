@@ -31,7 +31,8 @@ import time
 import numpy as np
 from numba import njit, prange
 
-from bench_sim import last_level_cache_bytes, team  # (benchmarks/ is the script's path)
+from bench_sim import CacheFlush, team  # (benchmarks/ is the script's path)
+from swarmftc.core.observer import command
 from swarmftc.sim.engine import TeamRunner
 
 
@@ -49,7 +50,7 @@ def _pair(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, i, k, factor):
         r = acc - c * own
         if k == i:
             r += meas[i, a] - own
-        uh = 0.02 + 3.0 * (xd[k, a] - own - ui[i, k, a])
+        uh = command(0.02, 3.0, xd[k, a], own + ui[i, k, a])   # eq. 12
         nxt[i, k, a] = own + 0.05 * r
         ui[i, k, a] += 0.01 * uh
         sq += r * r
@@ -119,11 +120,11 @@ def main() -> None:
     runner = TeamRunner(design)
     runner.run(until=5)
     src, dst = np.ones((m, m, n)), np.empty((m, m, n))
-    flush = np.zeros(4 * last_level_cache_bytes() // 8)
+    flush = CacheFlush()
 
     def minimal(order) -> float:
         nonlocal yh, nxt
-        flush[...] += 1.0
+        flush()
         t0 = time.perf_counter()
         for _ in range(k):
             if order == "rows":
@@ -136,14 +137,14 @@ def main() -> None:
     times: dict[str, list[float]] = {"step": [], "rows": [], "tiles": [], "copy": []}
     at = 5
     for _ in range(rounds):
-        flush[...] += 1.0
+        flush()
         t0 = time.perf_counter()
         runner.run(until=at + k)
         times["step"].append((time.perf_counter() - t0) / k)
         at += k
         times["rows"].append(minimal("rows"))
         times["tiles"].append(minimal("tiles"))
-        flush[...] += 1.0
+        flush()
         t0 = time.perf_counter()
         np.copyto(dst, src)
         times["copy"].append(time.perf_counter() - t0)
