@@ -248,3 +248,21 @@ def test_a_misspelt_sweep_key_is_named_with_the_key_it_misspells(tmp_path):
             sweep_from_dict(data, str(tmp_path / "w.toml"))
         assert err.value.key == key and err.value.problem == "unknown key"
         assert f"did you mean '{meant}'?" in str(err.value)
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_an_unknown_key_of_a_fault_lists_the_keys_of_its_own_kind(index):
+    """A ramp given a constant fault's ``value``, as the first fault or after a constant
+    one: the valid keys are the ramp's (``rate``), not those of the list's first kind (a
+    "did you mean 'value'" for the key ``value`` itself)."""
+    d = base_dict()
+    ramp = {"robot": 3, "start": 5.0, "kind": "ramp", "value": [0.002, 0.0]}
+    if index == 0:
+        d["faults"][0] = ramp
+    else:
+        d["faults"].append(ramp)
+    with pytest.raises(swarmftc.ScenarioError) as err:
+        swarmftc.scenario_from_dict(d, "s.toml")
+    e = err.value
+    assert e.problem == "unknown key" and e.key == f"faults[{index}].value", str(e)
+    assert "rate" in str(e) and "did you mean 'value'" not in str(e), str(e)

@@ -500,14 +500,17 @@ def _lookup(data: Any, loc: list[Any]) -> Any:
 def _allowed_keys(loc: list[Any], data: dict[str, Any]) -> str:
     model: Any = Scenario
     node: Any = data
-    for part in loc:
-        node = node[part] if isinstance(node, (dict, list)) else None
+    for pos, part in enumerate(loc):
+        node = _lookup(node, [part])
         if isinstance(part, int):
             continue
         field = model.model_fields.get(part)
         if field is None:
             return "?"
-        model = _model_of(field.annotation, node)
+        # a list's entry (faults[2]) picks its own kind's model, not the list's first one
+        nxt = loc[pos + 1] if pos + 1 < len(loc) else None
+        model = _model_of(field.annotation, _lookup(node, [nxt]) if isinstance(nxt, int)
+                          else node)
     names = [n for n in model.model_fields if n != "source"]
     return ", ".join(names)
 
