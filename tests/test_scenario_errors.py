@@ -25,6 +25,10 @@ CASES = {
                             "faults[0].value", "vector of 2"),
     "centroid vector length": (lambda d: d["mission"]["centroid"].update(start=[0.0]),
                                "mission.centroid.start", "vector of 2"),
+    "number as text": (lambda d: d["sim"].update(duration="120"), "sim.duration",
+                       "valid number"),
+    "boolean as integer": (lambda d: d["faults"][0].update(robot=True), "faults[0].robot",
+                           "valid integer"),
     "unknown robot in fault": (lambda d: d["faults"][0].update(robot=9), "faults[0].robot",
                                "does not exist"),
     "unknown robot in edge": (lambda d: d["graph"]["edges"].append([1, 7]), "graph.edges[10]",
@@ -266,3 +270,31 @@ def test_an_unknown_key_of_a_fault_lists_the_keys_of_its_own_kind(index):
     e = err.value
     assert e.problem == "unknown key" and e.key == f"faults[{index}].value", str(e)
     assert "rate" in str(e) and "did you mean 'value'" not in str(e), str(e)
+
+
+def test_numpy_values_and_tuples_are_plain_values():
+    """The schema is strict (no text for numbers), yet a scenario built in code may use
+    numpy scalars and arrays and tuples: they read as the Python values they hold."""
+    import numpy as np
+
+    d = base_dict()
+    d["faults"][0].update(robot=np.int64(3), start=np.float64(20.0), value=np.array([0.1, 0.2]))
+    d["sim"]["duration"] = np.int32(40)
+    d["team"]["ids"] = (1, 2, 3, 4, 5)
+    sc = swarmftc.scenario_from_dict(d, "s.toml")
+    assert sc.faults[0].robot == 3 and type(sc.faults[0].robot) is int
+    assert sc.faults[0].value == [0.1, 0.2] and sc.sim.duration == 40.0
+    assert sc.team.ids == [1, 2, 3, 4, 5]
+    assert sc.replace(faults=[{"robot": 2, "start": 5.0, "kind": "constant",
+                               "value": (0.5, 0.5)}]).faults[0].value == [0.5, 0.5]
+
+
+def test_a_sweep_number_given_as_text_is_refused(tmp_path):
+    from swarmftc.sweep.spec import sweep_from_dict
+
+    (tmp_path / "s.toml").write_text(PAPER.read_text())
+    with pytest.raises(swarmftc.ScenarioError) as err:
+        sweep_from_dict({"base": "s.toml", "trials": "100"}, str(tmp_path / "w.toml"))
+    assert err.value.key == "trials" and "valid integer" in str(err.value), str(err.value)
+    spec = sweep_from_dict({"base": "s.toml", "trials": 100}, str(tmp_path / "w.toml"))
+    assert spec.trials == 100

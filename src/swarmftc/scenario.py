@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
+import numpy as np
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -38,7 +39,10 @@ Vector = list[FiniteFloat]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    # strict: a number given as text ("120") or as a boolean is refused, not converted
+    # (scenario_from_dict first turns numpy scalars and arrays, and tuples, into plain
+    # Python values, which is all a scenario built in code needs)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class Team(_Model):
@@ -437,7 +441,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     """Validate a mapping with the scenario schema (same errors as :func:`load_scenario`)."""
     if not isinstance(data, dict):
         raise ScenarioError(source, "<root>", data, "a table of scenario sections")
-    data = {k: v for k, v in data.items() if k != "source"}
+    data = {k: plain_values(v) for k, v in data.items() if k != "source"}
     try:
         scenario = Scenario.model_validate({**data, "source": source})
     except ValidationError as exc:
@@ -446,6 +450,20 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
 
     validate_scenario(scenario)
     return scenario
+
+
+def plain_values(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as Python numbers and lists, and tuples as
+    lists (what TOML gives; the schema is strict)."""
+    if isinstance(value, dict):
+        return {k: plain_values(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_values(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain_values(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def _first_error(exc: ValidationError, source: str, data: dict[str, Any]) -> ScenarioError:

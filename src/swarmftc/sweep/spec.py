@@ -24,6 +24,7 @@ from typing import Annotated, Any, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import ScenarioError, did_you_mean
+from ..scenario import plain_values
 
 try:
     import tomllib
@@ -34,7 +35,8 @@ FAULT_KEY = re.compile(r"^faults\[(\d+)\]\.(\w+)$")
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict, as scenarios are: ``trials = "100"`` is refused, not converted
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class Axis(_Model):
@@ -93,7 +95,7 @@ def _known_keys(parent: list) -> list[str]:
 
 def sweep_from_dict(data: dict, source: str = "<dict>") -> SweepSpec:
     try:
-        spec = SweepSpec.model_validate({**data, "source": source})
+        spec = SweepSpec.model_validate({**plain_values(data), "source": source})
     except ValidationError as exc:
         errors = exc.errors(include_url=False)   # an unknown key (a typo) first
         err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
