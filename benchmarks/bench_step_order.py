@@ -1,23 +1,32 @@
-"""One step at N = 1,000 beside a minimal kernel of its traffic in two loop orders (issue
-14's target: one step <= 3 copies of the (N, N, n) estimate array).
+"""One step at N = 1,000 beside a minimal kernel of its work in several loop orders and
+layouts (issue 14's target: one step <= 3 copies of the (N, N, n) estimate array).
 
 The minimal kernel does per observer ``i`` and robot ``k`` only what every period must:
 sum the in-neighbours' messages ``yh[j, k]`` (the step's graph, as CSR), the residual and
 its norm, the command, the next estimate and the input integral, and the threshold
 comparison against a steady and a decaying row (a constant-threshold step reads neither:
-the kernel is then a little more than that step must do). It runs in two orders:
+the kernel is then a little more than that step must do). It runs as:
 
-- rows: observer by observer, as the simulator does (``prange`` over observers);
+- rows: observer by observer, as the simulator does (``prange`` over observers), one
+  robot at a time with all its work;
+- streams: observer by observer, the neighbours' rows summed as whole-row streams, then
+  one pass over the robots with all their work (the simulator's step is written so);
+- passes: the same, with the robot pass split into branch-free passes over the row (the
+  residuals, the next estimates and integrals, the squared norms, the norms and
+  comparisons), each a plain loop that vectorises;
+- float32: streams on a float32 state (estimates, integrals, norms, thresholds): what a
+  smaller state would save (close to the float64 step, not equal, not checked equal);
 - tiles: robot columns in tiles of ``--tile``, every observer within a tile, so that each
-  message's tile would be read from memory once (a tile of the estimates, ``N x tile x
-  n``, is 512 KiB at N = 1,000 and the default tile of 32: half this machine's L2).
+  message's tile would be read from memory once;
+- columns: the arrays stored column-major ([robot, observer]), column by column, each
+  column's messages (``N x n``) in L1 while every observer reads them.
 
-Both orders are checked equal, then timed against the simulator's own step (bench_sim's
-team: ring with chords, constant thresholds) and one ``numpy.copyto`` of the estimate
-array from memory (caches flushed first), all alternately in one loop, best of
-``--rounds``. The question it answers: does reading each message's tile from memory once
-(the tiled order) beat the simulator's order? On this machine it does not (the row-major
-estimates make a tile ``N`` short strided pieces; see docs/performance.md).
+All but float32 are checked equal, bit for bit, then timed against the simulator's own
+step (bench_sim's team: ring with chords, constant thresholds) and one ``numpy.copyto`` of
+the estimate array from memory (caches flushed first), all alternately in one loop, best
+of ``--rounds``. What it shows on this machine (docs/performance.md): the step is bound by
+its robot pass's arithmetic, not by memory (float32 is no faster; tiles and columns are
+slower), and only the branch-free passes come under 3 copies.
 
     python benchmarks/bench_step_order.py
     python benchmarks/bench_step_order.py --quick     # tiny: checks that it runs
@@ -85,6 +94,108 @@ def minimal_tiles(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, tile
         over[i] = part[:, i].sum()
 
 
+@njit(parallel=True, cache=True)
+def minimal_columns(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, tile):
+    """The minimal step robot column by column (tiles of ``tile`` columns over the
+    threads), every observer within a column; the arrays are views [observer, robot] of
+    column-major stores [robot, observer], so that a column's messages (``N x n``) stay
+    in L1 while every observer reads them."""
+    m = yh.shape[1]
+    tiles = (m + tile - 1) // tile
+    part = np.zeros((tiles, yh.shape[0]), np.int64)
+    for t in prange(tiles):
+        for k in range(t * tile, min(m, (t + 1) * tile)):
+            for i in range(yh.shape[0]):
+                part[t, i] += _pair(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, i, k,
+                                    0.5)
+    for i in range(yh.shape[0]):
+        over[i] = part[:, i].sum()
+
+
+@njit(parallel=True, cache=True)
+def minimal_streams(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, chunks):
+    """The minimal step observer by observer, as the simulator's step is written: the
+    in-neighbours' messages summed as whole rows (``N x n`` streams, which vectorise), then
+    one pass over the robots; ``chunks`` blocks of observers over the threads, each with
+    its own row of sums."""
+    N, m, n = yh.shape
+    for t in prange(chunks):
+        acc = np.empty((m, n))
+        for i in range(t * N // chunks, (t + 1) * N // chunks):
+            lo, hi = ptr[i], ptr[i + 1]
+            acc[:, :] = 0.0
+            for jj in range(lo, hi):
+                j = idx[jj]
+                for k in range(m):
+                    for a in range(n):
+                        acc[k, a] += yh[j, k, a]
+            c = float(hi - lo)
+            count = 0
+            for k in range(m):
+                sq = 0.0
+                for a in range(n):
+                    own = yh[i, k, a]
+                    r = acc[k, a] - c * own
+                    if k == i:
+                        r += meas[i, a] - own
+                    uh = command(0.02, 3.0, xd[k, a], own + ui[i, k, a])   # eq. 12
+                    nxt[i, k, a] = own + 0.05 * r
+                    ui[i, k, a] += 0.01 * uh
+                    sq += r * r
+                v = np.sqrt(sq)
+                rn[i, k] = v
+                count += 1 if v > steady[i, k] + decay[i, k] * 0.5 else 0
+            over[i] = count
+
+
+@njit(parallel=True, cache=True)
+def minimal_passes(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, chunks):
+    """:func:`minimal_streams` with the robot pass split into passes without branches, each
+    a plain loop that vectorises: the residuals over the flattened ``m n`` row (the
+    measurement term after, on the observer's own entry), the next estimates and input
+    integrals, then the squared norms axis by axis and the norms and comparisons."""
+    N, m, n = yh.shape
+    for t in prange(chunks):
+        acc = np.empty((m, n))
+        r = np.empty((m, n))
+        sq = np.empty(m)
+        acc1, r1 = acc.reshape(m * n), r.reshape(m * n)
+        xd1 = xd.reshape(m * n)
+        for i in range(t * N // chunks, (t + 1) * N // chunks):
+            lo, hi = ptr[i], ptr[i + 1]
+            acc[:, :] = 0.0
+            for jj in range(lo, hi):
+                yj = yh[idx[jj]].reshape(m * n)
+                for q in range(m * n):
+                    acc1[q] += yj[q]
+            c = float(hi - lo)
+            own, nx, u = yh[i].reshape(m * n), nxt[i].reshape(m * n), ui[i].reshape(m * n)
+            for q in range(m * n):
+                r1[q] = acc1[q] - c * own[q]
+            for a in range(n):
+                r[i, a] += meas[i, a] - yh[i, i, a]
+            for q in range(m * n):
+                uh = command(0.02, 3.0, xd1[q], own[q] + u[q])   # eq. 12
+                nx[q] = own[q] + 0.05 * r1[q]
+                u[q] += 0.01 * uh
+            sq[:] = 0.0
+            for a in range(n):
+                for k in range(m):
+                    sq[k] += r[k, a] * r[k, a]
+            count = 0
+            rn_i, st, de = rn[i], steady[i], decay[i]
+            for k in range(m):
+                v = np.sqrt(sq[k])
+                rn_i[k] = v
+                count += 1 if v > st[k] + de[k] * 0.5 else 0
+            over[i] = count
+
+
+def column_major(a: np.ndarray) -> np.ndarray:
+    """A view [observer, robot, ...] of a copy of ``a`` stored [robot, observer, ...]."""
+    return np.ascontiguousarray(np.swapaxes(a, 0, 1)).swapaxes(0, 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1000)
@@ -116,6 +227,34 @@ def main() -> None:
     assert (over_rows == over_tiles).all()
     for a, b in zip(rows_out, (nxt, rn, ui)):
         assert np.array_equal(a, b), "the tiled order computed something else"
+    ui[...] = ui0
+    over_streams = np.empty(m, np.int64)
+    minimal_streams(yh, nxt, ui, rn, *const, over_streams, 16)
+    assert (over_rows == over_streams).all()
+    for a, b in zip(rows_out, (nxt, rn, ui)):
+        assert np.array_equal(a, b), "the streamed order computed something else"
+    ui[...] = ui0
+    over_passes = np.empty(m, np.int64)
+    minimal_passes(yh, nxt, ui, rn, *const, over_passes, 16)
+    assert (over_rows == over_passes).all()
+    for a, b in zip(rows_out, (nxt, rn, ui)):
+        assert np.array_equal(a, b), "the passes computed something else"
+    # the same step on a float32 state (estimates, input integrals, norms, thresholds):
+    # what a smaller state would save (close to the float64 step, not equal)
+    single = [x.astype(np.float32) for x in (yh, nxt, ui0, rn, steady, decay, xd, meas)]
+    yh32, nxt32, ui32, rn32 = single[:4]
+    const32 = (*single[4:], ptr, idx)
+    over_32 = np.empty(m, np.int64)
+    minimal_streams(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
+    assert np.allclose(nxt32, rows_out[0], rtol=1e-4, atol=1e-5), "float32 step: not close"
+    # the column-major store: the same arrays, transposed in memory
+    yhc, nxtc, uic, rnc = (column_major(x) for x in (yh, nxt, ui0, rn))
+    constc = (column_major(steady), column_major(decay), xd, meas, ptr, idx)
+    over_cols = np.empty(m, np.int64)
+    minimal_columns(yhc, nxtc, uic, rnc, *constc, over_cols, args.tile)
+    assert (over_rows == over_cols).all()
+    for a, b in zip(rows_out, (nxtc, rnc, uic)):
+        assert np.array_equal(a, b), "the column order computed something else"
 
     runner = TeamRunner(design)
     runner.run(until=5)
@@ -123,18 +262,32 @@ def main() -> None:
     flush = CacheFlush()
 
     def minimal(order) -> float:
-        nonlocal yh, nxt
+        nonlocal yh, nxt, yhc, nxtc, yh32, nxt32
         flush()
         t0 = time.perf_counter()
         for _ in range(k):
             if order == "rows":
                 minimal_rows(yh, nxt, ui, rn, *const, over_rows)
-            else:
+            elif order == "streams":
+                minimal_streams(yh, nxt, ui, rn, *const, over_streams, 16)
+            elif order == "passes":
+                minimal_passes(yh, nxt, ui, rn, *const, over_passes, 16)
+            elif order == "float32":
+                minimal_streams(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
+            elif order == "tiles":
                 minimal_tiles(yh, nxt, ui, rn, *const, over_tiles, args.tile)
-            yh, nxt = nxt, yh
+            else:
+                minimal_columns(yhc, nxtc, uic, rnc, *constc, over_cols, args.tile)
+            if order == "columns":
+                yhc, nxtc = nxtc, yhc
+            elif order == "float32":
+                yh32, nxt32 = nxt32, yh32
+            else:
+                yh, nxt = nxt, yh
         return (time.perf_counter() - t0) / k
 
-    times: dict[str, list[float]] = {"step": [], "rows": [], "tiles": [], "copy": []}
+    times: dict[str, list[float]] = {name: [] for name in (
+        "step", "rows", "streams", "passes", "float32", "tiles", "columns", "copy")}
     at = 5
     for _ in range(rounds):
         flush()
@@ -143,7 +296,11 @@ def main() -> None:
         times["step"].append((time.perf_counter() - t0) / k)
         at += k
         times["rows"].append(minimal("rows"))
+        times["streams"].append(minimal("streams"))
+        times["passes"].append(minimal("passes"))
+        times["float32"].append(minimal("float32"))
         times["tiles"].append(minimal("tiles"))
+        times["columns"].append(minimal("columns"))
         flush()
         t0 = time.perf_counter()
         np.copyto(dst, src)
@@ -154,7 +311,11 @@ def main() -> None:
     print(f"  one copyto of the ({m}, {m}, {n}) estimates from memory: {copy * 1e3:.2f} ms")
     for name, label in (("step", "the simulator's step (constant thresholds)"),
                         ("rows", "minimal kernel, observer by observer"),
-                        ("tiles", f"minimal kernel, tiles of {args.tile} columns")):
+                        ("streams", "minimal kernel, by observer, rows as streams"),
+                        ("passes", "the same, robots in passes that vectorise"),
+                        ("float32", "rows as streams on a float32 state (not equal)"),
+                        ("tiles", f"minimal kernel, tiles of {args.tile} columns"),
+                        ("columns", "minimal kernel, column-major, column by column")):
         t = min(times[name])
         print(f"  {label:46s} {t * 1e3:7.2f} ms = {t / copy:5.2f} copies (target <= 3)")
 

@@ -80,10 +80,11 @@ def test_bench_cold_runs():
 
 
 def test_bench_step_order_runs():
-    """The minimal kernel's two orders are checked equal inside the script."""
+    """The minimal kernel's orders and layouts are checked equal inside the script."""
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_step_order.py"),
                            "--quick"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for fragment in ["from memory", "the simulator's step", "observer by observer",
-                     "tiles of 32 columns", "copies (target <= 3)"]:
+                     "rows as streams", "passes that vectorise", "float32 state",
+                     "tiles of 32 columns", "column-major", "copies (target <= 3)"]:
         assert fragment in proc.stdout
