@@ -50,10 +50,25 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
     first = True
+    acc_flat = acc.reshape(m * n)
     for jj in range(lo, hi):
         if not track[nbr_cols[jj]]:
             continue
         j = nbr_rows[jj]
+        if carries_all(sends[j]):   # every component: the row as one stream (vectorises;
+            row_flat = yh[j].reshape(m * n)   # w = 1 for all, so the same bits as below)
+            if first:
+                for q in range(m * n):
+                    acc_flat[q] = row_flat[q]
+                for k in range(m):
+                    cnt[k] = 1.0
+                first = False
+            else:
+                for q in range(m * n):
+                    acc_flat[q] += row_flat[q]
+                for k in range(m):
+                    cnt[k] += 1.0
+            continue
         if first:
             for k in range(m):
                 w = 1.0 if sends[j, k] else 0.0
@@ -107,6 +122,16 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
             ui[k, a] += dt * uh
             sq += r * r
         r_norm[k] = math.sqrt(sq) if track[k] else np.nan
+
+
+@njit(cache=True, inline="always")
+def carries_all(sends):  # pragma: no cover - compiled
+    """True if a message's ``sends`` (m,) bool carries every component (a reduction
+    without an early exit: it vectorises)."""
+    every = True
+    for k in range(sends.shape[0]):
+        every &= sends[k]
+    return every
 
 
 @njit(cache=True, inline="always")
