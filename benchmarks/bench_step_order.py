@@ -46,6 +46,29 @@ from swarmftc.sim.engine import TeamRunner
 
 
 @njit(inline="always")
+def _axis(acc, yh, nxt, ui, meas, xd, c, i, k, a):
+    """Observer ``i`` about robot ``k`` on axis ``a``, given its in-neighbours' sum ``acc``
+    of ``c`` messages: the residual, command, next estimate and input integral; returns the
+    residual's square."""
+    own = yh[i, k, a]
+    r = acc - c * own
+    if k == i:
+        r += meas[i, a] - own
+    uh = command(0.02, 3.0, xd[k, a], own + ui[i, k, a])   # eq. 12
+    nxt[i, k, a] = own + 0.05 * r
+    ui[i, k, a] += 0.01 * uh
+    return r * r
+
+
+@njit(inline="always")
+def _over(sq, rn, steady, decay, i, k, factor):
+    """The residual norm from its square ``sq``, stored; 1 if over its threshold."""
+    v = np.sqrt(sq)
+    rn[i, k] = v
+    return 1 if v > steady[i, k] + decay[i, k] * factor else 0
+
+
+@njit(inline="always")
 def _pair(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, i, k, factor):
     """Observer ``i`` about robot ``k``: 1 if its residual norm is over its threshold."""
     lo, hi = ptr[i], ptr[i + 1]
@@ -55,17 +78,8 @@ def _pair(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, i, k, factor):
         acc = 0.0
         for jj in range(lo, hi):
             acc += yh[idx[jj], k, a]
-        own = yh[i, k, a]
-        r = acc - c * own
-        if k == i:
-            r += meas[i, a] - own
-        uh = command(0.02, 3.0, xd[k, a], own + ui[i, k, a])   # eq. 12
-        nxt[i, k, a] = own + 0.05 * r
-        ui[i, k, a] += 0.01 * uh
-        sq += r * r
-    v = np.sqrt(sq)
-    rn[i, k] = v
-    return 1 if v > steady[i, k] + decay[i, k] * factor else 0
+        sq += _axis(acc, yh, nxt, ui, meas, xd, c, i, k, a)
+    return _over(sq, rn, steady, decay, i, k, factor)
 
 
 @njit(parallel=True, cache=True)
@@ -134,17 +148,8 @@ def minimal_streams(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, ch
             for k in range(m):
                 sq = 0.0
                 for a in range(n):
-                    own = yh[i, k, a]
-                    r = acc[k, a] - c * own
-                    if k == i:
-                        r += meas[i, a] - own
-                    uh = command(0.02, 3.0, xd[k, a], own + ui[i, k, a])   # eq. 12
-                    nxt[i, k, a] = own + 0.05 * r
-                    ui[i, k, a] += 0.01 * uh
-                    sq += r * r
-                v = np.sqrt(sq)
-                rn[i, k] = v
-                count += 1 if v > steady[i, k] + decay[i, k] * 0.5 else 0
+                    sq += _axis(acc[k, a], yh, nxt, ui, meas, xd, c, i, k, a)
+                count += _over(sq, rn, steady, decay, i, k, 0.5)
             over[i] = count
 
 
@@ -222,23 +227,19 @@ def main() -> None:
     ui0 = ui.copy()
     minimal_rows(yh, nxt, ui, rn, *const, over_rows)
     rows_out = (nxt.copy(), rn.copy(), ui.copy())
-    ui[...] = ui0
-    minimal_tiles(yh, nxt, ui, rn, *const, over_tiles, args.tile)
-    assert (over_rows == over_tiles).all()
-    for a, b in zip(rows_out, (nxt, rn, ui)):
-        assert np.array_equal(a, b), "the tiled order computed something else"
-    ui[...] = ui0
-    over_streams = np.empty(m, np.int64)
-    minimal_streams(yh, nxt, ui, rn, *const, over_streams, 16)
-    assert (over_rows == over_streams).all()
-    for a, b in zip(rows_out, (nxt, rn, ui)):
-        assert np.array_equal(a, b), "the streamed order computed something else"
-    ui[...] = ui0
-    over_passes = np.empty(m, np.int64)
-    minimal_passes(yh, nxt, ui, rn, *const, over_passes, 16)
-    assert (over_rows == over_passes).all()
-    for a, b in zip(rows_out, (nxt, rn, ui)):
-        assert np.array_equal(a, b), "the passes computed something else"
+    over_streams, over_passes = np.empty(m, np.int64), np.empty(m, np.int64)
+
+    def same(order: str, kernel, over: np.ndarray, extra: int) -> None:
+        """``kernel`` from the same state computes what minimal_rows did, bit for bit."""
+        ui[...] = ui0
+        kernel(yh, nxt, ui, rn, *const, over, extra)
+        assert (over_rows == over).all(), f"the {order} counted other residuals"
+        for a, b in zip(rows_out, (nxt, rn, ui)):
+            assert np.array_equal(a, b), f"the {order} computed something else"
+
+    same("tiled order", minimal_tiles, over_tiles, args.tile)
+    same("streamed order", minimal_streams, over_streams, 16)
+    same("passes", minimal_passes, over_passes, 16)
     # the same step on a float32 state (estimates, input integrals, norms, thresholds):
     # what a smaller state would save (close to the float64 step, not equal)
     single = [x.astype(np.float32) for x in (yh, nxt, ui0, rn, steady, decay, xd, meas)]
