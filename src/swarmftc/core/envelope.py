@@ -174,12 +174,17 @@ def decay_at(table, base, start, factor, step, row, k):  # pragma: no cover - co
 @njit(cache=True, inline="always")
 def add_decay_row(table, base, start, factor, step, row, steady, out):  # pragma: no cover
     """``out[k] = steady[k] + d[step, row, k]`` for every k (:func:`decay_at`'s rule with
-    its branch taken once per row, not once per entry: the same sums)."""
+    its branch taken once per row, not once per entry: the same sums). Past the tail
+    (``factor`` 0) the term is 0 and ``base`` is not read: ``steady`` alone (the same
+    values: ``x + 0 * base`` is ``x``, up to the sign of a zero)."""
     m = out.shape[0]
     if step < start:
         r = step if step < table.shape[0] else table.shape[0] - 1
         for k in range(m):
             out[k] = steady[k] + table[r, row, k]
+    elif factor == 0.0:
+        for k in range(m):
+            out[k] = steady[k]
     else:
         for k in range(m):
             out[k] = steady[k] + base[row, k] * factor

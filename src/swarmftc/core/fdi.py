@@ -31,12 +31,10 @@ def isolation_events(r_norm, mu, track, suspect, cond_prev, out):  # pragma: no 
     m = r_norm.shape[0]
     exceeding = 0
     anything = False  # a residual over its threshold now, or a condition that held before
-    for k in range(m):
-        if track[k] and r_norm[k] > mu[k]:
-            anything = True
-            if not suspect[k]:
-                exceeding += 1
-        anything |= cond_prev[k]
+    for k in range(m):   # without branches (it vectorises)
+        over = track[k] & (r_norm[k] > mu[k])
+        exceeding += over & (not suspect[k])
+        anything |= over | cond_prev[k]
     if not anything:  # the common case: every condition stays false
         return 0
     count = 0

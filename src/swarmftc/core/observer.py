@@ -34,9 +34,13 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     (m) and their rates (m/s). team: gains ``ko``, ``kc``, period ``dt`` and the command
     limit ``u_max`` (m/s; every command, eq. 12, is scaled to at most that norm, the same
     rule for every robot's estimate, so that ``u_hat`` stays exact). acc (m, n) and
-    cnt (m,) are scratch; scale (m,): each command's factor, written here under a limit and
-    all ones without one (a factor of 1 changes no bit). Components off the roster are
-    computed but unused.
+    cnt (m,) are scratch (they are left holding the residuals and their squared norms);
+    scale (m,): each command's factor, written here under a limit and all ones without one
+    (a factor of 1 changes no bit). Components off the roster are computed but unused.
+
+    Each equation is a pass over the whole row, without branches where the row allows
+    (a plain loop over ``m n`` values vectorises); the bits are those of one robot at a
+    time, and the golden tests hold them.
     """
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
@@ -50,25 +54,28 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
     first = True
-    acc_flat = acc.reshape(m * n)
+    uniform = True   # every heard row carries every component: one count for all
+    mn = m * n
+    acc_flat = acc.reshape(mn)
     for jj in range(lo, hi):
         if not track[nbr_cols[jj]]:
             continue
         j = nbr_rows[jj]
         if carries_all(sends[j]):   # every component: the row as one stream (vectorises;
-            row_flat = yh[j].reshape(m * n)   # w = 1 for all, so the same bits as below)
+            row_flat = yh[j].reshape(mn)   # w = 1 for all, so the same bits as below)
             if first:
-                for q in range(m * n):
+                for q in range(mn):
                     acc_flat[q] = row_flat[q]
                 for k in range(m):
                     cnt[k] = 1.0
                 first = False
             else:
-                for q in range(m * n):
+                for q in range(mn):
                     acc_flat[q] += row_flat[q]
                 for k in range(m):
                     cnt[k] += 1.0
             continue
+        uniform = False
         if first:
             for k in range(m):
                 w = 1.0 if sends[j, k] else 0.0
@@ -87,41 +94,57 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
         cnt[:] = 0.0
     dtko = dt * ko
     self_col = col
-    # own component first: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i]);
-    # a NaN measurement is none this period (a realtime robot whose plant's message has
-    # not come: reusing an old one would reuse its noise, which the residual model takes
-    # as independent per period), and the own component then takes its neighbours' part
-    measured = meas[0] == meas[0]
-    sq = 0.0
-    if limiting:  # each robot's command factor (all ones, never written, without a limit)
+    own_flat, ui_flat = yh[row].reshape(mn), ui.reshape(mn)
+    xd_flat, rate_flat, out_flat = xd.reshape(mn), xd_dot.reshape(mn), yh_out.reshape(mn)
+    # eq. 14: the residuals replace the sums in acc (one count for all when uniform)
+    if uniform:
+        c = cnt[0] if m > 0 else 0.0
+        for q in range(mn):
+            acc_flat[q] = acc_flat[q] - c * own_flat[q]
+    else:
+        for k in range(m):
+            c = cnt[k]
+            for a in range(n):
+                acc[k, a] = acc[k, a] - c * yh[row, k, a]
+    # own component: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i]); a NaN
+    # measurement is none this period (a realtime robot whose plant's message has not
+    # come: reusing an old one would reuse its noise, which the residual model takes as
+    # independent per period), and the own component then takes its neighbours' part
+    if meas[0] == meas[0]:
+        for a in range(n):
+            acc[self_col, a] = acc[self_col, a] + (meas[a] - U[a] - yh[row, self_col, a])
+    for q in range(mn):                                    # eq. 6 (y coordinates, Euler)
+        out_flat[q] = own_flat[q] + dtko * acc_flat[q]
+    # eq. 12: the commands, each brought under the limit by one factor per robot (its
+    # norm); the own robot's is its input, from the integrals before this period's
+    if limiting:
         for k in range(m):
             scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
-    f = scale[self_col]  # a local: ui's stores below could alias scale for the compiler
+    f = scale[self_col]
     for a in range(n):
-        own = yh[row, self_col, a]
-        r = acc[self_col, a] - cnt[self_col] * own
-        if measured:
-            r = r + (meas[a] - U[a] - own)
-        uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a], own + ui[self_col, a])
-        yh_out[self_col, a] = own + dtko * r
-        ui[self_col, a] += dt * uh
-        sq += r * r
+        uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a],
+                         yh[row, self_col, a] + ui[self_col, a])
         u[a] = uh if active else 0.0
         U[a] += dt * u[a]
-    r_norm[self_col] = math.sqrt(sq)
+    if limiting:
+        for k in range(m):
+            f = scale[k]
+            for a in range(n):
+                ui[k, a] += dt * (f * command(xd_dot[k, a], kc, xd[k, a], yh[row, k, a]
+                                              + ui[k, a]))
+    else:   # every factor 1: f * x is x
+        for q in range(mn):
+            ui_flat[q] += dt * command(rate_flat[q], kc, xd_flat[q], own_flat[q] + ui_flat[q])
+    # the residual norms, axis by axis (the same sums: 0 + r0^2 + r1^2 ...), into cnt
+    # (used): NaN off the roster
+    sq = cnt
     for k in range(m):
-        if k == self_col:
-            continue
-        sq = 0.0
-        f, c = scale[k], cnt[k]
-        for a in range(n):
-            own = yh[row, k, a]
-            r = acc[k, a] - c * own                        # eq. 14: sum_j (yh[j,k] - yh[i,k])
-            uh = f * command(xd_dot[k, a], kc, xd[k, a], own + ui[k, a])  # eq. 12
-            yh_out[k, a] = own + dtko * r                  # eq. 6 (y coordinates, Euler)
-            ui[k, a] += dt * uh
-            sq += r * r
-        r_norm[k] = math.sqrt(sq) if track[k] else np.nan
+        sq[k] = 0.0
+    for a in range(n):
+        for k in range(m):
+            sq[k] += acc[k, a] * acc[k, a]
+    for k in range(m):
+        r_norm[k] = math.sqrt(sq[k]) if track[k] else np.nan
 
 
 @njit(cache=True, inline="always")
