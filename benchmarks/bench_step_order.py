@@ -14,7 +14,7 @@ the kernel is then a little more than that step must do). It runs as:
 - passes: the same, with the robot pass split into branch-free passes over the row (the
   residuals, the next estimates and integrals, the squared norms, the norms and
   comparisons), each a plain loop that vectorises;
-- float32: streams on a float32 state (estimates, integrals, norms, thresholds): what a
+- float32: passes on a float32 state (estimates, integrals, norms, thresholds): what a
   smaller state would save (close to the float64 step, not equal, not checked equal);
 - tiles: robot columns in tiles of ``--tile``, every observer within a tile, so that each
   message's tile would be read from memory once;
@@ -22,13 +22,15 @@ the kernel is then a little more than that step must do). It runs as:
   column's messages (``N x n``) in L1 while every observer reads them.
 
 All but float32 are checked equal, bit for bit, then timed against the simulator's own
-step (bench_sim's team: ring with chords, constant thresholds) and one ``numpy.copyto`` of
-the estimate array from memory (caches flushed first), all alternately in one loop, best
-of ``--rounds``. What it shows on this machine (docs/performance.md): the step is bound by
-its robot pass's arithmetic, not by memory (float32 is no faster; tiles and columns are
-slower), and only the branch-free passes come under 3 copies.
+step (constant thresholds; ``--graph``: bench_sim's ring with chords, or bench_scale's
+random graph) and one ``numpy.copyto`` of the estimate array from memory (caches flushed
+first), all alternately in one loop, best of ``--rounds``. What it shows on this machine
+(docs/performance.md): on the ring, whose messages stay in the caches, the step is bound by
+its arithmetic and the passes come under 3 copies (tiles and columns are slower); on the
+random graph every message comes from memory, and only the float32 state comes under 3.
 
     python benchmarks/bench_step_order.py
+    python benchmarks/bench_step_order.py --graph random   # bench_scale's graph
     python benchmarks/bench_step_order.py --quick     # tiny: checks that it runs
 """
 
@@ -40,8 +42,11 @@ import time
 import numpy as np
 from numba import njit, prange
 
+import swarmftc
+from bench_scale import scenario_dict
 from bench_sim import CacheFlush, team  # (benchmarks/ is the script's path)
 from swarmftc.core.observer import command
+from swarmftc.design import TeamDesign
 from swarmftc.sim.engine import TeamRunner
 
 
@@ -161,9 +166,9 @@ def minimal_passes(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, chu
     integrals, then the squared norms axis by axis and the norms and comparisons."""
     N, m, n = yh.shape
     for t in prange(chunks):
-        acc = np.empty((m, n))
-        r = np.empty((m, n))
-        sq = np.empty(m)
+        acc = np.empty((m, n), yh.dtype)
+        r = np.empty((m, n), yh.dtype)
+        sq = np.empty(m, yh.dtype)
         acc1, r1 = acc.reshape(m * n), r.reshape(m * n)
         xd1 = xd.reshape(m * n)
         for i in range(t * N // chunks, (t + 1) * N // chunks):
@@ -206,13 +211,24 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=1000)
     ap.add_argument("--tile", type=int, default=32)
     ap.add_argument("--rounds", type=int, default=12)
+    ap.add_argument("--graph", choices=["ring", "random"], default="ring",
+                    help="ring with chords (bench_sim's), or bench_scale's random graph "
+                         "(mean in-degree 3): its messages are not in the caches")
     ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that it runs")
     args = ap.parse_args()
     m, rounds = (200, 2) if args.quick else (args.size, args.rounds)
     k = 10   # consecutive periods per timing (each kernel's first finds the caches flushed)
     steps = (rounds + 2) * k
-    design = team(m, duration=steps * 0.01, thresholds="constant", faults=False,
-                  record_every=steps, spread=0.0)
+    if args.graph == "random":   # bench_scale's graph, constant thresholds, no fault
+        data = scenario_dict(m, steps * 0.01)
+        data.update(faults=[], fdi={"thresholds": "constant", "constant": 0.2,
+                                          "max_detection_delay": 3.0},
+                    initial={"spread": 0.0})
+        data["sim"].update(record_every=steps)
+        design = TeamDesign(swarmftc.scenario_from_dict(data))
+    else:
+        design = team(m, duration=steps * 0.01, thresholds="constant", faults=False,
+                      record_every=steps, spread=0.0)
     ptr, idx = design.nbr_ptr.astype(np.int64), design.nbr_idx.astype(np.int64)
     rng = np.random.default_rng(1)
     n = design.dim
@@ -246,7 +262,7 @@ def main() -> None:
     yh32, nxt32, ui32, rn32 = single[:4]
     const32 = (*single[4:], ptr, idx)
     over_32 = np.empty(m, np.int64)
-    minimal_streams(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
+    minimal_passes(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
     assert np.allclose(nxt32, rows_out[0], rtol=1e-4, atol=1e-5), "float32 step: not close"
     # the column-major store: the same arrays, transposed in memory
     yhc, nxtc, uic, rnc = (column_major(x) for x in (yh, nxt, ui0, rn))
@@ -274,7 +290,7 @@ def main() -> None:
             elif order == "passes":
                 minimal_passes(yh, nxt, ui, rn, *const, over_passes, 16)
             elif order == "float32":
-                minimal_streams(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
+                minimal_passes(yh32, nxt32, ui32, rn32, *const32, over_32, 16)
             elif order == "tiles":
                 minimal_tiles(yh, nxt, ui, rn, *const, over_tiles, args.tile)
             else:
@@ -307,14 +323,15 @@ def main() -> None:
         np.copyto(dst, src)
         times["copy"].append(time.perf_counter() - t0)
     copy = min(times["copy"])
-    print(f"N = {m}, in-degree {np.diff(ptr).mean():.2f}, best of {rounds} rounds of {k} "
-          f"periods" + (" -- QUICK: sizes too small to mean anything" if args.quick else ""))
+    print(f"N = {m}, {args.graph} graph, in-degree {np.diff(ptr).mean():.2f}, best of "
+          f"{rounds} rounds of {k} periods"
+          + (" -- QUICK: sizes too small to mean anything" if args.quick else ""))
     print(f"  one copyto of the ({m}, {m}, {n}) estimates from memory: {copy * 1e3:.2f} ms")
     for name, label in (("step", "the simulator's step (constant thresholds)"),
                         ("rows", "minimal kernel, observer by observer"),
                         ("streams", "minimal kernel, by observer, rows as streams"),
                         ("passes", "the same, robots in passes that vectorise"),
-                        ("float32", "rows as streams on a float32 state (not equal)"),
+                        ("float32", "passes on a float32 state (not equal)"),
                         ("tiles", f"minimal kernel, tiles of {args.tile} columns"),
                         ("columns", "minimal kernel, column-major, column by column")):
         t = min(times[name])

@@ -34,22 +34,44 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     (m) and their rates (m/s). team: gains ``ko``, ``kc``, period ``dt`` and the command
     limit ``u_max`` (m/s; every command, eq. 12, is scaled to at most that norm, the same
     rule for every robot's estimate, so that ``u_hat`` stays exact). acc (m, n) and
-    cnt (m,) are scratch (they are left holding the residuals and their squared norms);
+    cnt (m,) are scratch;
     scale (m,): each command's factor, written here under a limit and all ones without one
     (a factor of 1 changes no bit). Components off the roster are computed but unused.
 
-    Each equation is a pass over the whole row, without branches where the row allows
-    (a plain loop over ``m n`` values vectorises); the bits are those of one robot at a
-    time, and the golden tests hold them.
+    It runs robot by robot (:func:`_robots_one_by_one`: few short loops, for small rows);
+    :func:`robot_step_in_passes` is the same with the bits held by the golden tests.
     """
+    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
+    _robots_one_by_one(heard.yh[slot], col, track, active, obs.meas[slot], obs.U[slot],
+                       obs.ui[slot], obs.u[slot], obs.yh_next[slot], obs.rn[slot], xd,
+                       xd_dot, team, acc, cnt, scale)
+
+
+@njit(cache=True, inline="always")
+def robot_step_in_passes(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
+                         scale):  # pragma: no cover - compiled
+    """:func:`robot_step` with each equation one pass over the whole row
+    (:func:`_robots_in_passes`: loops that vectorise), for large rows (the team
+    simulator's threaded build); the same bits."""
+    uniform = _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
+    _robots_in_passes(heard.yh[slot], col, track, active, obs.meas[slot], obs.U[slot],
+                      obs.ui[slot], obs.u[slot], obs.yh_next[slot], obs.rn[slot], xd,
+                      xd_dot, team, acc, cnt, scale, uniform)
+
+
+@njit(cache=True, inline="always")
+def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
+                      scale):  # pragma: no cover - compiled
+    """Eq. 14's neighbour sums into ``acc`` and their counts into ``cnt``, and under a
+    command limit each robot's factor into ``scale`` (as :func:`robot_step`); returns True
+    if every heard message carried every component (one count for all)."""
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
     lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
     row = slot
-    ko, kc, dt, u_max = team.ko, team.kc, team.dt, team.u_max
+    kc, u_max = team.kc, team.u_max
     limiting = u_max < np.inf   # a command limit every observer applies to every robot
-    meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
-    yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
+    ui = obs.ui[slot]
     m = yh.shape[1]
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
@@ -92,51 +114,116 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     if first:  # no heard in-neighbour
         acc[:, :] = 0.0
         cnt[:] = 0.0
-    dtko = dt * ko
+    if limiting:  # each robot's command factor (all ones, never written, without a limit)
+        for k in range(m):
+            scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
+    return uniform
+
+
+@njit(cache=True, inline="always")
+def _residual(acc, c, own):  # pragma: no cover - compiled
+    """Eq. 14's neighbour part on one axis: ``sum_j yh[j, k] - c yh[i, k]`` from the sum
+    ``acc`` of the ``c`` heard messages carrying k and the own estimate ``own`` (m)."""
+    return acc - c * own
+
+
+@njit(cache=True, inline="always")
+def _measured(r, meas, U, own):  # pragma: no cover - compiled
+    """Eq. 14's measurement term delta_ik on the own component, one axis: ``r`` plus
+    ``x_meas_i - U_i - yh[i, i]`` (m)."""
+    return r + (meas - U - own)
+
+
+@njit(cache=True, inline="always")
+def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, xd, xd_dot,
+                       team, acc, cnt, scale):  # pragma: no cover - compiled
+    """:func:`robot_step`'s robot pass: each robot with all its work (few short loops).
+    own (m, n): the observer's estimate row; meas, U, u (n,), ui, yh_out (m, n) and r_norm
+    (m,): its rows of the observer state; the rest as there."""
+    kc, dt, dtko = team.kc, team.dt, team.dt * team.ko
+    m, n = own.shape
     self_col = col
-    own_flat, ui_flat = yh[row].reshape(mn), ui.reshape(mn)
+    # own component first: eq. 14's measurement term; a NaN measurement is none this
+    # period (a realtime robot whose plant's message has not come: reusing an old one
+    # would reuse its noise, which the residual model takes as independent per period),
+    # and the own component then takes its neighbours' part
+    measured = meas[0] == meas[0]
+    sq = 0.0
+    f = scale[self_col]  # a local: ui's stores below could alias scale for the compiler
+    for a in range(n):
+        y = own[self_col, a]
+        r = _residual(acc[self_col, a], cnt[self_col], y)
+        if measured:
+            r = _measured(r, meas[a], U[a], y)
+        uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a], y + ui[self_col, a])
+        yh_out[self_col, a] = y + dtko * r                 # eq. 6 (y coordinates, Euler)
+        ui[self_col, a] += dt * uh
+        sq += r * r
+        u[a] = uh if active else 0.0
+        U[a] += dt * u[a]
+    r_norm[self_col] = math.sqrt(sq)
+    for k in range(m):
+        if k == self_col:
+            continue
+        sq = 0.0
+        f, c = scale[k], cnt[k]
+        for a in range(n):
+            y = own[k, a]
+            r = _residual(acc[k, a], c, y)
+            uh = f * command(xd_dot[k, a], kc, xd[k, a], y + ui[k, a])   # eq. 12
+            yh_out[k, a] = y + dtko * r
+            ui[k, a] += dt * uh
+            sq += r * r
+        r_norm[k] = math.sqrt(sq) if track[k] else np.nan
+
+
+@njit(cache=True, inline="always")
+def _robots_in_passes(own, col, track, active, meas, U, ui, u, yh_out, r_norm, xd, xd_dot,
+                      team, acc, cnt, scale, uniform):  # pragma: no cover - compiled
+    """:func:`robot_step`'s robot pass for a large row: each equation one pass over the
+    row, without branches where the row allows (a plain loop over ``m n`` values
+    vectorises), with the bits of :func:`_robots_one_by_one`. The residuals replace the
+    sums in ``acc``, their squared norms the counts in ``cnt``; ``uniform``: one count for
+    every robot (every heard message carried every component)."""
+    kc, dt, dtko = team.kc, team.dt, team.dt * team.ko
+    limiting = team.u_max < np.inf
+    m, n = own.shape
+    mn = m * n
+    self_col = col
+    own_flat, ui_flat, acc_flat = own.reshape(mn), ui.reshape(mn), acc.reshape(mn)
     xd_flat, rate_flat, out_flat = xd.reshape(mn), xd_dot.reshape(mn), yh_out.reshape(mn)
-    # eq. 14: the residuals replace the sums in acc (one count for all when uniform)
-    if uniform:
-        c = cnt[0] if m > 0 else 0.0
+    if uniform:   # eq. 14
+        c = cnt[0]
         for q in range(mn):
-            acc_flat[q] = acc_flat[q] - c * own_flat[q]
+            acc_flat[q] = _residual(acc_flat[q], c, own_flat[q])
     else:
         for k in range(m):
             c = cnt[k]
             for a in range(n):
-                acc[k, a] = acc[k, a] - c * yh[row, k, a]
-    # own component: eq. 14's measurement term delta_ik (x_meas_i - U_i - yh[i,i]); a NaN
-    # measurement is none this period (a realtime robot whose plant's message has not
-    # come: reusing an old one would reuse its noise, which the residual model takes as
-    # independent per period), and the own component then takes its neighbours' part
-    if meas[0] == meas[0]:
+                acc[k, a] = _residual(acc[k, a], c, own[k, a])
+    if meas[0] == meas[0]:   # the own component's measurement term (as one by one)
         for a in range(n):
-            acc[self_col, a] = acc[self_col, a] + (meas[a] - U[a] - yh[row, self_col, a])
+            acc[self_col, a] = _measured(acc[self_col, a], meas[a], U[a], own[self_col, a])
     for q in range(mn):                                    # eq. 6 (y coordinates, Euler)
         out_flat[q] = own_flat[q] + dtko * acc_flat[q]
-    # eq. 12: the commands, each brought under the limit by one factor per robot (its
-    # norm); the own robot's is its input, from the integrals before this period's
-    if limiting:
-        for k in range(m):
-            scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
+    # eq. 12: the own robot's command is its input, from the integrals before this period's
     f = scale[self_col]
     for a in range(n):
         uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a],
-                         yh[row, self_col, a] + ui[self_col, a])
+                         own[self_col, a] + ui[self_col, a])
         u[a] = uh if active else 0.0
         U[a] += dt * u[a]
     if limiting:
         for k in range(m):
             f = scale[k]
             for a in range(n):
-                ui[k, a] += dt * (f * command(xd_dot[k, a], kc, xd[k, a], yh[row, k, a]
+                ui[k, a] += dt * (f * command(xd_dot[k, a], kc, xd[k, a], own[k, a]
                                               + ui[k, a]))
     else:   # every factor 1: f * x is x
         for q in range(mn):
             ui_flat[q] += dt * command(rate_flat[q], kc, xd_flat[q], own_flat[q] + ui_flat[q])
-    # the residual norms, axis by axis (the same sums: 0 + r0^2 + r1^2 ...), into cnt
-    # (used): NaN off the roster
+    # the residual norms, axis by axis (the same sums: 0 + r0^2 + r1^2 ...); NaN off the
+    # roster
     sq = cnt
     for k in range(m):
         sq[k] = 0.0

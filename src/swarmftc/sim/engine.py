@@ -21,6 +21,7 @@ from numba import get_num_threads, get_thread_id, njit, prange
 
 from ..core.agreement import agree
 from ..core.links import delivered
+from ..core.observer import robot_step_in_passes
 from ..core.period import desired_positions, observer_period, observer_schedule
 from ..core.records import (
     NO_STEP,
@@ -250,8 +251,10 @@ def _renamed(fn, name: str, namespace: dict | None = None):
     return copy
 
 
+# the threaded build (large teams) runs each observer's robots in passes over its row
 _CALLED = {"observer_period": njit(cache=True, _nrt=False)(
-    _renamed(observer_period.py_func, "observer_period_called"))}
+    _renamed(observer_period.py_func, "observer_period_called",
+             {"robot_step": robot_step_in_passes}))}
 run_team_parallel = njit(cache=True, parallel=True, _nrt=False)(_renamed(
     _run_team, "_run_team_parallel", {**_CALLED, "thread_id": get_thread_id}))
 PARALLEL_FROM = 256  # team size from which the threaded loop pays for its overhead
