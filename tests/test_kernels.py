@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarmftc.core.fdi import grace_decisions, isolation_events, register_isolation
-from swarmftc.core.observer import robot_step
+from swarmftc.core.observer import robot_step, robot_step_in_passes
 from swarmftc.core.records import Heard, Observers, Team
 
 
@@ -56,6 +58,46 @@ def test_robot_step_is_eqs_14_12_6(rng):
     robot_step(heard, i, i, track, False, obs, c + off, xd_dot, team, acc, cnt,
                np.ones(m))
     np.testing.assert_array_equal(obs.u[i], 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=st.integers(1, 40), n=st.integers(1, 3), seed=st.integers(0, 2**32 - 1),
+       lost=st.booleans(), limited=st.booleans(), measured=st.booleans(),
+       active=st.booleans())
+def test_robot_step_in_passes_has_the_bits_of_robot_step(m, n, seed, lost, limited,
+                                                         measured, active):
+    """The threaded build's loop order computes what robot_step does, bit for bit: every
+    row and scalar it writes, with messages that leave robots out (``lost``), a command
+    limit that binds for some robots, a missing measurement and an excluded robot."""
+    rng = np.random.default_rng(seed)
+    i = int(rng.integers(m))
+    yh = rng.normal(size=(m, m, n))
+    nbrs = rng.permutation(m)[:int(rng.integers(0, min(m, 5) + 1))].astype(np.int64)
+    sends = np.ones((m, m), bool)
+    if lost:
+        sends &= rng.random((m, m)) > 0.3
+    track = rng.random(m) > 0.2
+    track[i] = True
+    ptr = np.zeros(m + 1, np.int64)
+    ptr[i + 1:] = len(nbrs)
+    xd, xd_dot = rng.normal(size=(m, n)), np.broadcast_to(rng.normal(size=n), (m, n)).copy()
+    u_max = 1.5 if limited else np.inf
+    team = Team(np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0), False,
+                np.zeros((1, n)), np.zeros((1, n)), 5.0, 3.0, 0.01, 1, -1, True, u_max, 0,
+                np.zeros(4), np.zeros(2))
+    meas = rng.normal(size=(m, n)) if measured else np.full((m, n), np.nan)
+    ui, U = rng.normal(size=(m, m, n)), rng.normal(size=(m, n))
+    outs = []
+    for kernel in (robot_step, robot_step_in_passes):
+        obs = Observers(yh, np.full((m, m, n), 7.0), ui.copy(), U.copy(), np.full((m, n), 7.0),
+                        meas, np.full((m, m), 7.0))
+        scale = np.ones(m)
+        kernel(Heard(yh, sends, ptr, nbrs, nbrs), i, i, track, active, obs, xd, xd_dot, team,
+               np.empty((m, n)), np.empty(m), scale)
+        outs.append((obs.yh_next[i], obs.rn[i], obs.ui[i], obs.U[i], obs.u[i], scale))
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a, b)   # NaN where NaN; -0.0 == 0.0 aside, the bits
+        assert a.tobytes() == b.tobytes()
 
 
 def test_isolation_is_eq_25():

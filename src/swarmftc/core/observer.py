@@ -1,10 +1,13 @@
 """One robot's control period: residual (eq. 14), control (eq. 12), observer (eq. 6).
 
-:func:`robot_step` is the only implementation of these equations. It updates one
-observer row; :func:`~swarmftc.core.period.observer_period` calls it for every row of the
-team simulator and for the own row of a :class:`~swarmftc.robot.RobotNode`, so one robot, a
-team and a batch run the same compiled code (the SIMD lanes, :mod:`swarmftc.sim.lanes`,
-are a second copy held equal by tests). The plant (eq. 1) is :mod:`swarmftc.plants`.
+:func:`robot_step` updates one observer row;
+:func:`~swarmftc.core.period.observer_period` calls it for every row of the team simulator
+and for the own row of a :class:`~swarmftc.robot.RobotNode`, so one robot, a team and a
+batch run the same compiled code. The team simulator's threaded build (large teams) runs
+:func:`robot_step_in_passes`, the same equations (the same one-line functions) in another
+loop order with the same bits, which the golden digests hold; the SIMD lanes,
+:mod:`swarmftc.sim.lanes`, are a second copy held equal by tests. The plant (eq. 1) is
+:mod:`swarmftc.plants`.
 
 Coordinates (MATH.md): robot i keeps ``yh[i, k]`` (estimate of ``y_k = x_k - int u_k``),
 ``ui[i, k]`` (integral of its estimate of ``u_k``) and ``U_i`` (integral of its applied
@@ -135,6 +138,13 @@ def _measured(r, meas, U, own):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
+def _euler(own, dtko, r):  # pragma: no cover - compiled
+    """Eq. 6 on one axis (y coordinates, Euler): the next estimate ``own + dt k_o r`` (m)
+    from the estimate ``own`` (m) and its residual ``r`` (m)."""
+    return own + dtko * r
+
+
+@njit(cache=True, inline="always")
 def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, xd, xd_dot,
                        team, acc, cnt, scale):  # pragma: no cover - compiled
     """:func:`robot_step`'s robot pass: each robot with all its work (few short loops).
@@ -156,7 +166,7 @@ def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, 
         if measured:
             r = _measured(r, meas[a], U[a], y)
         uh = f * command(xd_dot[self_col, a], kc, xd[self_col, a], y + ui[self_col, a])
-        yh_out[self_col, a] = y + dtko * r                 # eq. 6 (y coordinates, Euler)
+        yh_out[self_col, a] = _euler(y, dtko, r)
         ui[self_col, a] += dt * uh
         sq += r * r
         u[a] = uh if active else 0.0
@@ -171,7 +181,7 @@ def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, 
             y = own[k, a]
             r = _residual(acc[k, a], c, y)
             uh = f * command(xd_dot[k, a], kc, xd[k, a], y + ui[k, a])   # eq. 12
-            yh_out[k, a] = y + dtko * r
+            yh_out[k, a] = _euler(y, dtko, r)
             ui[k, a] += dt * uh
             sq += r * r
         r_norm[k] = math.sqrt(sq) if track[k] else np.nan
@@ -205,7 +215,7 @@ def _robots_in_passes(own, col, track, active, meas, U, ui, u, yh_out, r_norm, x
         for a in range(n):
             acc[self_col, a] = _measured(acc[self_col, a], meas[a], U[a], own[self_col, a])
     for q in range(mn):                                    # eq. 6 (y coordinates, Euler)
-        out_flat[q] = own_flat[q] + dtko * acc_flat[q]
+        out_flat[q] = _euler(own_flat[q], dtko, acc_flat[q])
     # eq. 12: the own robot's command is its input, from the integrals before this period's
     f = scale[self_col]
     for a in range(n):
