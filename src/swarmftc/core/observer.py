@@ -37,12 +37,13 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     (m) and their rates (m/s). team: gains ``ko``, ``kc``, period ``dt`` and the command
     limit ``u_max`` (m/s; every command, eq. 12, is scaled to at most that norm, the same
     rule for every robot's estimate, so that ``u_hat`` stays exact). acc (m, n) and
-    cnt (m,) are scratch;
-    scale (m,): each command's factor, written here under a limit and all ones without one
-    (a factor of 1 changes no bit). Components off the roster are computed but unused.
+    cnt (m,) are scratch; scale (m,): each command's factor, written here under a limit
+    and all ones without one (a factor of 1 changes no bit). Components off the roster are
+    computed but unused.
 
     It runs robot by robot (:func:`_robots_one_by_one`: few short loops, for small rows);
-    :func:`robot_step_in_passes` is the same with the bits held by the golden tests.
+    :func:`robot_step_in_passes` computes the same bits in passes (the golden digests and
+    ``test_robot_step_in_passes_has_the_bits_of_robot_step`` hold them).
     """
     _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
     _robots_one_by_one(heard.yh[slot], col, track, active, obs.meas[slot], obs.U[slot],
