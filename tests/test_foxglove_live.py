@@ -124,7 +124,8 @@ def test_a_client_receives_the_live_run(tmp_path):
         if d["observer"] != d["robot"]:
             assert f"robot {d['observer']} isolates robot {d['robot']}" in texts
     levels = [{s.name: s.level for s in m.status} for m in decoded["/diagnostics"]]
-    assert any(all(v == ros2.OK for v in lv.values()) for lv in levels)   # before the fault
+    assert any(all(v == ros2.OK for v in lv.values()) for lv in levels), (   # before the
+        f"no all-OK diagnostics before the fault; the first levels: {levels[:30]}")  # fault
     others = [f"swarmftc/robot_{i}" for i in ids if i != 2]
     after = [lv for lv in levels if lv["swarmftc/robot_2"] == ros2.ERROR]
     assert result.exclusions and after   # excluded while the run was live

@@ -46,9 +46,8 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     ``test_robot_step_in_passes_has_the_bits_of_robot_step`` hold them).
     """
     _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
-    _robots_one_by_one(heard.yh[slot], col, track, active, obs.meas[slot], obs.U[slot],
-                       obs.ui[slot], obs.u[slot], obs.yh_next[slot], obs.rn[slot], xd,
-                       xd_dot, team, acc, cnt, scale)
+    _robots_one_by_one(heard.yh[slot], slot, col, track, active, obs, xd, xd_dot, team, acc,
+                       cnt, scale)
 
 
 @njit(cache=True, inline="always")
@@ -57,18 +56,16 @@ def robot_step_in_passes(heard, slot, col, track, active, obs, xd, xd_dot, team,
     """:func:`robot_step` with each equation one pass over the whole row
     (:func:`_robots_in_passes`: loops that vectorise), for large rows (the team
     simulator's threaded build); the same bits."""
-    uniform = _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
-    _robots_in_passes(heard.yh[slot], col, track, active, obs.meas[slot], obs.U[slot],
-                      obs.ui[slot], obs.u[slot], obs.yh_next[slot], obs.rn[slot], xd,
-                      xd_dot, team, acc, cnt, scale, uniform)
+    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
+    _robots_in_passes(heard.yh[slot], slot, col, track, active, obs, xd, xd_dot, team, acc,
+                      cnt, scale)
 
 
 @njit(cache=True, inline="always")
 def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
                       scale):  # pragma: no cover - compiled
     """Eq. 14's neighbour sums into ``acc`` and their counts into ``cnt``, and under a
-    command limit each robot's factor into ``scale`` (as :func:`robot_step`); returns True
-    if every heard message carried every component (one count for all)."""
+    command limit each robot's factor into ``scale`` (as :func:`robot_step`)."""
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
     lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
@@ -80,7 +77,6 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
     n = yh.shape[2]
     # eq. 14, neighbour part: sum_j yh[j, k] and the count of heard in-neighbours carrying k
     first = True
-    uniform = True   # every heard row carries every component: one count for all
     mn = m * n
     acc_flat = acc.reshape(mn)
     for jj in range(lo, hi):
@@ -101,7 +97,6 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
                 for k in range(m):
                     cnt[k] += 1.0
             continue
-        uniform = False
         if first:
             for k in range(m):
                 w = 1.0 if sends[j, k] else 0.0
@@ -121,7 +116,6 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
     if limiting:  # each robot's command factor (all ones, never written, without a limit)
         for k in range(m):
             scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
-    return uniform
 
 
 @njit(cache=True, inline="always")
@@ -146,11 +140,12 @@ def _euler(own, dtko, r):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, xd, xd_dot,
-                       team, acc, cnt, scale):  # pragma: no cover - compiled
+def _robots_one_by_one(own, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
+                       scale):  # pragma: no cover - compiled
     """:func:`robot_step`'s robot pass: each robot with all its work (few short loops).
-    own (m, n): the observer's estimate row; meas, U, u (n,), ui, yh_out (m, n) and r_norm
-    (m,): its rows of the observer state; the rest as there."""
+    own (m, n): the observer's estimate row; the rest as there."""
+    meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
+    yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
     kc, dt, dtko = team.kc, team.dt, team.dt * team.ko
     m, n = own.shape
     self_col = col
@@ -189,18 +184,22 @@ def _robots_one_by_one(own, col, track, active, meas, U, ui, u, yh_out, r_norm, 
 
 
 @njit(cache=True, inline="always")
-def _robots_in_passes(own, col, track, active, meas, U, ui, u, yh_out, r_norm, xd, xd_dot,
-                      team, acc, cnt, scale, uniform):  # pragma: no cover - compiled
+def _robots_in_passes(own, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
+                      scale):  # pragma: no cover - compiled
     """:func:`robot_step`'s robot pass for a large row: each equation one pass over the
     row, without branches where the row allows (a plain loop over ``m n`` values
     vectorises), with the bits of :func:`_robots_one_by_one`. The residuals replace the
-    sums in ``acc``, their squared norms the counts in ``cnt``; ``uniform``: one count for
-    every robot (every heard message carried every component)."""
+    sums in ``acc``, their squared norms the counts in ``cnt``."""
+    meas, U, ui, u = obs.meas[slot], obs.U[slot], obs.ui[slot], obs.u[slot]
+    yh_out, r_norm = obs.yh_next[slot], obs.rn[slot]
     kc, dt, dtko = team.kc, team.dt, team.dt * team.ko
     limiting = team.u_max < np.inf
     m, n = own.shape
     mn = m * n
     self_col = col
+    uniform = True   # one count for every robot (the usual case): one flat pass
+    for k in range(m):
+        uniform &= cnt[k] == cnt[0]
     own_flat, ui_flat, acc_flat = own.reshape(mn), ui.reshape(mn), acc.reshape(mn)
     xd_flat, rate_flat, out_flat = xd.reshape(mn), xd_dot.reshape(mn), yh_out.reshape(mn)
     if uniform:   # eq. 14
