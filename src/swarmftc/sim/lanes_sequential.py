@@ -71,7 +71,8 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
 
 class LaneScratch(NamedTuple):
     """Scratch of :func:`sequential_lanes` for one block: tmp (m, n, L); e, x, sxx, coef,
-    norm, best, dd, vals (L,) floats; u (L,) int64; armed, live (L,) bool."""
+    norm, best, dd (L,) floats; u (L,) int64 and uf (L,) the same counts as floats; armed,
+    live (L,) bool."""
 
     tmp: np.ndarray
     e: np.ndarray
@@ -81,8 +82,8 @@ class LaneScratch(NamedTuple):
     norm: np.ndarray
     best: np.ndarray
     dd: np.ndarray
-    vals: np.ndarray
     u: np.ndarray
+    uf: np.ndarray
     armed: np.ndarray
     live: np.ndarray
 
@@ -91,9 +92,18 @@ class LaneScratch(NamedTuple):
 def lane_scratch(m, n, L):  # pragma: no cover - compiled
     """A :class:`LaneScratch` for a block of ``L`` lanes of ``m`` robots in ``n`` axes."""
     return LaneScratch(np.empty((m, n, L)), np.empty(L), np.empty(L), np.empty(L), np.empty(L),
-                       np.empty(L), np.empty(L), np.empty(L), np.empty(L),
-                       np.empty(L, dtype=np.int64), np.empty(L, dtype=np.bool_),
+                       np.empty(L), np.empty(L), np.empty(L), np.empty(L, dtype=np.int64),
+                       np.empty(L), np.empty(L, dtype=np.bool_),
                        np.empty(L, dtype=np.bool_))
+
+
+@njit(cache=True, inline="always")
+def _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l):  # pragma: no cover - compiled
+    """Axis ``a`` of ``D`` in lane ``l`` for the lag ``lagf``: ``p d0 + q (d1 - start
+    d0)`` of the prefix sums now (``c0``, ``c1``) and ``lagf`` samples ago (``o0``, ``o1``),
+    with ``start = u - lag`` (``uf``: the lanes' sample counts ``u`` as floats, exact)."""
+    d0 = c0[a, l] - o0[a, l]
+    return p[l] * d0 + q[l] * (c1[a, l] - o1[a, l] - (uf[l] - lagf) * d0)
 
 
 @njit(cache=True)
@@ -118,7 +128,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
     lags, stride = plans.det_lags, plans.det_stride
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
-    us, armed, live, dd, vals = scr.u, scr.armed, scr.live, scr.dd, scr.vals
+    us, uf, armed, live, dd = scr.u, scr.uf, scr.armed, scr.live, scr.dd
     m, n, L = own.shape
     G = lags.shape[0]
     levels = sums.shape[1]
@@ -131,16 +141,15 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
         top_s += 1
     for k in range(m):
         # which lanes test k, and how many samples each has (a lag needs L <= u)
-        top_max = 0
+        u_max = 0   # the most samples of a lane that tests k: the lags it reaches
         for l in range(L):
             u = counts[k, l]
             us[l] = u
             live[l] = track[k, l] & armed[l] & (u > 0)
-            if live[l]:
-                top = top_max
-                while top < top_s and lags[top] <= u:
-                    top += 1
-                top_max = top
+            u_max = max(u_max, u if live[l] else 0)
+        top_max = 0
+        while top_max < top_s and lags[top_max] <= u_max:
+            top_max += 1
         # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on each lane's roster
         for i2 in range(m):
             one = 1.0 if i2 == k else 0.0
@@ -200,33 +209,44 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             for l in range(L):
                 held[k, r, l] = -np.inf if live[l] else held[k, r, l]
             r += 1
+        for l in range(L):
+            uf[l] = float(us[l])
         r = 0
         for g in range(top_max):   # lag g in every lane (masked where not due)
             lag = lags[g]
+            lagf = float(lag)
             while (1 << r) < stride[g]:
                 r += 1
             old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
-            for l in range(L):              # of 2^r, as lag and s are)
-                dd[l] = 0.0
-            for a in range(n):
+            c0, c1 = sums[k, 0, cur, 0], sums[k, 0, cur, 1]   # of 2^r, as lag and s are)
+            o0, o1 = sums[k, r, old, 0], sums[k, r, old, 1]
+            p, q = fit[k, 0], fit[k, 1]
+            if n == 2:   # |D|^2 over the axes in one pass (the plane: most teams)
                 for l in range(L):
-                    start = (us[l] - 1) - lag + 1.0
-                    d0 = sums[k, 0, cur, 0, a, l] - sums[k, r, old, 0, a, l]
-                    da = fit[k, 0, l] * d0 + fit[k, 1, l] * (
-                        sums[k, 0, cur, 1, a, l] - sums[k, r, old, 1, a, l] - start * d0)
-                    dd[l] += da * da
-            hit = False
-            for l in range(L):
-                val = limit[k, l] * dd[l] * gate[k, g, l]
-                due = live[l] & (lag <= us[l])
-                vals[l] = val if due else -np.inf
-                hit |= due & (val >= limit[k, l])
+                    da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
+                    db = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 1, l)
+                    dd[l] = da * da + db * db
+            else:
+                for l in range(L):
+                    da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
+                    dd[l] = da * da
+                for a in range(1, n):
+                    for l in range(L):
+                        da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l)
+                        dd[l] += da * da
+            hit = False   # held: the bound where it is under the threshold, and lanes
+            gk, hk, lk = gate[k, g], held[k, r], limit[k]   # where the lag is not due keep
+            for l in range(L):                              # theirs
+                val = lk[l] * dd[l] * gk[l]
+                due = live[l] & (lagf <= uf[l])
+                hit |= due & (val >= lk[l])
+                hk[l] = val if due & (val > hk[l]) & (val < lk[l]) else hk[l]
             if hit:   # the simple bound reaches the threshold: the statistic (rare)
                 for l in range(L):
-                    if vals[l] >= limit[k, l]:
-                        vals[l] = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
-            for l in range(L):   # (-inf where not due: held unchanged)
-                held[k, r, l] = vals[l] if vals[l] > held[k, r, l] else held[k, r, l]
+                    val = lk[l] * dd[l] * gk[l]
+                    if live[l] & (lagf <= uf[l]) & (val >= lk[l]):
+                        val = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
+                        hk[l] = val if val > hk[l] else hk[l]
         for l in range(L):   # each lag at its last test
             best[l] = -np.inf
         for r in range(levels):
