@@ -224,6 +224,14 @@ def cusum_log_ratio(dd, curv, nu, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
+def lag_axis_term(d0, d1, p, q, start):  # pragma: no cover - compiled
+    """One axis of ``D = sum_j (p + q j) e(tau + j)`` for a change ``L`` samples ago, from
+    the prefix sums' differences over those samples, ``d0`` (of ``e``) and ``d1`` (of ``v
+    e``), with ``start = v - L + 1`` the first sample's index (:func:`sequential_row`)."""
+    return p * d0 + q * (d1 - start * d0)
+
+
+@njit(cache=True, inline="always")
 def lag_log_ratio(plans, p, i, k, g, dd, n):  # pragma: no cover - compiled
     """The test's ``log Lambda`` (``plans.det_kind`` 1: cusum, 2: glr) of lag ``g`` for
     observer ``i`` about robot ``k`` under roster plan ``p``, with ``|D|^2 = dd``, in ``n``
@@ -333,8 +341,9 @@ def arm_step(decay, std: np.ndarray, horizon: int) -> int:
 
 
 __all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "glr_coefficients",
-           "lag_grid", "lag_log_ratio", "log_ratio", "log_sphere_mean", "log_threshold",
-           "restart_test", "roster_detector", "sequential_row", "signature_curvature", "whitening"]
+           "lag_axis_term", "lag_grid", "lag_log_ratio", "log_ratio", "log_sphere_mean",
+           "log_threshold", "restart_test", "roster_detector", "sequential_row",
+           "signature_curvature", "whitening"]
 
 
 @njit(cache=True, inline="always")
@@ -448,9 +457,9 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                 old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
                 dd = 0.0                        # of 2^r, as lag and s are)
                 for a in range(n):
-                    d0 = sums[k, 0, cur, 0, a] - sums[k, r, old, 0, a]
-                    da = p * d0 + q * (sums[k, 0, cur, 1, a] - sums[k, r, old, 1, a]
-                                       - start * d0)
+                    da = lag_axis_term(sums[k, 0, cur, 0, a] - sums[k, r, old, 0, a],
+                                       sums[k, 0, cur, 1, a] - sums[k, r, old, 1, a], p, q,
+                                       start)
                     dd += da * da
                 val = cut * dd * gate[k, g]
                 if val >= cut:   # the simple bound reaches the threshold: the statistic

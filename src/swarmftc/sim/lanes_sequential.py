@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..core.sequential import lag_log_ratio
+from ..core.sequential import lag_axis_term, lag_log_ratio
 
 
 class LaneDetector(NamedTuple):
@@ -99,11 +99,11 @@ def lane_scratch(m, n, L):  # pragma: no cover - compiled
 
 @njit(cache=True, inline="always")
 def _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l):  # pragma: no cover - compiled
-    """Axis ``a`` of ``D`` in lane ``l`` for the lag ``lagf``: ``p d0 + q (d1 - start
-    d0)`` of the prefix sums now (``c0``, ``c1``) and ``lagf`` samples ago (``o0``, ``o1``),
-    with ``start = u - lag`` (``uf``: the lanes' sample counts ``u`` as floats, exact)."""
-    d0 = c0[a, l] - o0[a, l]
-    return p[l] * d0 + q[l] * (c1[a, l] - o1[a, l] - (uf[l] - lagf) * d0)
+    """:func:`~swarmftc.core.sequential.lag_axis_term` of axis ``a`` in lane ``l`` for the
+    lag ``lagf``, from the prefix sums now (``c0``, ``c1``) and ``lagf`` samples ago
+    (``o0``, ``o1``); ``uf``: the lanes' sample counts ``u`` as floats (``start = u -
+    lag``, exact)."""
+    return lag_axis_term(c0[a, l] - o0[a, l], c1[a, l] - o1[a, l], p[l], q[l], uf[l] - lagf)
 
 
 @njit(cache=True)
@@ -145,6 +145,7 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
         for l in range(L):
             u = counts[k, l]
             us[l] = u
+            uf[l] = float(u)
             live[l] = track[k, l] & armed[l] & (u > 0)
             u_max = max(u_max, u if live[l] else 0)
         top_max = 0
@@ -209,8 +210,6 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             for l in range(L):
                 held[k, r, l] = -np.inf if live[l] else held[k, r, l]
             r += 1
-        for l in range(L):
-            uf[l] = float(us[l])
         r = 0
         for g in range(top_max):   # lag g in every lane (masked where not due)
             lag = lags[g]
