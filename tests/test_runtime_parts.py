@@ -49,6 +49,31 @@ def pair():
     a.close()
 
 
+def test_a_client_waits_for_its_router_then_gives_up_naming_it(monkeypatch):
+    """A client started before its router connects once the router listens (launch starts
+    them together; across hosts nothing orders them); with none it gives up in
+    ROUTER_WAIT s, one line naming the endpoint."""
+    from swarmftc.errors import GaveUp
+    from swarmftc.runtime import transport
+
+    ep = f"tcp/127.0.0.1:{_port()}"
+    routers = []
+    later = threading.Timer(1.0, lambda: routers.append(open_session([ep], [], "router")))
+    later.start()
+    t0 = time.monotonic()
+    client = open_session([], [ep], "client")
+    later.join()
+    assert time.monotonic() - t0 >= 0.9
+    client.close()
+    routers[0].close()
+    monkeypatch.setattr(transport, "ROUTER_WAIT", 1.0)
+    nobody = f"tcp/127.0.0.1:{_port()}"
+    t0 = time.monotonic()
+    with pytest.raises(GaveUp, match=f"no Zenoh router answered at {nobody} within 1 s"):
+        open_session([], [nobody], "client")
+    assert 0.9 < time.monotonic() - t0 < 10.0
+
+
 def _drain(sub, count: int, timeout: float = 5.0) -> list:
     got, deadline = [], time.monotonic() + timeout
     while len(got) < count and time.monotonic() < deadline:

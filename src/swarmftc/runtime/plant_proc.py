@@ -119,7 +119,10 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
                         "(robots at steps %d to %d)", resume["t0"], out_dir,
                         resume["k"].min(), resume["k"].max())
     _warm_up(d, inputs, plant)   # compile now: a plant that stalls after the start starves
-    session = open_session(listen, connect, mode)   # every robot of measurements
+    try:
+        session = open_session(listen, connect, mode)   # every robot of measurements
+    except GaveUp as exc:   # no router
+        raise give_up(str(exc)) from None
     try:
         # realtime: a FIFO of FIFO_PERIODS periods of every robot's commands, so that no
         # command is lost; if the plant stalls for longer, Zenoh waits

@@ -351,9 +351,14 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     if planner is not None:
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
     load_kernels(design, robot_id)   # now, not in the first period
-    session = open_session(listen, connect, mode)
     cpu0, wall0 = time.process_time(), time.time()
     logs.sources = (node, box, cpu0, wall0)
+    try:
+        session = open_session(listen, connect, mode)
+    except GaveUp as exc:   # no router: the log first, as below
+        logs.gave_up = f"robot {robot_id}: {exc}"
+        raise GaveUp(f"{logs.gave_up}; log written to {_save(out_dir, logs, robot_id, box)}"
+                     ) from None
     try:
         subs = [box.subscribe(session, key(team, "est", j), "est") for j in node.in_neighbours]
         subs.append(box.subscribe(session, key(team, "meas", robot_id), "meas"))

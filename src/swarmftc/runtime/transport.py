@@ -18,6 +18,7 @@ from functools import cache
 import numpy as np
 
 MODES = ("peer", "client", "router")
+ROUTER_WAIT = 30.0   # s a client keeps trying its routers (one started after it, restarting)
 RING = 64   # samples a polled subscription keeps (the newest; older ones are dropped)
 
 
@@ -34,7 +35,10 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
     """A Zenoh session listening on ``listen`` and connecting to ``connect`` endpoints
     (``tcp/127.0.0.1:7447``); multicast scouting is off, so nothing is discovered except
     what is named. ``mode``: ``"peer"`` (the full mesh), ``"client"`` (everything through
-    the routers it connects to) or ``"router"`` (:func:`run_router`)."""
+    the routers it connects to) or ``"router"`` (:func:`run_router`). A client waits up to
+    :data:`ROUTER_WAIT` s for one of its routers (Zenoh retries meanwhile), so that the
+    processes of a team need not start after their router; then it gives up
+    (:class:`~swarmftc.errors.GaveUp`, naming the endpoints)."""
     zenoh = _zenoh()
 
     if mode not in MODES:
@@ -44,7 +48,17 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    return zenoh.open(cfg)
+    if mode != "client":
+        return zenoh.open(cfg)
+    cfg.insert_json5("connect/timeout_ms", str(round(ROUTER_WAIT * 1000)))
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError:
+        from ..errors import GaveUp
+
+        raise GaveUp(f"no Zenoh router answered at {', '.join(connect) or '(no --connect)'} "
+                     f"within {ROUTER_WAIT:g} s: start `swarmftc router --listen ENDPOINT` "
+                     "there, or give its endpoint with --connect") from None
 
 
 @cache
