@@ -97,9 +97,9 @@ def test_lanes_equal_the_per_trial_loops(paper_scenario, recovery, loss):
 def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, test, recovery):
     """The sequential tests in SIMD lanes (``sim.lanes_sequential``: lanes at one sample
     count, then apart once a test restarts after an isolation or a resize) against each
-    trial in its own loop: every recorded number, isolation and resize, with small faults
-    (found by the sequential test only), the paper's, and one that stops (under grace:
-    cleared in some)."""
+    trial in its own loop: every recorded number (the tests' statistics among them),
+    isolation and resize, with small faults (found by the sequential test only), the
+    paper's, and one that stops (under grace: cleared in some)."""
     sc = paper_scenario.replace(
         fdi={"test": test, "design_fault": 0.014}, recovery=recovery, sim={"duration": 50.0},
         faults=[{"robot": 2, "start": 30.0, "kind": "constant", "value": [0.02, 0.02]}])
@@ -111,9 +111,11 @@ def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, tes
     lanes = simulate_batch(sc, trials, record_every=5, lanes=True)
     loops = simulate_batch(sc, trials, record_every=5, lanes=False)
     for a, b in zip(lanes, loops):
-        for name in ["x", "u", "r_norm", "mu", "est_err"]:
+        for name in ["x", "u", "r_norm", "mu", "est_err", "statistic", "statistic_limit"]:
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
         assert a.isolations == b.isolations and a.resizes == b.resizes
+    tested = np.isfinite(lanes[0].statistic) & np.isfinite(lanes[0].statistic_limit)
+    assert tested.mean() > 0.3   # the statistics themselves are compared, not NaN alone
     finals = {tuple(r.summary()["final"]["team"]) for r in lanes}
     assert len(finals) >= 3  # the lanes' rosters (and tests' sample counts) did diverge
     if recovery["strategy"] == "grace":   # the fault of 1 s was cleared (at least once:

@@ -117,3 +117,30 @@ def test_events_diagnostics_and_metadata(logged):
     p = list(result.ids).index(2)
     got = (robots.colors[p].r, robots.colors[p].g, robots.colors[p].b)
     assert got == pytest.approx((gray.r, gray.g, gray.b), abs=1e-6)   # ColorRGBA: float32
+
+
+def test_a_sequential_test_logs_its_statistic(tmp_path):
+    """With fdi.test = "glr" the statistic and log A go out as two more arrays per
+    observer, equal to timeseries.nc's (NaN until the test decides, at 23.4 s)."""
+    import xarray as xr
+
+    sc = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml").replace(
+        fdi={"test": "glr"}, faults=[], sim={"duration": 26.0, "record_every": 50})
+    result = swarmftc.simulate(sc)
+    swarmftc.write_outputs(result, tmp_path, figures=False, mcap=True)
+    channels, messages, _ = read_mcap(tmp_path / "run.mcap")
+    assert channels == topics(result) and "/observer_3/test_threshold" in channels
+    with xr.open_dataset(tmp_path / "timeseries.nc", engine="scipy") as ds:
+        stat, limit = ds["test_statistic"].values, ds["test_threshold"].values
+        t = ds["time"].values
+    row_of = {round(float(x) * 1e9): k for k, x in enumerate(t)}
+    ids, seen = list(result.ids), 0
+    for topic, ns, msg in messages:
+        if topic.endswith("/test_statistic") or topic.endswith("/test_threshold"):
+            i = ids.index(int(topic.split("_")[1].split("/")[0]))
+            want = (stat if topic.endswith("/test_statistic") else limit)[row_of[ns], i]
+            np.testing.assert_array_equal(msg.data, want)
+            seen += 1
+    assert seen == 2 * len(ids) * len(row_of)
+    assert np.isnan(stat[t < 23.3]).all() and np.isfinite(stat[t > 23.5]).all()
+    assert (stat[t > 23.5] < limit[t > 23.5]).all()   # fault-free: under log A = 23.1

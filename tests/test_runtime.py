@@ -15,12 +15,12 @@ from test_scenario_errors import _toml
 pytest.importorskip("zenoh")
 
 
-def _short(tmp_path, **sections):
+def _short(tmp_path, fault_start=12.0, **sections):
     """A 20 s scenario file, robot 2 faulty from 12 s, on a ring with chords."""
-    data = base_dict(sim={"duration": 20.0, "dt": 0.01, "seed": 4}, **sections)
+    data = base_dict(**{"sim": {"duration": 20.0, "dt": 0.01, "seed": 4}, **sections})
     data["graph"] = {"kind": "ring_chords"}
     if data["faults"]:
-        data["faults"][0]["start"] = 12.0
+        data["faults"][0]["start"] = fault_start
     path = tmp_path / "short.toml"
     path.write_text(_toml(data))
     return path
@@ -28,7 +28,11 @@ def _short(tmp_path, **sections):
 
 @pytest.mark.parametrize("topology", ["mesh", "router"])
 def test_lockstep_processes_reproduce_the_simulation(tmp_path, topology):
-    path = _short(tmp_path)
+    """Both topologies; through the router with the GLR test (deciding from 22.6 s), whose
+    statistics the robots log as the simulation records them."""
+    path = (_short(tmp_path) if topology == "mesh" else
+            _short(tmp_path, 26.5, sim={"duration": 31.0, "dt": 0.01, "seed": 4},
+                   fdi={"test": "glr"}))
     from swarmftc.runtime.launch import start_team
 
     team = start_team(path, tmp_path / "out", topology=topology)
@@ -37,7 +41,11 @@ def test_lockstep_processes_reproduce_the_simulation(tmp_path, topology):
         assert team.router.poll() is not None   # stopped with the team
         assert len(team.endpoints) == 1 and "--mode" in team.cmds[1]
     local = swarmftc.simulate(swarmftc.load_scenario(path))
-    for name in ["x", "u", "r_norm", "mu", "xh"]:
+    names = ["x", "u", "r_norm", "mu", "xh"]
+    if topology == "router":
+        names += ["statistic", "statistic_limit"]
+        assert np.isfinite(local.statistic[-600:]).mean() > 0.5
+    for name in names:
         np.testing.assert_allclose(getattr(remote, name), getattr(local, name), atol=1e-9,
                                    rtol=0, equal_nan=True, err_msg=name)
     a, b = remote.summary(), local.summary()

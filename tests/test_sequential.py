@@ -181,9 +181,44 @@ def test_no_false_alarm_in_an_hour(test):
 
 def test_nodes_backend_runs_the_same_tests():
     sc = _paper("glr", value=[0.05, 0.05]).replace(sim={"duration": 70.0})
-    a = swarmftc.simulate(sc).summary()
-    b = swarmftc.simulate(sc, backend="nodes").summary()
+    ra, rb = swarmftc.simulate(sc), swarmftc.simulate(sc, backend="nodes")
+    a, b = ra.summary(), rb.summary()
     assert a["detections"] == b["detections"] and a["resizes"] == b["resizes"]
+    for name in ["statistic", "statistic_limit"]:
+        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=1e-12, atol=0,
+                                   equal_nan=True, err_msg=name)
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_recorded_statistic_crosses_its_threshold_at_each_isolation(test):
+    """The recording shows what decides: NaN until the tests decide (23.4 s), then each
+    observer's statistic against ``log A`` of its roster (log_threshold's closed form);
+    under it before the fault, over it at each isolation and not the period before (a
+    test that isolates restarts, but its period's value is kept)."""
+    sc = _paper(test, value=[0.05, 0.05]).replace(sim={"duration": 66.0, "record_every": 1})
+    res = swarmftc.simulate(sc)
+    stat, limit, t = res.statistic, res.statistic_limit, res.time
+    assert stat.shape == limit.shape == res.r_norm.shape
+    armed = np.isfinite(limit).all(axis=(1, 2))   # every test at once, from the note's
+    assert 23.35 < t[armed][0] < 23.45 and armed[np.flatnonzero(armed)[0]:].all()   # step
+    assert np.isnan(stat[~armed]).all() and np.isnan(limit[~armed]).all()
+    full = sequential.log_threshold(1e-3, 0.01, 5, test)
+    assert full == pytest.approx(23.1 if test == "glr" else 23.1 - math.log(6), abs=0.05)
+    before = armed & (t < 60.0)
+    np.testing.assert_array_equal(limit[before], full)
+    assert (stat[before] < full).all() and (stat[before] > -np.inf).any()
+    firsts = {}
+    for s, i, l in res.isolations:
+        firsts.setdefault((i, l), s)
+    assert {l for _, l in firsts} == {1} and len(firsts) == 5   # robot 2 by all five
+    for (i, l), s in firsts.items():
+        assert stat[s, i, l] > limit[s, i, l] and stat[s - 1, i, l] <= limit[s - 1, i, l]
+        assert 60.0 < t[s] < 63.0
+    ds = res.to_dataset()
+    assert ds["test_statistic"].attrs["test"] == test
+    np.testing.assert_array_equal(ds["test_threshold"].values, limit)
+    plain = swarmftc.simulate(_paper("threshold").replace(sim={"duration": 1.0}))
+    assert plain.statistic is None and "test_statistic" not in plain.to_dataset()
 
 
 @pytest.mark.parametrize("update, key", [

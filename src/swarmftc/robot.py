@@ -27,6 +27,7 @@ from .core.records import (
     team_record,
 )
 from .core.safety import count_avoidance, filter_own_command
+from .core.sequential import record_statistics
 from .design import TeamDesign
 
 CHECK_ENTRY_TYPES = False  # tests: verify every period's argument types (slow)
@@ -85,6 +86,10 @@ class NodeStep:
     estimate: np.ndarray            # (m, n) xh before the update, NaN off the roster
     residual_norm: np.ndarray       # (m,) m
     threshold: np.ndarray           # (m,) m
+    # (m,) the sequential test's statistic and threshold (log-likelihood ratios), NaN while
+    # the thresholds decide or for fdi.test = "threshold" (core.sequential.record_statistics)
+    statistic: np.ndarray
+    statistic_limit: np.ndarray
     isolated: list[int] = field(default_factory=list)   # robot IDs isolated this period
     resized: list[int] = field(default_factory=list)    # robot IDs dropped this period
     recovered: list[int] = field(default_factory=list)  # robot IDs cleared after a grace time
@@ -127,6 +132,9 @@ class RobotNode:
         self._nbr_rows = np.arange(1, degree + 1, dtype=np.int64)
         self._nbr_cols = np.zeros(degree, dtype=np.int64)
         self._ptr = np.zeros(2, dtype=np.int64)   # its in-neighbour rows 1..q, as CSR
+        self._columns = np.arange(m, dtype=np.int64)   # every robot's statistic, recorded
+        self._no_statistic = np.full(m, np.nan)   # the threshold test's (shared, read-only)
+        self._no_statistic.flags.writeable = False
         self._track_version = 0
         self._roster: tuple | None = None   # (track version, IDs, positions)
         self._resize_hold, self._resize_until = np.zeros(m), -1   # a resize's hold
@@ -309,5 +317,11 @@ class RobotNode:
         recovered = [d.ids[l] for l in scr.clr[0, : scr.n_clr[0]]]
         self.yh = yh_out[0]
         self.seq += 1
+        stat = limit = self._no_statistic
+        if d.detectors.active:
+            fdi = self._fdi
+            stat, limit = np.empty(d.m), np.empty(d.m)
+            record_statistics(fdi.seq_stat[0], fdi.seq_limit[0], step >= fdi.seq_arm_at[0],
+                              self.track, self._columns, stat, limit)
         return NodeStep(u[0], self.message(step), estimate, r_norm[0], scr.mu[0].copy(),
-                        isolated, resized, recovered, adopted)
+                        stat, limit, isolated, resized, recovered, adopted)

@@ -1,4 +1,5 @@
-"""The paper's figures: residuals vs thresholds (Fig. 1), trajectories (Fig. 2), errors (Fig. 3)."""
+"""The paper's figures: residuals vs thresholds (Fig. 1), trajectories (Fig. 2), errors (Fig. 3);
+and a sequential test's statistic (Fig. 4)."""
 
 from __future__ import annotations
 
@@ -60,24 +61,40 @@ def pick_observers(result, robot_pos: int, limit: int = MAX_PANELS) -> list[int]
     return sorted(out)
 
 
-def plot_residuals(result, robot: int | None = None):
-    """Fig. 1: each observer's ``||r_i,l||`` (blue) against ``mu_i,l`` (green dashed) for robot
-    ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black);
-    at most :data:`MAX_PANELS` observers (:func:`pick_observers`). A robot whose residuals
-    were not recorded (``sim.record_residuals``) gets a panel that says so."""
+def _observer_panels(result, robot: int | None):
+    """The panels of Fig. 1 (and of :func:`plot_test_statistic`): (robot position ``l``,
+    its recorded column or None, observers shown, figure, axes, fault starts, t_r, each
+    shown observer's first isolation time of ``l``)."""
     l = result.design.topology.position(robot) if robot is not None else _focus_robot(result)
-    c = result.residual_column(l)
     shown = pick_observers(result, l)
     panels = len(shown)
     cols = 1 if panels <= 5 else 2
     rows = int(np.ceil(panels / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 1.7 * rows + 0.6), sharex=True,
                              squeeze=False)
+    for ax in axes.flat[panels:]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
     starts, t_r = _marks(result, l)
-    first = {}
+    first: dict[int, float] = {}
     for step, i, k in result.isolations:
         if k == l:
             first.setdefault(i, step * result.design.dt)
+    return l, result.residual_column(l), shown, fig, axes, starts, t_r, first
+
+
+def _title(result, shown, text):
+    some = "" if len(shown) == result.m else f" ({len(shown)} of {result.m} observers)"
+    return text + some
+
+
+def plot_residuals(result, robot: int | None = None):
+    """Fig. 1: each observer's ``||r_i,l||`` (blue) against ``mu_i,l`` (green dashed) for robot
+    ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black);
+    at most :data:`MAX_PANELS` observers (:func:`pick_observers`). A robot whose residuals
+    were not recorded (``sim.record_residuals``) gets a panel that says so."""
+    l, c, shown, fig, axes, starts, t_r, first = _observer_panels(result, robot)
     t = result.time
     for ax, i in zip(axes.flat, shown):
         ax.set_ylabel(f"observer {result.ids[i]}")
@@ -94,15 +111,43 @@ def plot_residuals(result, robot: int | None = None):
             floor = np.nanmin(mu)
             top = max(np.nanmax(result.r_norm[len(t) // 20:, i, c]), floor) * 3
             ax.set_ylim(floor / 20, top)
-    for ax in axes.flat[panels:]:
-        ax.set_visible(False)
     if c is not None:
         axes.flat[0].legend(loc="upper right", fontsize=8)
-    some = "" if panels == result.m else f" ({panels} of {result.m} observers)"
-    axes.flat[0].set_title(f"Residual norms about robot {result.ids[l]} and thresholds [m]"
-                           + some)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
+    axes.flat[0].set_title(_title(result, shown, f"Residual norms about robot "
+                                  f"{result.ids[l]} and thresholds [m]"))
+    fig.tight_layout()
+    return fig
+
+
+def plot_test_statistic(result, robot: int | None = None):
+    """Fig. 4, for the sequential tests (``fdi.test`` "cusum" or "glr"): each observer's
+    statistic ``max log Lambda`` about robot ``l`` (purple) against its threshold ``log A``
+    (dashed), from the step its test decides (before: the thresholds of Fig. 1), with the
+    marks of Fig. 1; None for the threshold test. Below the threshold the statistic is its
+    lags' simple bound (:func:`~swarmftc.core.sequential.record_statistics`)."""
+    if result.statistic is None:
+        return None
+    l, c, shown, fig, axes, starts, t_r, first = _observer_panels(result, robot)
+    t = result.time
+    for ax, i in zip(axes.flat, shown):
+        ax.set_ylabel(f"observer {result.ids[i]}")
+        if c is None:
+            ax.text(0.5, 0.5, "not recorded (sim.record_residuals)", ha="center",
+                    transform=ax.transAxes)
+            continue
+        stat = np.where(np.isfinite(result.statistic[:, i, c]), result.statistic[:, i, c],
+                        np.nan)   # -inf: no lag tested yet (a test just started)
+        limit = result.statistic_limit[:, i, c]
+        ax.plot(t, stat, color="tab:purple", lw=0.8, label=r"$\max \log \Lambda_{i,l}$")
+        ax.plot(t, limit, color="tab:green", ls="--", lw=1.0, label=r"$\log A$")
+        _vlines(ax, starts, t_r, [first[i]] if i in first else [])
+        if np.isfinite(limit).any():
+            ax.set_ylim(0.0, 1.5 * np.nanmax(limit))
+        ax.set_xlim(t[0], t[-1])
+    if c is not None:
+        axes.flat[0].legend(loc="upper right", fontsize=8)
+    axes.flat[0].set_title(_title(result, shown, f"{result.design.scenario.fdi.test} "
+                                  f"statistic about robot {result.ids[l]} and its threshold"))
     fig.tight_layout()
     return fig
 
@@ -176,13 +221,17 @@ def plot_errors(result):
 
 
 def save_figures(result, out_dir: str | Path) -> list[Path]:
-    """Write fig1_residuals, fig2_trajectories and fig3_errors as PNG and SVG."""
+    """Write fig1_residuals, fig2_trajectories and fig3_errors as PNG and SVG, and
+    fig4_test_statistic for the sequential tests."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, make in [("fig1_residuals", plot_residuals), ("fig2_trajectories",
-                       plot_trajectories), ("fig3_errors", plot_errors)]:
+                       plot_trajectories), ("fig3_errors", plot_errors),
+                       ("fig4_test_statistic", plot_test_statistic)]:
         fig = make(result)
+        if fig is None:
+            continue
         for ext in ("png", "svg"):
             path = out / f"{name}.{ext}"
             fig.savefig(path, dpi=130)

@@ -326,7 +326,9 @@ class Recording(NamedTuple):
     norms and thresholds of the robots at positions ``cols`` (c,) (a batch: (B, c)); est
     (R, m) m: each
     observer's worst estimation error; xh (R or 0, m, m, n) m: estimates; heading
-    (R or 0, m) rad: unicycles' headings.
+    (R or 0, m) rad: unicycles' headings; stat, stat_limit (R or 0, m, c): the sequential
+    test's statistic and its threshold (log-likelihood ratios; NaN while the thresholds
+    decide), recorded for the sequential tests only.
     """
 
     every: int
@@ -338,6 +340,8 @@ class Recording(NamedTuple):
     est: np.ndarray
     xh: np.ndarray
     heading: np.ndarray
+    stat: np.ndarray
+    stat_limit: np.ndarray
     cols: np.ndarray
 
 

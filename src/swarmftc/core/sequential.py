@@ -247,6 +247,24 @@ def lag_log_ratio(plans, p, i, k, g, dd, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def record_statistics(stat, limit, armed, track, cols, out_stat,
+                      out_limit):  # pragma: no cover - compiled
+    """What a recording shows of one observer's sequential tests (the same in every
+    backend): ``out_stat[c]``, ``out_limit[c]`` the statistic ``stat`` (m,) and threshold
+    ``limit`` (m,) about the robot at position ``cols[c]``, NaN while the thresholds decide
+    (not ``armed``) or off its roster ``track`` (m,). A lag whose simple bound is under the
+    threshold counts with that bound (glr) or with ``limit |D|^2`` over the ``|D|^2`` at
+    which the bound reaches the threshold (cusum), not its exact log ratio
+    (:func:`sequential_row`): so the statistic is exact wherever it reaches the
+    threshold."""
+    for c in range(cols.shape[0]):
+        k = cols[c]
+        live = armed and track[k]
+        out_stat[c] = stat[k] if live else np.nan
+        out_limit[c] = limit[k] if live else np.nan
+
+
+@njit(cache=True)
 def cusum_log_ratios(dd, curv, nu, n):  # pragma: no cover - compiled
     """:func:`cusum_log_ratio` of arrays ``dd``, ``curv`` (G,) (for :func:`log_ratio`)."""
     out = np.empty(dd.shape[0])
@@ -342,8 +360,8 @@ def arm_step(decay, std: np.ndarray, horizon: int) -> int:
 
 __all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "glr_coefficients",
            "lag_axis_term", "lag_grid", "lag_log_ratio", "log_ratio", "log_sphere_mean",
-           "log_threshold", "restart_test", "roster_detector", "sequential_row",
-           "signature_curvature", "whitening"]
+           "log_threshold", "record_statistics", "restart_test", "roster_detector",
+           "sequential_row", "signature_curvature", "whitening"]
 
 
 @njit(cache=True, inline="always")
@@ -478,9 +496,10 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
 def restart_test(fdi, slot, k):  # pragma: no cover - compiled
     """Observer ``slot``'s test of robot ``k`` starts again (its predictor runs on): after
     an isolation, so that a grace decision weighs only what came since (a fault that has
-    stopped leaves a step in the innovations, which the restarted regression absorbs)."""
+    stopped leaves a step in the innovations, which the restarted regression absorbs).
+    Its statistic stays this period's (what it decided on, and what a recording shows); the
+    next period's starts from no lag (``-inf``)."""
     fdi.seq_count[slot, k] = 0
-    fdi.seq_stat[slot, k] = -np.inf
     for a in range(fdi.seq_total.shape[2]):
         fdi.seq_total[slot, k, a] = 0.0
     fdi.seq_power[slot, k, 0] = 0.0

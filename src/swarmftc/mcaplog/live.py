@@ -91,7 +91,7 @@ class LiveView:
             topic: fox.Channel(topic, schema=fox.Schema(name=kind, encoding="ros2msg",
                                                         data=ros2.schema_text(kind).encode()),
                                message_encoding="cdr", context=self._ctx)
-            for topic, kind in topics(self.design.ids).items()}
+            for topic, kind in topics(self.design.ids, self.design.detectors.active).items()}
         self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
         self._thread.start()
         return self
@@ -143,6 +143,11 @@ class LiveView:
                        ros2.float_array(row["r_norm"]))
             self._send(f"/observer_{ids[p]}/threshold", ros2.ARRAY,
                        ros2.float_array(row["mu"]))
+            if d.detectors.active:   # the sequential tests (NaN: not deciding)
+                self._send(f"/observer_{ids[p]}/test_statistic", ros2.ARRAY,
+                           ros2.float_array(row["statistic"]))
+                self._send(f"/observer_{ids[p]}/test_threshold", ros2.ARRAY,
+                           ros2.float_array(row["statistic_limit"]))
             trail = self._trails[p]
             trail.append(np.r_[xyz[p], now])
             while trail and trail[0][3] < now - TRAIL_S:

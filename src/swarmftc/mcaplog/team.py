@@ -80,6 +80,11 @@ def team_messages(result) -> Iterator[tuple[float, str, str, object]]:
                    ros2.float_array(result.r_norm[r, i]))
             yield (now, f"/observer_{rid}/threshold", ros2.ARRAY,
                    ros2.float_array(result.mu[r, i]))
+            if result.statistic is not None:   # the sequential tests (NaN: not deciding)
+                yield (now, f"/observer_{rid}/test_statistic", ros2.ARRAY,
+                       ros2.float_array(result.statistic[r, i]))
+                yield (now, f"/observer_{rid}/test_threshold", ros2.ARRAY,
+                       ros2.float_array(result.statistic_limit[r, i]))
         if r in scene:
             step = int(result.steps[r])
             states = story.states(step, now)
@@ -148,13 +153,20 @@ def diagnostics_message(now: float, ids, states: list[str], isolated: dict[int, 
     return ros2.diagnostic_array(now, out)
 
 
-def topics(result_or_ids) -> dict[str, str]:
-    """Topic -> ROS 2 type of every channel of a run (a Result, or the robot IDs)."""
+def topics(result_or_ids, statistics: bool | None = None) -> dict[str, str]:
+    """Topic -> ROS 2 type of every channel of a run (a Result, or the robot IDs);
+    ``statistics``: with the sequential tests' channels (default: if the Result has
+    them)."""
     ids = getattr(getattr(result_or_ids, "design", None), "ids", result_or_ids)
+    if statistics is None:
+        statistics = getattr(result_or_ids, "statistic", None) is not None
     out = {f"/robot_{i}/pose": ros2.POSE for i in ids}
     for i in ids:
         out[f"/observer_{i}/residual_norm"] = ros2.ARRAY
         out[f"/observer_{i}/threshold"] = ros2.ARRAY
+        if statistics:
+            out[f"/observer_{i}/test_statistic"] = ros2.ARRAY
+            out[f"/observer_{i}/test_threshold"] = ros2.ARRAY
     out.update({"/team/markers": ros2.MARKERS, "/diagnostics": ros2.DIAGNOSTICS,
                 "/rosout": ros2.LOG})
     return out

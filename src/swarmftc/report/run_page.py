@@ -1,5 +1,6 @@
 """The report of one run (``run``, ``launch`` or ``collect`` output): its summary as tables,
-the paper's three figures as interactive plots, the animation if there is one."""
+the paper's three figures as interactive plots (and a sequential test's statistic), the
+animation if there is one."""
 
 from __future__ import annotations
 
@@ -81,7 +82,11 @@ def residual_dim(ds) -> str:
     return "residual_robot" if "residual_robot" in ds.dims else "robot"
 
 
-def residual_figure(ds, summary: dict, robot: int):
+def _per_observer_figure(ds, summary: dict, robot: int, value: str, limit: str, hover: tuple,
+                         **layout):
+    """Each shown observer's ``value`` (solid) and ``limit`` (dashed) about ``robot``
+    (dataset variables), with the isolations, faults and exclusions marked; ``hover``:
+    the two traces' hover labels."""
     import plotly.graph_objects as go
 
     ids = [int(i) for i in ds["robot"].values]
@@ -90,24 +95,46 @@ def residual_figure(ds, summary: dict, robot: int):
     fig = go.Figure()
     for k, obs in enumerate(_shown_observers(summary, ids, robot)):
         color = PALETTE[k % len(PALETTE)]
-        r = ds["residual_norm"].sel(observer=obs, **{rdim: robot}).values
-        mu = ds["threshold"].sel(observer=obs, **{rdim: robot}).values
+        r = ds[value].sel(observer=obs, **{rdim: robot}).values
+        mu = ds[limit].sel(observer=obs, **{rdim: robot}).values
         group = f"observer {obs}"
-        fig.add_trace(_trace(go, t, r, name=group, legendgroup=group, line_color=color,
-                             line_width=1, hovertemplate="t %{x:.2f} s<br>||r|| %{y:.3g} m"))
+        fig.add_trace(_trace(go, t, np.where(np.isfinite(r), r, np.nan), name=group,
+                             legendgroup=group, line_color=color, line_width=1,
+                             hovertemplate="t %{x:.2f} s<br>" + hover[0]))
         fig.add_trace(_trace(go, t, np.where(np.isfinite(mu), mu, np.nan),
                              name=f"threshold ({obs})", legendgroup=group, showlegend=False,
                              line_color=color, line_dash="dash", line_width=1,
-                             hovertemplate="t %{x:.2f} s<br>mu %{y:.3g} m"))
+                             hovertemplate="t %{x:.2f} s<br>" + hover[1]))
     for d in summary["detections"] + summary["false_alarms"]:
         if d["robot"] == robot:
             fig.add_vline(x=d["time"], line_color="red", line_width=0.6, line_dash="dot")
     _marks(fig, summary, robot)
-    fig.update_layout(title=f"Residual norms about robot {robot} (solid) and thresholds "
-                            "(dashed), per observer: click the legend to toggle one",
-                      xaxis_title="time (s)", yaxis_title="m", yaxis_type="log", height=460,
-                      margin={"t": 60, "b": 40}, legend_title_text="observers")
+    fig.update_layout(xaxis_title="time (s)", height=460, margin={"t": 60, "b": 40},
+                      legend_title_text="observers", xaxis_range=[float(t[0]), float(t[-1])],
+                      **layout)
     return fig
+
+
+def residual_figure(ds, summary: dict, robot: int):
+    return _per_observer_figure(
+        ds, summary, robot, "residual_norm", "threshold",
+        ("||r|| %{y:.3g} m", "mu %{y:.3g} m"),
+        title=f"Residual norms about robot {robot} (solid) and thresholds (dashed), per "
+              "observer: click the legend to toggle one", yaxis_title="m", yaxis_type="log")
+
+
+def statistic_figure(ds, summary: dict, robot: int):
+    """The sequential test's statistic about ``robot`` (``test_statistic``; None if the
+    run has none) against its threshold log A, from the step each test decides."""
+    if "test_statistic" not in ds:
+        return None
+    test = ds["test_statistic"].attrs.get("test", "sequential")
+    return _per_observer_figure(
+        ds, summary, robot, "test_statistic", "test_threshold",
+        ("max log Lambda %{y:.3g}", "log A %{y:.3g}"),
+        title=f"The {test} test's statistic about robot {robot} (solid) and its threshold "
+              "log A (dashed), from the step it decides (before: the thresholds above)",
+        yaxis_title="log-likelihood ratio", yaxis_rangemode="tozero")
 
 
 def trajectory_figure(ds, summary: dict):
@@ -229,8 +256,12 @@ def run_sections(out: Path) -> tuple[str, str, list[tuple[str, str, str]]]:
            + (f"<h3>Missed detections</h3>{missed_table}" if missed else "")
            + f"<h3>Exclusions (eq. 29's t_r)</h3>{excl}<h3>Errors</h3>{errors}")
     recorded = [int(i) for i in ds[residual_dim(ds)].values]
-    plots = "".join(figure(residual_figure(ds, summary, rid), f"residuals-{rid}")
-                    for rid in _shown_robots(summary, recorded))
+    plots = ""
+    for rid in _shown_robots(summary, recorded):
+        plots += figure(residual_figure(ds, summary, rid), f"residuals-{rid}")
+        stat = statistic_figure(ds, summary, rid)
+        if stat is not None:
+            plots += figure(stat, f"statistic-{rid}")
     plots += figure(trajectory_figure(ds, summary), "trajectories")
     plots += figure(error_figure(ds, summary), "errors")
     sections = [("overview", "Run", overview + "<h3>Faults</h3>" + faults),
@@ -246,4 +277,5 @@ def run_sections(out: Path) -> tuple[str, str, list[tuple[str, str, str]]]:
     return f"swarmftc report: {summary['scenario']}", subtitle, sections
 
 
-__all__ = ["envelope", "error_figure", "residual_figure", "run_sections", "trajectory_figure"]
+__all__ = ["envelope", "error_figure", "residual_figure", "run_sections", "statistic_figure",
+           "trajectory_figure"]

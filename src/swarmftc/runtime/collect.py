@@ -97,9 +97,10 @@ def assemble_logs(design: TeamDesign, plant_path: Path, robot_paths: dict[int, P
     stay NaN)."""
     plant = np.load(plant_path)
     m, n = design.m, design.dim
-    rec = Recorder(design.n_steps, 1, m, n, estimates=True)
+    rec = Recorder(design.n_steps, 1, m, n, estimates=True,
+                   statistics=design.detectors.active)
     rec.x[:], rec.u[:] = plant["x"], plant["u"]
-    for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err):
+    for arr in (rec.r_norm, rec.mu, rec.xh, rec.est_err, rec.stat, rec.stat_limit):
         arr[:] = np.nan  # rows of a robot whose process died stay NaN
     events, resizes = [], []
     avoidance = np.zeros((m, 2), dtype=np.int64)   # a robot whose process died counts none
@@ -110,6 +111,8 @@ def assemble_logs(design: TeamDesign, plant_path: Path, robot_paths: dict[int, P
         log = np.load(path)
         avoidance[p] = log["avoidance"]
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
+        if len(rec.stat) and "statistic" in log:   # (logs of an older swarmftc: NaN)
+            rec.stat[:, p], rec.stat_limit[:, p] = log["statistic"], log["statistic_limit"]
         err = np.linalg.norm(log["estimate"] - plant["x"], axis=2)
         ran = ~np.isnan(err).all(axis=1)   # steps the robot ran (none: its process died)
         rec.est_err[ran, p] = np.nanmax(err[ran], axis=1)

@@ -278,6 +278,7 @@ class _Logs:
         self._json = None if self.live is None else LiveJSON(self.live[1])
         rows = self.rows   # views of the record's fields:
         self.r_norm, self.mu, self.estimate = rows["r_norm"], rows["mu"], rows["estimate"]
+        self.stat, self.stat_limit = rows["statistic"], rows["statistic_limit"]
         self.command = rows["command"]
         self.age = rows["age"]              # s from sending to use, by sender position
         self.meas_age = rows["meas_age"]    # s from sending to use, measurement
@@ -315,6 +316,7 @@ class _Logs:
         """The log is written: the live record goes."""
         if self.live is not None:
             del self.r_norm, self.mu, self.estimate, self.command, self.age, self.meas_age
+            del self.stat, self.stat_limit
             del self.meas_used, self.meas_step, self.lag, self.cpu
             self.rows = np.array(self.rows)   # off the file
             for path in self.live:
@@ -387,6 +389,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             pub_cmd.put(box.commands[s])
             logs.cpu[s, 1:] = c1 - c0, time.thread_time() - c1
             logs.r_norm[s], logs.mu[s] = out.residual_norm, out.threshold
+            logs.stat[s], logs.stat_limit[s] = out.statistic, out.statistic_limit
             logs.estimate[s], logs.command[s] = out.estimate, out.command
             pos, me = design.topology.position, node.col
             logs.events += [(s, me, pos(l), 0) for l in out.isolated]

@@ -32,6 +32,8 @@ EVERY = 0.25   # s between rewrites of the live JSON when nothing else asks for 
 
 # per-step fields: name, shape per row ("m": team size, "n": dimension), dtype, fill
 _STEP_FIELDS = (("r_norm", ("m",), np.float64, np.nan), ("mu", ("m",), np.float64, np.nan),
+                ("statistic", ("m",), np.float64, np.nan),   # the sequential tests' (NaN:
+                ("statistic_limit", ("m",), np.float64, np.nan),   # thresholds decide)
                 ("estimate", ("m", "n"), np.float64, np.nan),
                 ("command", ("n",), np.float64, 0.0), ("age", ("m",), np.float64, np.nan),
                 ("meas_age", (), np.float64, np.nan), ("meas_used", ("n",), np.float64, np.nan),

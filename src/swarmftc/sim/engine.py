@@ -42,6 +42,7 @@ from ..core.records import (
     team_record,
 )
 from ..core.safety import safety_period
+from ..core.sequential import record_statistics
 from ..design import TeamDesign
 from ..faults import has_wheel_faults
 from ..plants import inline_model, make_plant
@@ -115,7 +116,7 @@ def _run_team(s, s_end, plant, obs, ros, fdi, plans, team, inputs, rec, events,
                                decide):
                 observer_schedule(s, slot, slot, now, fdi, scr, team, t, decide)
             if r >= 0:
-                _record_observer(r, slot, now, mu[t], rec)
+                _record_observer(r, s, slot, now, mu[t], fdi, track[slot], rec)
         _bookkeeping(s, fdi, scr, events)
         if safe:
             safety_period(plant, now, ros, fdi, team, scr)
@@ -181,14 +182,18 @@ def _delivered_links(s, team, seed, idx, ptr):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _record_observer(r, i, obs, mu, rec):  # pragma: no cover - compiled
-    """Observer i's residual norms and thresholds ``mu`` (m,) at sample ``r`` (a function
-    of its own: written in a parallel loop's body, numba dropped the stores)."""
+def _record_observer(r, s, i, obs, mu, fdi, track, rec):  # pragma: no cover - compiled
+    """Observer i's residual norms and thresholds ``mu`` (m,) at sample ``r`` of step
+    ``s``, and its sequential tests' statistics if recorded (its roster ``track`` (m,)); a
+    function of its own: written in a parallel loop's body, numba dropped the stores."""
     if rec.rn.shape[0] > 0:
         cols = rec.cols
         for c in range(cols.shape[0]):
             rec.mu[r, i, c] = mu[cols[c]]
             rec.rn[r, i, c] = obs.rn[i, cols[c]]
+    if rec.stat.shape[0] > 0:
+        record_statistics(fdi.seq_stat[i], fdi.seq_limit[i], s >= fdi.seq_arm_at[i], track,
+                          rec.cols, rec.stat[r, i], rec.stat_limit[r, i])
 
 
 @njit(cache=True)
@@ -435,12 +440,14 @@ class BatchRunner:
         headings = self.model == UNICYCLE or hasattr(self.plant, "heading")
         columns = (sc.sim.residual_columns(m, design.fault_positions) if trials == 1
                    else None)   # a batch's trials have faults of their own
+        statistics = design.detectors.active
         self.rec = [Recorder(design.n_steps, every, m, n, estimates, residuals, headings,
-                             columns) for _ in range(trials)]
-        arrays = [np.stack([getattr(r, f) for r in self.rec])
-                  for f in ("x", "u", "r_norm", "mu", "est_err", "xh", "heading")]
+                             columns, statistics) for _ in range(trials)]
+        fields = ("x", "u", "r_norm", "mu", "est_err", "xh", "heading", "stat", "stat_limit")
+        arrays = [np.stack([getattr(r, f) for r in self.rec]) for f in fields]
         for b, r in enumerate(self.rec):  # each trial's recorder views the stacked arrays
-            r.x, r.u, r.r_norm, r.mu, r.est_err, r.xh, r.heading = (a[b] for a in arrays)
+            for f, a in zip(fields, arrays):
+                setattr(r, f, a[b])
         self.recording = Recording(every, design.n_steps, *arrays,
                                    np.stack([r.columns for r in self.rec]))
         threaded = trials == 1 and m >= PARALLEL_FROM

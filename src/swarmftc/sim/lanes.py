@@ -59,6 +59,7 @@ from ..core.records import (
     new_schedule,
     take,
 )
+from ..core.sequential import record_statistics
 from ..plants.inline import UNICYCLE
 from ..plants.unicycle import advance_unicycle, start_headings
 from .events import (
@@ -328,6 +329,10 @@ def _run_block(s, s_end, plant, obs, ros, fdi, plans, team, inputs, effects, rec
                         for c in range(rec.cols.shape[1]):
                             rec.mu[l, r, i, c] = mu[i, rec.cols[l, c], l]
                             rec.rn[l, r, i, c] = rn[i, rec.cols[l, c], l]
+                    if rec.stat.shape[1] > 0:
+                        record_statistics(fdi.seq_stat[i, :, l], fdi.seq_limit[i, :, l],
+                                          armed[i, l], track[i, :, l], rec.cols[l],
+                                          rec.stat[l, r, i], rec.stat_limit[l, r, i])
                     for a in range(n):
                         rec.u[l, r, i, a] = u[i, a, l]
         for l in range(L):

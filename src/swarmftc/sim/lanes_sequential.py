@@ -258,9 +258,8 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
 @njit(cache=True)
 def restart_lane(fdi, i, k, l):  # pragma: no cover - compiled
     """:func:`~swarmftc.core.sequential.restart_test` in lane ``l``: observer ``i``'s test
-    of robot ``k`` starts again."""
+    of robot ``k`` starts again (its statistic stays this period's)."""
     fdi.seq_count[i, k, l] = 0
-    fdi.seq_stat[i, k, l] = -np.inf
     for a in range(fdi.seq_total.shape[2]):
         fdi.seq_total[i, k, a, l] = 0.0
     fdi.seq_power[i, k, 0, l] = 0.0

@@ -34,7 +34,8 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
     outbox = {node.id: node.message(-1) for node in nodes}
     rec = Recorder(design.n_steps, sc.sim.record_every, m, n, sc.sim.estimates_recorded(m),
                    headings=hasattr(bodies, "heading"),
-                   columns=sc.sim.residual_columns(m, design.fault_positions))
+                   columns=sc.sim.residual_columns(m, design.fault_positions),
+                   statistics=design.detectors.active)
     row_of = {int(s): r for r, s in enumerate(rec.steps)}
     isolations, resizes = [], []
     u = np.zeros((m, n))
@@ -66,6 +67,9 @@ def simulate_nodes(design: TeamDesign, progress: Callable[[int, int], None] | No
             for p, out in enumerate(outs):
                 rec.r_norm[r, p] = out.residual_norm[rec.columns]
                 rec.mu[r, p] = out.threshold[rec.columns]
+                if len(rec.stat):
+                    rec.stat[r, p] = out.statistic[rec.columns]
+                    rec.stat_limit[r, p] = out.statistic_limit[rec.columns]
                 err = np.linalg.norm(out.estimate - x, axis=1)
                 rec.est_err[r, p] = np.nanmax(err)
                 if len(rec.xh):

@@ -26,8 +26,12 @@ class Result:
     x, u (R, m, n); r_norm, mu (R, m, c) as [observer, robot] for the robots at roster
     positions ``residual_robots`` (c,) (every robot: ``sim.record_residuals``;
     :meth:`residual_column`); est_err (R, m);
-    xh (R, m, m, n) or empty. ``isolations`` and ``resizes`` are (step, observer, robot)
-    positions, in the order they happened.
+    xh (R, m, m, n) or empty; statistic, statistic_limit (R, m, c) as r_norm, for the
+    sequential tests (``fdi.test`` "cusum" or "glr"; else None): each observer's statistic
+    and its threshold ``log A`` (log-likelihood ratios,
+    :func:`~swarmftc.core.sequential.record_statistics`), NaN while the thresholds decide.
+    ``isolations`` and ``resizes`` are (step, observer, robot) positions, in the order
+    they happened.
     """
 
     design: TeamDesign
@@ -48,6 +52,8 @@ class Result:
     # (m, 2) periods a robot's safety filter changed its command / had no safe command
     avoidance: np.ndarray | None = None
     residual_robots: np.ndarray | None = None   # (c,) positions of r_norm's columns
+    statistic: np.ndarray | None = None          # (R, m, c): the sequential tests'
+    statistic_limit: np.ndarray | None = None    # (R, m, c): their thresholds log A
     _errors: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -82,7 +88,9 @@ class Result:
                    None if clipped is None else np.asarray(clipped),
                    heading=rec.heading if len(rec.heading) else None,
                    avoidance=None if avoidance is None else np.asarray(avoidance),
-                   residual_robots=getattr(rec, "columns", None))
+                   residual_robots=getattr(rec, "columns", None),
+                   statistic=rec.stat if len(rec.stat) else None,
+                   statistic_limit=rec.stat_limit if len(rec.stat) else None)
 
     @property
     def faults(self) -> list:
@@ -374,6 +382,9 @@ class Result:
             data["estimate"] = (("time", "observer", "robot", "axis"), self.xh)
         if self.heading is not None:
             data["heading"] = (("time", "robot"), self.heading)
+        if self.statistic is not None:
+            data["test_statistic"] = (("time", "observer", rdim), self.statistic)
+            data["test_threshold"] = (("time", "observer", rdim), self.statistic_limit)
         ds = xr.Dataset(
             data,
             coords={"time": self.time, "observer": list(d.ids), "robot": list(d.ids),
@@ -391,6 +402,9 @@ class Result:
         for name, unit in units.items():
             if name in ds:
                 ds[name].attrs["units"] = unit
+        for name in ("test_statistic", "test_threshold"):
+            if name in ds:   # log-likelihood ratios (nats): dimensionless
+                ds[name].attrs.update(units="1", test=d.scenario.fdi.test)
         ds["time"].attrs["units"] = "s"
         return ds
 
