@@ -17,6 +17,7 @@ from scipy.special import i0e
 from scipy.stats import chi
 
 import swarmftc
+from swarmftc.analysis import plot_residuals, plot_test_statistic
 from swarmftc.core import information, sequential
 from swarmftc.errors import ScenarioError
 
@@ -217,8 +218,15 @@ def test_recorded_statistic_crosses_its_threshold_at_each_isolation(test):
     ds = res.to_dataset()
     assert ds["test_statistic"].attrs["test"] == test
     np.testing.assert_array_equal(ds["test_threshold"].values, limit)
+    fig = plot_test_statistic(res)   # Fig. 4: observer 1's panel draws its statistic
+    drawn, bound = (line.get_ydata() for line in fig.axes[0].get_lines()[:2])
+    np.testing.assert_array_equal(drawn, np.where(np.isfinite(stat[:, 0, 1]), stat[:, 0, 1],
+                                                  np.nan))
+    np.testing.assert_array_equal(bound, limit[:, 0, 1])
+    assert "the " + test + " test decides" in plot_residuals(res).axes[0].get_title()
     plain = swarmftc.simulate(_paper("threshold").replace(sim={"duration": 1.0}))
     assert plain.statistic is None and "test_statistic" not in plain.to_dataset()
+    assert plot_test_statistic(plain) is None
 
 
 @pytest.mark.parametrize("update, key", [

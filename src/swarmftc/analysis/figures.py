@@ -61,32 +61,43 @@ def pick_observers(result, robot_pos: int, limit: int = MAX_PANELS) -> list[int]
     return sorted(out)
 
 
-def _observer_panels(result, robot: int | None):
-    """The panels of Fig. 1 (and of :func:`plot_test_statistic`): (robot position ``l``,
-    its recorded column or None, observers shown, figure, axes, fault starts, t_r, each
-    shown observer's first isolation time of ``l``)."""
+def _per_observer(result, robot: int | None, draw, title: str):
+    """Panels of one robot ``l`` (ID; default the first faulty robot), one per observer
+    shown (:func:`pick_observers`), each drawn by ``draw(ax, i, c)`` (observer position
+    ``i``, ``l``'s recorded column ``c``) with t_f (green), observer i's first isolation of
+    ``l`` t_d_i (red) and t_r (black); ``title`` names ``{robot}``. A robot whose
+    residuals were not recorded (``sim.record_residuals``) gets panels that say so."""
     l = result.design.topology.position(robot) if robot is not None else _focus_robot(result)
+    c = result.residual_column(l)
     shown = pick_observers(result, l)
     panels = len(shown)
     cols = 1 if panels <= 5 else 2
     rows = int(np.ceil(panels / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 1.7 * rows + 0.6), sharex=True,
                              squeeze=False)
-    for ax in axes.flat[panels:]:
-        ax.set_visible(False)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
     starts, t_r = _marks(result, l)
     first: dict[int, float] = {}
     for step, i, k in result.isolations:
         if k == l:
             first.setdefault(i, step * result.design.dt)
-    return l, result.residual_column(l), shown, fig, axes, starts, t_r, first
-
-
-def _title(result, shown, text):
-    some = "" if len(shown) == result.m else f" ({len(shown)} of {result.m} observers)"
-    return text + some
+    for ax, i in zip(axes.flat, shown):
+        ax.set_ylabel(f"observer {result.ids[i]}")
+        if c is None:
+            ax.text(0.5, 0.5, "not recorded (sim.record_residuals)", ha="center",
+                    transform=ax.transAxes)
+            continue
+        draw(ax, i, c)
+        _vlines(ax, starts, t_r, [first[i]] if i in first else [])
+    for ax in axes.flat[panels:]:
+        ax.set_visible(False)
+    if c is not None:
+        axes.flat[0].legend(loc="upper right", fontsize=8)
+    some = "" if panels == result.m else f" ({panels} of {result.m} observers)"
+    axes.flat[0].set_title(title.format(robot=result.ids[l]) + some)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
 
 
 def plot_residuals(result, robot: int | None = None):
@@ -94,29 +105,25 @@ def plot_residuals(result, robot: int | None = None):
     ``l`` (ID; default the first faulty robot), with t_f (green), t_d_i (red), t_r (black);
     at most :data:`MAX_PANELS` observers (:func:`pick_observers`). A robot whose residuals
     were not recorded (``sim.record_residuals``) gets a panel that says so."""
-    l, c, shown, fig, axes, starts, t_r, first = _observer_panels(result, robot)
     t = result.time
-    for ax, i in zip(axes.flat, shown):
-        ax.set_ylabel(f"observer {result.ids[i]}")
-        if c is None:
-            ax.text(0.5, 0.5, "not recorded (sim.record_residuals)", ha="center",
-                    transform=ax.transAxes)
-            continue
+
+    def draw(ax, i, c):
         ax.plot(t, result.r_norm[:, i, c], color="tab:blue", lw=0.8, label=r"$\|r_{i,l}\|$")
         ax.plot(t, result.mu[:, i, c], color="tab:green", ls="--", lw=1.0, label=r"$\mu_{i,l}$")
-        _vlines(ax, starts, t_r, [first[i]] if i in first else [])
         ax.set_yscale("log")
         mu = result.mu[:, i, c]
         if np.isfinite(mu).any():
             floor = np.nanmin(mu)
             top = max(np.nanmax(result.r_norm[len(t) // 20:, i, c]), floor) * 3
             ax.set_ylim(floor / 20, top)
-    if c is not None:
-        axes.flat[0].legend(loc="upper right", fontsize=8)
-    axes.flat[0].set_title(_title(result, shown, f"Residual norms about robot "
-                                  f"{result.ids[l]} and thresholds [m]"))
-    fig.tight_layout()
-    return fig
+
+    title = "Residual norms about robot {robot} and thresholds [m]"
+    if result.statistic is not None:   # what decides after the thresholds: Fig. 4
+        live = np.flatnonzero(np.isfinite(result.statistic_limit).any(axis=(1, 2)))
+        if len(live):
+            title += (f"\n(from {t[live[0]]:.1f} s the {result.design.scenario.fdi.test} "
+                      "test decides: fig4_test_statistic)")
+    return _per_observer(result, robot, draw, title)
 
 
 def plot_test_statistic(result, robot: int | None = None):
@@ -127,29 +134,20 @@ def plot_test_statistic(result, robot: int | None = None):
     lags' simple bound (:func:`~swarmftc.core.sequential.record_statistics`)."""
     if result.statistic is None:
         return None
-    l, c, shown, fig, axes, starts, t_r, first = _observer_panels(result, robot)
     t = result.time
-    for ax, i in zip(axes.flat, shown):
-        ax.set_ylabel(f"observer {result.ids[i]}")
-        if c is None:
-            ax.text(0.5, 0.5, "not recorded (sim.record_residuals)", ha="center",
-                    transform=ax.transAxes)
-            continue
+
+    def draw(ax, i, c):
         stat = np.where(np.isfinite(result.statistic[:, i, c]), result.statistic[:, i, c],
                         np.nan)   # -inf: no lag tested yet (a test just started)
         limit = result.statistic_limit[:, i, c]
         ax.plot(t, stat, color="tab:purple", lw=0.8, label=r"$\max \log \Lambda_{i,l}$")
         ax.plot(t, limit, color="tab:green", ls="--", lw=1.0, label=r"$\log A$")
-        _vlines(ax, starts, t_r, [first[i]] if i in first else [])
         if np.isfinite(limit).any():
             ax.set_ylim(0.0, 1.5 * np.nanmax(limit))
         ax.set_xlim(t[0], t[-1])
-    if c is not None:
-        axes.flat[0].legend(loc="upper right", fontsize=8)
-    axes.flat[0].set_title(_title(result, shown, f"{result.design.scenario.fdi.test} "
-                                  f"statistic about robot {result.ids[l]} and its threshold"))
-    fig.tight_layout()
-    return fig
+
+    return _per_observer(result, robot, draw, f"{result.design.scenario.fdi.test} statistic "
+                         "about robot {robot} and its threshold")
 
 
 def plot_trajectories(result):
