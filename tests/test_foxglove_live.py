@@ -147,3 +147,38 @@ def test_a_taken_port_is_a_clear_error(tmp_path):
         port = s.getsockname()[1]
         with pytest.raises(ScenarioError, match="--foxglove"):
             LiveView(design, tmp_path, port).start()
+
+
+def test_the_live_view_sends_a_sequential_test_statistic(tmp_path):
+    """With fdi.test = "glr" the live view sends each robot's statistic and log A from its
+    live record (what the robot logged that period), on the channels topics() names; no
+    server needed to check what it sends."""
+    import swarmftc
+    from swarmftc.design import TeamDesign
+    from swarmftc.mcaplog.live import LiveView
+    from swarmftc.runtime.robot_record import live_paths, new_steps
+
+    sc = swarmftc.load_scenario(ROOT / "scenarios" / "paper.toml").replace(
+        fdi={"test": "glr"}, faults=[], sim={"duration": 1.0})
+    d = TeamDesign(sc)
+    rows = {}
+    for p, rid in enumerate(d.ids):
+        rec = new_steps(d.n_steps + 1, d.m, d.dim, live_paths(tmp_path, rid)[0])
+        rec["meas_step"][:3] = [0, 1, 2]
+        rec["meas_used"][:3] = 0.1 * p
+        rec["statistic"][2] = np.arange(d.m) + 10.0 * p
+        rec["statistic_limit"][2] = 23.1
+        rec.flush()
+        rows[rid] = rec
+    view = LiveView(d, tmp_path, port=0)
+    sent: list[tuple[str, str, object]] = []
+    view._send = lambda topic, kind, msg: sent.append((topic, kind, msg))
+    view.update()
+    stats = {t: m for t, k, m in sent if t.endswith("/test_statistic")}
+    limits = {t: m for t, k, m in sent if t.endswith("/test_threshold")}
+    assert set(stats) | set(limits) <= set(topics(d.ids, statistics=True))
+    for rid in d.ids:
+        np.testing.assert_array_equal(stats[f"/observer_{rid}/test_statistic"].data,
+                                      rows[rid]["statistic"][2])
+        np.testing.assert_array_equal(limits[f"/observer_{rid}/test_threshold"].data, 23.1)
+    assert "/observer_1/test_statistic" not in topics(d.ids)   # the threshold test's
