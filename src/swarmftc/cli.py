@@ -24,6 +24,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Decentralized fault-tolerant control of multi-robot teams.")
 out_console = Console()
 err_console = Console(stderr=True)
+FIGURES_HELP = ("Write Figures 1-3 (and Fig. 4, the sequential test's statistic, with fdi.test "
+                "cusum or glr).")
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.")]
 
@@ -43,7 +45,7 @@ def run(
     backend: Annotated[str, typer.Option(help="vectorized | nodes")] = "vectorized",
     thresholds: Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer needs Optional
         help="Override fdi.thresholds: statistical | paper | constant")] = None,
-    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    figures: Annotated[bool, typer.Option(help=FIGURES_HELP)] = True,
     animate: AnimateOpt = False,
     physics_view: PhysicsViewOpt = False,
     mcap: McapOpt = False,
@@ -232,7 +234,7 @@ def launch(
     topology: Annotated[Topology, typer.Option(
         help="mesh: every process connects to every other (peers); router: all connect to "
              "one router process.")] = Topology.mesh,
-    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    figures: Annotated[bool, typer.Option(help=FIGURES_HELP)] = True,
     animate: AnimateOpt = False,
     mcap: McapOpt = False,
     foxglove: Annotated[Optional[int], typer.Option(  # noqa: UP045 - typer needs Optional
@@ -266,7 +268,7 @@ def collect(
         help="Directories holding the run's logs (plant.npz, robot-<id>.npz), e.g. one "
              "per host.")],
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("out/collect"),
-    figures: Annotated[bool, typer.Option(help="Write Figures 1-3.")] = True,
+    figures: Annotated[bool, typer.Option(help=FIGURES_HELP)] = True,
     animate: AnimateOpt = False,
     mcap: McapOpt = False,
     quiet: Annotated[bool, typer.Option(help="No table.")] = False,

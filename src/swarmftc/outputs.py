@@ -10,9 +10,10 @@ from pathlib import Path
 def write_outputs(result, out: str | Path, figures: bool = True, animate: bool = False,
                   progress: Callable[[int, int], None] | None = None,
                   mcap: bool = False, physics_view: bool = False) -> dict:
-    """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (``.png``, ``.svg``),
-    ``animation.mp4`` (``progress(frame, frames)`` while it is encoded) and ``run.mcap``
-    (ROS 2 topics for Foxglove: :mod:`swarmftc.mcaplog`) in ``out``; returns the summary.
+    """``summary.json``, ``timeseries.nc``, optionally Figures 1-3 (and 4 for a sequential
+    test; ``.png``, ``.svg``), ``animation.mp4`` (``progress(frame, frames)`` while it is
+    encoded) and ``run.mcap`` (ROS 2 topics for Foxglove: :mod:`swarmftc.mcaplog`) in
+    ``out``; returns the summary.
     ``physics_view``: the animation shows the MuJoCo engine's picture (a run on
     ``robot.plant = "mujoco"``)."""
     out = Path(out)
