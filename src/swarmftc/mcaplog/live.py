@@ -21,7 +21,15 @@ import numpy as np
 
 from ..extras import import_from
 from . import ros2
-from .team import SCENE_PERIOD, TRAIL_S, _xyz, diagnostics_message, scene_message, topics
+from .team import (
+    SCENE_PERIOD,
+    TRAIL_S,
+    _xyz,
+    diagnostics_message,
+    observer_messages,
+    scene_message,
+    topics,
+)
 
 PERIOD = SCENE_PERIOD   # s between updates
 STALE_S = 1.0           # s without a new row before a robot is STALE
@@ -139,15 +147,9 @@ class LiveView:
             stale[p] = time.monotonic() - tail.moved_at > STALE_S
             self._send(f"/robot_{ids[p]}/pose", ros2.POSE,
                        ros2.pose_stamped(tail.cursor * d.dt, xyz[p]))
-            self._send(f"/observer_{ids[p]}/residual_norm", ros2.ARRAY,
-                       ros2.float_array(row["r_norm"]))
-            self._send(f"/observer_{ids[p]}/threshold", ros2.ARRAY,
-                       ros2.float_array(row["mu"]))
-            if d.detectors.active:   # the sequential tests (NaN: not deciding)
-                self._send(f"/observer_{ids[p]}/test_statistic", ros2.ARRAY,
-                           ros2.float_array(row["statistic"]))
-                self._send(f"/observer_{ids[p]}/test_threshold", ros2.ARRAY,
-                           ros2.float_array(row["statistic_limit"]))
+            seq = (row["statistic"], row["statistic_limit"]) if d.detectors.active else ()
+            for topic, msg in observer_messages(ids[p], row["r_norm"], row["mu"], *seq):
+                self._send(topic, ros2.ARRAY, msg)
             trail = self._trails[p]
             trail.append(np.r_[xyz[p], now])
             while trail and trail[0][3] < now - TRAIL_S:

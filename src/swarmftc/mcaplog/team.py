@@ -75,16 +75,12 @@ def team_messages(result) -> Iterator[tuple[float, str, str, object]]:
         for p, rid in enumerate(ids):
             yield now, f"/robot_{rid}/pose", ros2.POSE, ros2.pose_stamped(now, xyz[r, p],
                                                                            heading[p])
+        seq = result.statistic is not None
         for i, rid in enumerate(ids):
-            yield (now, f"/observer_{rid}/residual_norm", ros2.ARRAY,
-                   ros2.float_array(result.r_norm[r, i]))
-            yield (now, f"/observer_{rid}/threshold", ros2.ARRAY,
-                   ros2.float_array(result.mu[r, i]))
-            if result.statistic is not None:   # the sequential tests (NaN: not deciding)
-                yield (now, f"/observer_{rid}/test_statistic", ros2.ARRAY,
-                       ros2.float_array(result.statistic[r, i]))
-                yield (now, f"/observer_{rid}/test_threshold", ros2.ARRAY,
-                       ros2.float_array(result.statistic_limit[r, i]))
+            for topic, msg in observer_messages(
+                    rid, result.r_norm[r, i], result.mu[r, i],
+                    *((result.statistic[r, i], result.statistic_limit[r, i]) if seq else ())):
+                yield now, topic, ros2.ARRAY, msg
         if r in scene:
             step = int(result.steps[r])
             states = story.states(step, now)
@@ -93,6 +89,18 @@ def team_messages(result) -> Iterator[tuple[float, str, str, object]]:
                                                             states, trail_rows)
             yield now, "/diagnostics", ros2.DIAGNOSTICS, _diagnostics(result, r, now, states,
                                                                       isolated)
+
+
+def observer_messages(rid: int, residual, threshold, statistic=None, limit=None):
+    """(topic, ``Float64MultiArray``) of observer ``rid``'s row at one sample: its residual
+    norms and thresholds (m,), and a sequential test's statistic and ``log A`` if given
+    (the run's and the live view's channels, :func:`topics`)."""
+    out = [(f"/observer_{rid}/residual_norm", ros2.float_array(residual)),
+           (f"/observer_{rid}/threshold", ros2.float_array(threshold))]
+    if statistic is not None:   # the sequential tests (NaN: the thresholds decide)
+        out += [(f"/observer_{rid}/test_statistic", ros2.float_array(statistic)),
+                (f"/observer_{rid}/test_threshold", ros2.float_array(limit))]
+    return out
 
 
 def _scene(result, r, now, xyz, cen, offsets, states, trail_rows):
@@ -172,5 +180,5 @@ def topics(result_or_ids, statistics: bool | None = None) -> dict[str, str]:
     return out
 
 
-__all__ = ["SCENE_PERIOD", "diagnostics_message", "scene_message", "scene_rows",
-           "team_messages", "topics"]
+__all__ = ["SCENE_PERIOD", "diagnostics_message", "observer_messages", "scene_message",
+           "scene_rows", "team_messages", "topics"]

@@ -38,7 +38,8 @@ def envelope(y: np.ndarray, max_points: int = MAX_POINTS) -> np.ndarray:
 
 
 def _trace(go, t, y, **kw):
-    idx = envelope(np.where(np.isfinite(y), y, np.nan))
+    y = np.where(np.isfinite(y), y, np.nan)   # +-inf (no decision, no lag yet): a gap
+    idx = envelope(y)
     return go.Scatter(x=t[idx], y=y[idx], mode="lines", **kw)
 
 
@@ -98,12 +99,10 @@ def _per_observer_figure(ds, summary: dict, robot: int, value: str, limit: str, 
         r = ds[value].sel(observer=obs, **{rdim: robot}).values
         mu = ds[limit].sel(observer=obs, **{rdim: robot}).values
         group = f"observer {obs}"
-        fig.add_trace(_trace(go, t, np.where(np.isfinite(r), r, np.nan), name=group,
-                             legendgroup=group, line_color=color, line_width=1,
-                             hovertemplate="t %{x:.2f} s<br>" + hover[0]))
-        fig.add_trace(_trace(go, t, np.where(np.isfinite(mu), mu, np.nan),
-                             name=f"threshold ({obs})", legendgroup=group, showlegend=False,
-                             line_color=color, line_dash="dash", line_width=1,
+        fig.add_trace(_trace(go, t, r, name=group, legendgroup=group, line_color=color,
+                             line_width=1, hovertemplate="t %{x:.2f} s<br>" + hover[0]))
+        fig.add_trace(_trace(go, t, mu, name=f"threshold ({obs})", legendgroup=group,
+                             showlegend=False, line_color=color, line_dash="dash", line_width=1,
                              hovertemplate="t %{x:.2f} s<br>" + hover[1]))
     for d in summary["detections"] + summary["false_alarms"]:
         if d["robot"] == robot:
