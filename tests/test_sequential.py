@@ -142,6 +142,71 @@ def test_lag_grid(window):
     assert sequential.ring_levels(stride) == int(np.log2(stride[-1])) + 1
 
 
+@settings(max_examples=40, deadline=None)
+@given(p=st.floats(-3.0, 3.0), q=st.floats(-0.5, 0.5), seed=st.integers(0, 2**32 - 1),
+       window=st.integers(1, 30), dim=st.integers(1, 3))
+def test_a_window_energy_bounds_every_shorter_lag(p, q, seed, window, dim):
+    """Cauchy-Schwarz, what lets a group's lags go unexamined: for every lag ``L`` up to
+    a window ``W``, ``|D(L)|^2 <= C(L) E_W`` with ``E_W`` the energy of the last ``W``
+    innovations (any innovations), so ``|D|^2 gate <= E_W B`` (group_bounds)."""
+    rng = np.random.default_rng(seed)
+    w = rng.standard_normal((window, dim)) * rng.exponential(1.0, (window, 1))
+    lags = np.arange(1, window + 1)
+    curv = sequential.signature_curvature(np.array([p, q]), lags)
+    gate = rng.uniform(0.0, 2.0, window)
+    bound = sequential.group_bounds(curv, gate, np.array([[0, window]]))[0]
+    energy = float((w * w).sum())
+    for lag in lags:
+        shape = p + q * np.arange(lag)
+        d = shape @ w[window - lag:]
+        assert d @ d * gate[lag - 1] <= energy * bound * (1 + 1e-12) + 1e-300
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_energy_groups_of_the_paper_team(test):
+    """glr's simple bound reaches its threshold at ``|D|^2 / C = 2 log A`` whatever the
+    lag, so each group's bound is ``1 / (2 log A)`` and groups reach as far as the
+    window's mean energy (``n W``) stays under ``2 log A / ENERGY_HEADROOM`` (lag 14 in
+    the plane); cusum's far smaller bounds at short lags gate more of the grid. Groups:
+    runs of one stride from the first lag, at most ENERGY_GROUP lags each."""
+    det = swarmftc.TeamDesign(_paper(test)).detectors
+    groups, rows = det.groups, det.rows(frozenset())
+    assert groups[0, 0] == 0 and (groups[1:, 0] == groups[:-1, 1]).all()
+    sizes = groups[:, 1] - groups[:, 0]
+    assert (sizes >= 1).all() and (sizes <= sequential.ENERGY_GROUP).all()
+    assert all(len(set(det.stride[a:b])) == 1 for a, b in groups)
+    live = rows["inv_std"] > 0
+    cut = rows["limit"][0]
+    if test == "glr":
+        assert det.lags[groups[-1, 1] - 1] == 14
+        want = (1 + sequential.ENERGY_MARGIN) / (2 * cut)
+        np.testing.assert_allclose(rows["energy"][live], want, rtol=1e-12)
+    else:
+        assert det.lags[groups[-1, 1] - 1] >= 28
+        assert (rows["energy"][live] < 1 / (2 * cut)).all()
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_energy_gate_changes_no_decision(test, monkeypatch):
+    """The same run with and without the groups' energy bounds: the same isolations, the
+    same statistic wherever it reaches its threshold, and elsewhere one at least as large
+    (a skipped group counts with its bound). The gate skips something: the statistics
+    differ under the threshold."""
+    sc = _paper(test, value=[0.05, 0.05]).replace(sim={"duration": 64.0, "record_every": 1})
+    gated = swarmftc.simulate(sc)
+    monkeypatch.setattr(sequential, "ENERGY_HEADROOM", math.inf)
+    assert len(swarmftc.TeamDesign(sc).detectors.groups) == 0
+    plain = swarmftc.simulate(sc)
+    assert gated.isolations == plain.isolations and len(plain.isolations) >= 5
+    a, b, limit = gated.statistic, plain.statistic, plain.statistic_limit
+    live = np.isfinite(b)
+    over = live & (b >= limit)
+    assert over.any()
+    np.testing.assert_array_equal(a[over], b[over])
+    assert (a[live] >= b[live]).all() and (a[live] > b[live]).any()
+    np.testing.assert_array_equal(a[live] >= limit[live], over[live])
+
+
 def _paper(test: str, **fault):
     sc = swarmftc.load_scenario(PAPER)
     faults = [{"robot": 2, "start": 60.0, "kind": "constant", **fault}] if fault else []

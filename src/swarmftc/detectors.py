@@ -26,32 +26,48 @@ class Detectors:
         self.lags, self.stride = sq.lag_grid(self.window)
         self.nu = float(design.design_fault_size or 0.0) if self.kind == 1 else 0.0
         self._rows: dict[frozenset[int], dict] = {}
+        self._groups: np.ndarray | None = None
 
     @property
     def active(self) -> bool:
         return self.kind > 0
 
     def rows(self, excluded: frozenset[int]) -> dict:
-        """The roster's :func:`~swarmftc.core.sequential.roster_detector` rows (cached)."""
+        """The roster's :func:`~swarmftc.core.sequential.roster_detector` rows (cached),
+        with ``energy``: its :func:`~swarmftc.core.sequential.group_bounds`."""
         if excluded not in self._rows:
             d = self.design
             a = d.analysis(excluded)
             live = np.flatnonzero(d._live(excluded))
-            self._rows[excluded] = sq.roster_detector(
+            rows = sq.roster_detector(
                 a["lap"], live, d.m, d.ko, d.dt, d.scenario.noise.std, a["variance"],
                 self.test, self.lags, d.scenario.fdi.false_alarm_rate, d.dim, self.nu)
+            if self._groups is None:   # the full roster's rows come first (groups)
+                full = rows if not excluded else self.rows(frozenset())
+                self._groups = sq.energy_groups(self.lags, self.stride, full["curv"],
+                                                full["gate"], d.dim)
+            rows["energy"] = sq.group_bounds(rows["curv"], rows["gate"], self._groups)
+            self._rows[excluded] = rows
         return self._rows[excluded]
+
+    @property
+    def groups(self) -> np.ndarray:
+        """The lag groups (Q, 2) an energy bound may skip
+        (:func:`~swarmftc.core.sequential.energy_groups`, of the full roster)."""
+        self.rows(frozenset())
+        return self._groups
 
     def stacked(self, keys: list[frozenset[int]]) -> Detector:
         """The :class:`~swarmftc.core.records.Detector` of the rosters ``keys`` (plan ids)."""
         if not self.active:
             return no_detector(len(keys), self.design.m)
         rows = [self.rows(k) for k in keys]
-        fields = ("deg", "gain", "inv_std", "fit", "mode", "curv", "gate", "alpha", "beta", "limit")
+        fields = ("deg", "gain", "inv_std", "fit", "mode", "curv", "gate", "energy", "alpha",
+                  "beta", "limit")
         # C order whatever the rows' (the lag columns are fancy-indexed): one type
         # signature of the compiled loops for every test, so one compilation
         arrays = {f: np.ascontiguousarray(np.stack([r[f] for r in rows])) for f in fields}
-        return Detector(self.kind, self.nu, self.lags, self.stride, **arrays)
+        return Detector(self.kind, self.nu, self.lags, self.stride, self.groups, **arrays)
 
     def arm_step(self) -> int:
         """Step from which the full roster's tests decide: once its initial error is

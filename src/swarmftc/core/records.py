@@ -19,6 +19,8 @@ import numpy as np
 from numba.core import types
 from numba.extending import overload
 
+PREFIX = 3  # channels of the sequential tests' prefix sums: sum e, sum u e, sum e^2
+
 
 class PlantState(NamedTuple):
     """The robots' physical state as the loops' inline plants hold it (``Team.model``).
@@ -106,9 +108,10 @@ class Sequential(NamedTuple):
         [observer, robot, state, axis]. total (m, m, n) m: ``sum x_u e_u`` of the
         innovations since the test started; power (m, m, 2): ``x_u`` (the slow mode's
         regressor) and ``sum x_u^2``; count (m, m) int64: how many, per test (a test restarts
-        after an isolation). sums (m, m, R, RING, 2, n): the normalised innovations'
-        prefix sums ``sum e`` and ``sum u e``, at level ``r`` of ``R`` those of every
-        ``2^r``-th sample, the last ``RING`` (:func:`~swarmftc.core.sequential.lag_grid`).
+        after an isolation). sums (m, m, R, RING, 3, n): the normalised innovations'
+        prefix sums ``sum e``, ``sum u e`` and ``sum e^2``, at level ``r`` of ``R`` those of
+        every ``2^r``-th sample, the last ``RING``
+        (:func:`~swarmftc.core.sequential.lag_grid`).
     arm_at (m,) int64: step from which the test decides (before: the thresholds).
     stat (m, m): the statistic (log likelihood ratio), the largest of ``held``; limit
         (m, m): its threshold per robot, of each observer's roster (inf: off it).
@@ -135,7 +138,7 @@ def new_sequential(lead: tuple[int, ...], m: int = 0, levels: int = 0, dim: int 
     m = m if dim else 0
     return Sequential(np.zeros((*lead, m, m, dim)), np.zeros((*lead, m, dim)),
                       np.zeros((*lead, m, 2)), np.zeros((*lead, m), dtype=np.int64),
-                      np.zeros((*lead, m, levels if dim else 0, ring, 2, dim)),
+                      np.zeros((*lead, m, levels if dim else 0, ring, PREFIX, dim)),
                       np.full(lead, arm_at, dtype=np.int64), np.zeros((*lead, m)),
                       np.full((*lead, m), np.inf),
                       np.full((*lead, m, levels if dim else 0), -np.inf))
@@ -174,13 +177,17 @@ class Detector(NamedTuple):
     arrays of no entries for the threshold test (``kind`` 0).
 
     kind: 0 threshold, 1 cusum, 2 glr. design: cusum's fault norm (m/s). lags (G,),
-    stride (G,) int64: the lags tested and every how many of its samples. deg (P, m): each
+    stride (G,) int64: the lags tested and every how many of its samples. groups (Q, 2)
+    int64: the lag groups an energy bound may skip, [first, end) indices into ``lags``
+    (:func:`~swarmftc.core.sequential.energy_groups`). deg (P, m): each
     roster's in-degrees (``F_k`` is applied through the graph); gain (P, m, m, m): each residual's
     predictor gain [observer, robot, state]; inv_std (P, m, m) 1/m: its innovations'
     ``1 / sqrt(S)`` (0 off the roster); fit (P, m, m, 2): the signature ``p + q j`` per m/s;
     mode (P, m, m): each predictor's slowest mode;
     curv (P, m, m, G): ``C`` per lag; gate (P, m, m, G): ``1 / |D|^2`` at which a lag's
     simple bound reaches the threshold (:func:`~swarmftc.core.sequential.sequential_row`);
+    energy (P, m, m, Q): per group, the bound on ``|D|^2 gate`` per unit of the window's
+    energy (:func:`~swarmftc.core.sequential.group_bounds`);
     alpha, beta (P, m, m, G, J): glr's per-scale factors;
     limit (P, m): the log threshold per robot (inf off the roster).
     """
@@ -189,6 +196,7 @@ class Detector(NamedTuple):
     design: float
     lags: np.ndarray
     stride: np.ndarray
+    groups: np.ndarray
     deg: np.ndarray
     gain: np.ndarray
     inv_std: np.ndarray
@@ -196,6 +204,7 @@ class Detector(NamedTuple):
     mode: np.ndarray
     curv: np.ndarray
     gate: np.ndarray
+    energy: np.ndarray
     alpha: np.ndarray
     beta: np.ndarray
     limit: np.ndarray
@@ -205,8 +214,8 @@ def no_detector(plans: int, m: int) -> Detector:
     """The threshold test's (empty) :class:`Detector` for ``plans`` plans of ``m`` robots."""
     z = np.zeros((plans, 0, 0, 0))
     return Detector(0, 0.0, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
-                    np.zeros((plans, 0)), z,
-                    np.zeros((plans, 0, 0)), z, np.zeros((plans, 0, 0)), z, z,
+                    np.zeros((0, 2), dtype=np.int64), np.zeros((plans, 0)), z,
+                    np.zeros((plans, 0, 0)), z, np.zeros((plans, 0, 0)), z, z, z,
                     np.zeros((plans, 0, 0, 0, 0)),
                     np.zeros((plans, 0, 0, 0, 0)), np.full((plans, m), np.inf))
 
@@ -234,6 +243,7 @@ class Plans(NamedTuple):
     det_design: float
     det_lags: np.ndarray
     det_stride: np.ndarray
+    det_groups: np.ndarray
     det_deg: np.ndarray
     det_gain: np.ndarray
     det_inv_std: np.ndarray
@@ -241,6 +251,7 @@ class Plans(NamedTuple):
     det_mode: np.ndarray
     det_curv: np.ndarray
     det_gate: np.ndarray
+    det_energy: np.ndarray
     det_alpha: np.ndarray
     det_beta: np.ndarray
     det_limit: np.ndarray

@@ -59,6 +59,9 @@ FLOOR_ABS = 1e-12      # much (x its std, and m at least): rounding, and a regul
 SIGNATURE_SAMPLES = 400  # samples of a fault's exact signature the affine fit is taken over
 ARM_FRACTION = 1e-4    # the test starts once the initial term is below this (x residual std)
 SETTLE = 1e-6          # ... and the predictor's own transients have decayed by this
+ENERGY_GROUP = 4       # lags of one stride an energy bound may skip at once (energy_groups)
+ENERGY_HEADROOM = 1.5  # a group is gated if its energy limit is this x its mean, or more
+ENERGY_MARGIN = 1e-6   # the bound's relative margin over rounding
 
 
 def lag_grid(window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -283,6 +286,43 @@ def signature_curvature(fit: np.ndarray, lags: np.ndarray) -> np.ndarray:
     return np.cumsum(shape * shape, axis=-1)[..., lags - 1]
 
 
+def group_bounds(curv: np.ndarray, gate: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Per lag group ``[first, end)`` of ``groups`` (Q, 2), the bound ``B`` (..., Q) on
+    ``|D|^2 gate`` per unit of the energy ``E = sum |e|^2`` of the normalised innovations
+    over the group's longest lag: ``|D_a|^2 <= C E_a`` on each axis (Cauchy-Schwarz), and
+    ``E`` grows with the lag, so ``B = max C gate`` over the group's lags (``curv``,
+    ``gate`` (..., G)), with :data:`ENERGY_MARGIN` over rounding. Where ``E B`` is under
+    1, no lag of the group can reach the threshold (:func:`sequential_row`)."""
+    prod = curv * gate
+    out = np.zeros((*prod.shape[:-1], len(groups)))
+    for h, (first, end) in enumerate(groups):
+        out[..., h] = prod[..., first:end].max(axis=-1)
+    return out * (1.0 + ENERGY_MARGIN)
+
+
+def energy_groups(lags: np.ndarray, stride: np.ndarray, curv: np.ndarray, gate: np.ndarray,
+                  dim: int) -> np.ndarray:
+    """The lag groups (Q, 2) int64, ``[first, end)`` indices into ``lags`` (G,), that
+    :func:`sequential_row` checks against one energy bound (:func:`group_bounds`) before
+    it looks at their lags: runs of at most :data:`ENERGY_GROUP` lags of one ``stride``
+    from the shortest on, as long as a group's energy limit ``1 / B`` (the worst of the
+    full roster's ``curv``, ``gate`` (m, m, G)) is at least :data:`ENERGY_HEADROOM` times
+    the energy's mean with no fault (``dim`` per sample): where it is less, the bound
+    would seldom skip the group and checking it costs more than it saves."""
+    out: list[tuple[int, int]] = []
+    g = 0
+    while g < len(lags):
+        end = g + 1
+        while end < len(lags) and end - g < ENERGY_GROUP and stride[end] == stride[g]:
+            end += 1
+        bound = float(group_bounds(curv, gate, np.array([[g, end]]))[..., 0].max())
+        if bound <= 0 or 1.0 / bound < ENERGY_HEADROOM * dim * lags[end - 1]:
+            break
+        out.append((g, end))
+        g = end
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
 def glr_coefficients(curv: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """glr's ``log Lambda = max_j alpha_j |D|^2 - beta_j`` (module docstring): ``alpha``,
     ``beta`` (..., S) for the curvatures ``curv`` (...) and each of :data:`GLR_SCALES`."""
@@ -358,10 +398,10 @@ def arm_step(decay, std: np.ndarray, horizon: int) -> int:
     return horizon
 
 
-__all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "glr_coefficients",
-           "lag_axis_term", "lag_grid", "lag_log_ratio", "log_ratio", "log_sphere_mean",
-           "log_threshold", "record_statistics", "restart_test", "roster_detector",
-           "sequential_row", "signature_curvature", "whitening"]
+__all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "energy_groups",
+           "glr_coefficients", "group_bounds", "lag_axis_term", "lag_grid", "lag_log_ratio",
+           "log_ratio", "log_sphere_mean", "log_threshold", "record_statistics", "restart_test",
+           "roster_detector", "sequential_row", "signature_curvature", "whitening"]
 
 
 @njit(cache=True, inline="always")
@@ -386,7 +426,11 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     Only the comparison with the threshold matters, so a lag whose simple upper bound
     (``|D|^2 / 2C`` for glr, ``nu |D| - nu^2 C / 2`` for cusum) is under the threshold is
     not evaluated: that is ``|D|^2 * gate < 1`` (``det_gate``), and below the threshold
-    the value kept is ``limit |D|^2 gate``, under it (for glr, the bound itself).
+    the value kept is ``limit |D|^2 gate``, under it (for glr, the bound itself). Before
+    the lags of a group (``det_groups``), one bound covers them all: the energy ``E`` of
+    the innovations over its longest lag (the third prefix sum), with ``E B < 1``
+    (``det_energy``, :func:`group_bounds`); then the value kept for the group is ``limit E
+    B``, and none of its lags is looked at.
     """
     zh, total, counts, sums = (fdi.seq_zh[slot], fdi.seq_total[slot], fdi.seq_count[slot],
                                fdi.seq_sums[slot])
@@ -398,7 +442,8 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     inv_dtko = 1.0 / dtko
     limit = fdi.seq_limit[slot]
     fit, gate = plans.det_fit[pid, col], plans.det_gate[pid, col]
-    lags, stride = plans.det_lags, plans.det_stride
+    lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
+    energy = plans.det_energy[pid, col]
     m = track.shape[0]
     n = own.shape[1]
     levels = sums.shape[1]
@@ -446,14 +491,15 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                 w = (e - total[k, a] * coef) * norm
                 sums[k, 0, cur, 0, a] = sums[k, 0, prev, 0, a] + w   # P(-1) = 0 (below)
                 sums[k, 0, cur, 1, a] = sums[k, 0, prev, 1, a] + v * w
+                sums[k, 0, cur, 2, a] = sums[k, 0, prev, 2, a] + w * w
             total[k, a] += x * e
         if armed and u > 0:   # level r keeps P at every 2^r-th s: at slot (s >> r) & mask
             r = 1
             while r < levels and (s & ((1 << r) - 1)) == 0:
                 slot_r = (s >> r) & mask
-                for a in range(n):
-                    sums[k, r, slot_r, 0, a] = sums[k, 0, cur, 0, a]
-                    sums[k, r, slot_r, 1, a] = sums[k, 0, cur, 1, a]
+                for c in range(sums.shape[3]):
+                    for a in range(n):
+                        sums[k, r, slot_r, c, a] = sums[k, 0, cur, c, a]
                 r += 1
         if armed:
             power[k, 0] = x
@@ -467,10 +513,25 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                 held[k, r] = -np.inf
                 r += 1
             r = 0
-            for g in range(top):
+            h = 0   # the next lag group
+            g = 0
+            while g < top:
                 lag = lags[g]
                 while (1 << r) < stride[g]:
                     r += 1
+                if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
+                    end = groups[h, 1]
+                    old = ((s - lags[end - 1]) >> r) & mask   # (before the first sample:
+                    en = 0.0                                  # P(-1) = 0, as below)
+                    for a in range(n):
+                        en += sums[k, 0, cur, 2, a] - sums[k, r, old, 2, a]
+                    val = cut * en * energy[k, h]
+                    h += 1
+                    if val < cut:   # no lag of the group reaches the threshold
+                        if val > held[k, r]:
+                            held[k, r] = val
+                        g = end
+                        continue
                 start = v - lag + 1.0
                 old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
                 dd = 0.0                        # of 2^r, as lag and s are)
@@ -484,6 +545,7 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                     val = lag_log_ratio(plans, pid, col, k, g, dd, n)
                 if val > held[k, r]:
                     held[k, r] = val
+                g += 1
         best = -np.inf   # each lag at its last test (-inf before any: not armed, restarted)
         for r in range(levels):
             if held[k, r] > best:

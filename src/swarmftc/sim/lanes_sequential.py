@@ -13,7 +13,7 @@ over contiguous lanes; a lag longer than a lane's samples is masked.
 Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
 (m, m, m, n, L) [observer, robot, state, axis]; ``seq_total`` (m, m, n, L); ``seq_power``
 (m, m, 2, L); ``seq_count``, ``seq_stat``, ``seq_limit`` (m, m, L); ``seq_sums`` (m, m,
-levels, ring, 2, n, L); ``seq_arm_at`` (m, L); ``seq_held`` (m, m, levels, L). The roster
+levels, ring, 3, n, L); ``seq_arm_at`` (m, L); ``seq_held`` (m, m, levels, L). The roster
 plans' constants each lane uses (its observer's plan) are gathered once per call into a
 :class:`LaneDetector`.
 """
@@ -32,8 +32,8 @@ from ..core.sequential import lag_axis_term, lag_log_ratio
 class LaneDetector(NamedTuple):
     """The :class:`~swarmftc.core.records.Detector` rows of each lane's plan, lane last:
     deg (m, m, L) [observer, state]: in-degrees; gain (m, m, m, L) [observer, robot,
-    state]; inv_std, mode (m, m, L) [observer, robot]; fit (m, m, 2, L); gate (m, m, G, L).
-    Zero-size for the threshold test."""
+    state]; inv_std, mode (m, m, L) [observer, robot]; fit (m, m, 2, L); gate (m, m, G, L);
+    energy (m, m, Q, L) (per lag group). Zero-size for the threshold test."""
 
     deg: np.ndarray
     gain: np.ndarray
@@ -41,6 +41,7 @@ class LaneDetector(NamedTuple):
     mode: np.ndarray
     fit: np.ndarray
     gate: np.ndarray
+    energy: np.ndarray
 
 
 @njit(cache=True)
@@ -51,8 +52,10 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
     if plans.det_kind == 0:
         m = 0
     G = plans.det_lags.shape[0] if m else 0
+    Q = plans.det_groups.shape[0] if m else 0
     det = LaneDetector(np.empty((m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, L)),
-                       np.empty((m, m, L)), np.empty((m, m, 2, L)), np.empty((m, m, G, L)))
+                       np.empty((m, m, L)), np.empty((m, m, 2, L)), np.empty((m, m, G, L)),
+                       np.empty((m, m, Q, L)))
     for i in range(m):
         for l in range(L):
             p = pid[i, l]
@@ -66,13 +69,15 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
                     det.gain[i, k, j, l] = plans.det_gain[p, i, k, j]
                 for g in range(G):
                     det.gate[i, k, g, l] = plans.det_gate[p, i, k, g]
+                for h in range(Q):
+                    det.energy[i, k, h, l] = plans.det_energy[p, i, k, h]
     return det
 
 
 class LaneScratch(NamedTuple):
     """Scratch of :func:`sequential_lanes` for one block: tmp (m, n, L); e, x, sxx, coef,
-    norm, best, dd (L,) floats; u (L,) int64 and uf (L,) the same counts as floats; armed,
-    live (L,) bool."""
+    norm, best, dd, en (L,) floats; u (L,) int64 and uf (L,) the same counts as floats;
+    armed, live, skip (L,) bool."""
 
     tmp: np.ndarray
     e: np.ndarray
@@ -86,6 +91,8 @@ class LaneScratch(NamedTuple):
     uf: np.ndarray
     armed: np.ndarray
     live: np.ndarray
+    en: np.ndarray
+    skip: np.ndarray
 
 
 @njit(cache=True)
@@ -94,7 +101,7 @@ def lane_scratch(m, n, L):  # pragma: no cover - compiled
     return LaneScratch(np.empty((m, n, L)), np.empty(L), np.empty(L), np.empty(L), np.empty(L),
                        np.empty(L), np.empty(L), np.empty(L), np.empty(L, dtype=np.int64),
                        np.empty(L), np.empty(L, dtype=np.bool_),
-                       np.empty(L, dtype=np.bool_))
+                       np.empty(L, dtype=np.bool_), np.empty(L), np.empty(L, dtype=np.bool_))
 
 
 @njit(cache=True, inline="always")
@@ -122,13 +129,14 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
     power, stat, limit = fdi.seq_power[i], fdi.seq_stat[i], fdi.seq_limit[i]
     held = fdi.seq_held[i]
     deg, gain, inv, mode = det.deg[i], det.gain[i], det.inv_std[i], det.mode[i]
-    fit, gate = det.fit[i], det.gate[i]
+    fit, gate, energy = det.fit[i], det.gate[i], det.energy[i]
     ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
     inv_dtko = 1.0 / dtko
-    lags, stride = plans.det_lags, plans.det_stride
+    lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
     us, uf, armed, live, dd = scr.u, scr.uf, scr.armed, scr.live, scr.dd
+    en, skip = scr.en, scr.skip
     m, n, L = own.shape
     G = lags.shape[0]
     levels = sums.shape[1]
@@ -186,15 +194,17 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
                 s0 = sums[k, 0, prev, 0, a, l] + w
                 s1 = sums[k, 0, prev, 1, a, l] + (us[l] - 1) * w
+                s2 = sums[k, 0, prev, 2, a, l] + w * w
                 sums[k, 0, cur, 0, a, l] = s0 if live[l] else sums[k, 0, cur, 0, a, l]
                 sums[k, 0, cur, 1, a, l] = s1 if live[l] else sums[k, 0, cur, 1, a, l]
+                sums[k, 0, cur, 2, a, l] = s2 if live[l] else sums[k, 0, cur, 2, a, l]
             for l in range(L):
                 t = total[k, a, l] + xs[l] * e[l]
                 total[k, a, l] = t if track[k, l] & armed[l] else total[k, a, l]
         r = 1   # level r keeps P at every 2^r-th step: at slot (s >> r) & mask
         while r < levels and (s & ((1 << r) - 1)) == 0:
             slot_r = (s >> r) & mask
-            for c in range(2):
+            for c in range(sums.shape[3]):
                 for a in range(n):
                     for l in range(L):
                         sums[k, r, slot_r, c, a, l] = (sums[k, 0, cur, c, a, l] if live[l]
@@ -211,11 +221,38 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 held[k, r, l] = -np.inf if live[l] else held[k, r, l]
             r += 1
         r = 0
-        for g in range(top_max):   # lag g in every lane (masked where not due)
+        h = 0          # the next lag group
+        gated = 0      # lags before this are in a group whose bound skips them in the
+        g = 0          # lanes where skip is set (not in every lane: they are looked at)
+        while g < top_max:   # lag g in every lane (masked where not due)
             lag = lags[g]
             lagf = float(lag)
             while (1 << r) < stride[g]:
                 r += 1
+            if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
+                end = groups[h, 1]
+                old = ((s - lags[end - 1]) >> r) & mask
+                e2c, e2o = sums[k, 0, cur, 2], sums[k, r, old, 2]
+                for l in range(L):
+                    en[l] = 0.0
+                for a in range(n):
+                    for l in range(L):
+                        en[l] += e2c[a, l] - e2o[a, l]
+                bk, hk, lk = energy[k, h], held[k, r], limit[k]
+                h += 1
+                every = True   # the bound skips the group in every lane that tests it
+                for l in range(L):
+                    val = lk[l] * en[l] * bk[l]
+                    due = live[l] & (lagf <= uf[l])
+                    sk = val < lk[l]
+                    skip[l] = sk
+                    every &= sk | ~due
+                    hk[l] = val if due & sk & (val > hk[l]) else hk[l]
+                if every:
+                    g = end
+                    continue
+                gated = end
+            inside = g < gated
             old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
             c0, c1 = sums[k, 0, cur, 0], sums[k, 0, cur, 1]   # of 2^r, as lag and s are)
             o0, o1 = sums[k, r, old, 0], sums[k, r, old, 1]
@@ -237,15 +274,17 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             gk, hk, lk = gate[k, g], held[k, r], limit[k]   # where the lag is not due keep
             for l in range(L):                              # theirs
                 val = lk[l] * dd[l] * gk[l]
-                due = live[l] & (lagf <= uf[l])
+                due = live[l] & (lagf <= uf[l]) & ~(inside & skip[l])
                 hit |= due & (val >= lk[l])
                 hk[l] = val if due & (val > hk[l]) & (val < lk[l]) else hk[l]
             if hit:   # the simple bound reaches the threshold: the statistic (rare)
                 for l in range(L):
                     val = lk[l] * dd[l] * gk[l]
-                    if live[l] & (lagf <= uf[l]) & (val >= lk[l]):
+                    due = live[l] & (lagf <= uf[l]) & ~(inside & skip[l])
+                    if due & (val >= lk[l]):
                         val = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
                         hk[l] = val if val > hk[l] else hk[l]
+            g += 1
         for l in range(L):   # each lag at its last test
             best[l] = -np.inf
         for r in range(levels):
