@@ -131,7 +131,8 @@ def plot_test_statistic(result, robot: int | None = None):
     statistic ``max log Lambda`` about robot ``l`` (purple) against its threshold ``log A``
     (dashed), from the step its test decides (before: the thresholds of Fig. 1), with the
     marks of Fig. 1; None for the threshold test. Below the threshold the statistic is its
-    lags' simple bound (:func:`~swarmftc.core.sequential.record_statistics`)."""
+    lags' simple bounds or their groups' energy bound
+    (:func:`~swarmftc.core.sequential.record_statistics`)."""
     if result.statistic is None:
         return None
     t = result.time

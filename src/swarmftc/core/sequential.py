@@ -257,7 +257,8 @@ def record_statistics(stat, limit, armed, track, cols, out_stat,
     ``limit`` (m,) about the robot at position ``cols[c]``, NaN while the thresholds decide
     (not ``armed``) or off its roster ``track`` (m,). A lag whose simple bound is under the
     threshold counts with that bound (glr) or with ``limit |D|^2`` over the ``|D|^2`` at
-    which the bound reaches the threshold (cusum), not its exact log ratio
+    which the bound reaches the threshold (cusum), and a group of short lags that its
+    energy bound clears with ``limit E B``, not the exact log ratio
     (:func:`sequential_row`): so the statistic is exact wherever it reaches the
     threshold."""
     for c in range(cols.shape[0]):
