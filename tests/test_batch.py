@@ -92,16 +92,20 @@ def test_lanes_equal_the_per_trial_loops(paper_scenario, recovery, loss):
         assert all(r.summary()["recoveries"] for r in lanes[2::4])
 
 
-@pytest.mark.parametrize("test,recovery", [("cusum", {"strategy": "exclude"}),
-                                           ("glr", {"strategy": "grace", "grace": 5.0})])
-def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, test, recovery):
+@pytest.mark.parametrize("test,recovery,block", [("cusum", {"strategy": "exclude"}, 3),
+                                                 ("glr", {"strategy": "grace", "grace": 5.0},
+                                                  1)])
+def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, test, recovery,
+                                                             block):
     """The sequential tests in SIMD lanes (``sim.lanes_sequential``: lanes at one sample
-    count, then apart once a test restarts after an isolation or a resize) against each
-    trial in its own loop: every recorded number (the tests' statistics among them),
-    isolation and resize, with small faults (found by the sequential test only), the
-    paper's, and one that stops (under grace: cleared in some)."""
+    count, then apart once a test restarts after an isolation or a resize, and on different
+    roster plans) against each trial in its own loop: every recorded number (the tests'
+    statistics among them), isolation and resize, with small faults (found by the
+    sequential test only), the paper's, and one that stops (under grace: cleared in some);
+    on samples of one residual and on sums of three (``fdi.block``)."""
     sc = paper_scenario.replace(
-        fdi={"test": test, "design_fault": 0.014}, recovery=recovery, sim={"duration": 50.0},
+        fdi={"test": test, "design_fault": 0.014, "block": block}, recovery=recovery,
+        sim={"duration": 50.0},
         faults=[{"robot": 2, "start": 30.0, "kind": "constant", "value": [0.02, 0.02]}])
     kinds = [None, (), ({"robot": 3, "start": 31.0, "end": 32.0, "kind": "constant",
                          "value": [0.5, 0.5]},),

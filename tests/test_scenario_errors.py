@@ -62,6 +62,8 @@ CASES = {
                        "statistical"),
     "initial bound too small": (lambda d: d["fdi"].update(initial_error_bound=0.1),
                                 "fdi.initial_error_bound", "at least"),
+    "block of no period": (lambda d: d["fdi"].update(test="glr", block=0), "fdi.block",
+                           "greater than or equal to 1"),
     "statistical without noise": (lambda d: d["noise"].update(std=0.0), "noise.std", "std > 0"),
     "auto delay without a fault size": (
         lambda d: (d.update(faults=[]), d["fdi"].update(max_detection_delay="auto")),

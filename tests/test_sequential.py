@@ -79,6 +79,80 @@ def test_simulated_innovations_are_white():
         assert w.fit[1] == pytest.approx(dt / std, rel=1e-3)
 
 
+def test_lifted_model_of_one_period_is_the_model():
+    """Sums over one period are the residuals themselves: the model unchanged, bit for
+    bit (so ``fdi.block = 1`` is the test on every residual)."""
+    lap = _lap(5, [(0, 2), (1, 3)])
+    a = sequential.a_matrix(lap, 1)
+    f = np.eye(5) - 0.05 * a
+    b = -0.05 * np.eye(5)[1]
+    lift, cb, g, h = sequential.lifted_model(f, b, a[3], 0.0, 1)
+    np.testing.assert_array_equal(lift, f)
+    np.testing.assert_array_equal(cb, a[3])
+    np.testing.assert_array_equal(g[:, 0], b)
+    np.testing.assert_array_equal(h, [0.0])
+
+
+@pytest.mark.parametrize("block", [3, 4])
+def test_block_sums_innovations_are_white(block):
+    """The residual simulated period by period from its model, summed over blocks of
+    ``block`` periods, through the block predictor (``F^b``, the lifted noise with its
+    cross term): variance S, no correlation at lags 1-5; and a constant fault, simulated
+    the same way, leaves exactly the signature ``whitening`` computes in closed form."""
+    lap = _lap(5, [(0, 2), (1, 3), (2, 4), (3, 0), (4, 1)])
+    ko, dt, std = 5.0, 0.01, 0.03
+    rng = np.random.default_rng(11 + block)
+    f = np.eye(5) - dt * ko * (lap + np.diag(np.eye(5)[1]))
+    a = (np.eye(5) - f) / (dt * ko)
+    for i in (0, 1, 3):
+        w = sequential.whitening(lap, ko, dt, std, 1, i, block=block)
+        np.testing.assert_allclose(w.lift, np.linalg.matrix_power(f, block), rtol=1e-12)
+        for fault in (False, True):
+            z, zh = np.zeros(5), np.zeros(5)
+            es = []
+            for _ in range(40 if fault else 20_000):
+                y = 0.0
+                for _ in range(block):
+                    eta = 0.0 if fault else rng.normal(0.0, std)
+                    y += a[i] @ z + (eta if i == 1 else 0.0)
+                    z = f @ z - dt * ko * np.eye(5)[1] * eta + (dt if fault else 0.0)
+                e = y - w.output @ zh
+                zh = w.lift @ zh + w.gain * e
+                es.append(e)
+            e = np.array(es) / math.sqrt(w.variance)
+            if fault:
+                np.testing.assert_allclose(e, w.signature[:40], rtol=1e-9, atol=1e-12)
+                continue
+            e = e[1000:]
+            assert np.var(e) == pytest.approx(1.0, abs=0.04)
+            for lag in range(1, 6):
+                assert abs(np.mean(e[lag:] * e[:-lag])) < 0.03
+
+
+def test_riccati_where_the_doubling_stalls():
+    """Sums of two residuals of an observer that does not hear the faulty robot (no noise
+    of their own in the sum's last period): the doubling stalls next to the unit circle
+    and the QZ method solves the equation; where both converge they agree."""
+    design = swarmftc.TeamDesign(_paper("glr"))
+    lap, std = design.analysis()["lap"], design.scenario.noise.std
+    a = sequential.a_matrix(lap, 1)
+    f = np.eye(5) - design.dt * design.ko * a
+    b = -design.dt * design.ko * np.eye(5)[1]
+    for block, stalls in ((2, True), (4, False)):
+        lift, cb, g, h = sequential.lifted_model(f, b, a[0], 0.0, block)
+        q, cross = std ** 2 * g @ g.T, std ** 2 * g @ h
+        r = std ** 2 * h @ h + block * (sequential.FLOOR_REL * std) ** 2
+        p = sequential.riccati(lift, cb, q, r, cross)
+        k = lift @ p @ cb + cross
+        res = lift @ p @ lift.T - np.outer(k, k) / (cb @ p @ cb + r) + q - p
+        assert np.abs(res).max() <= 1e-8 * np.abs(p).max()
+        qz = sequential.riccati_qz(lift, cb, q, r, cross)
+        if stalls:
+            np.testing.assert_array_equal(p, qz)
+        else:
+            assert cb @ qz @ cb + r == pytest.approx(cb @ p @ cb + r, rel=1e-8)
+
+
 def test_log_sphere_mean():
     for x in (0.0, 0.3, 2.0, 3.74, 3.76, 10.0, 80.0):
         assert sequential.log_sphere_mean(x, 1) == pytest.approx(math.log(math.cosh(x)),
@@ -214,11 +288,13 @@ def _paper(test: str, **fault):
                       sim={"record_every": 100, "record_estimates": False})
 
 
-@pytest.mark.parametrize("test", ["glr", "cusum"])
-def test_small_fault_isolated_by_every_robot(test):
+@pytest.mark.parametrize("test,block", [("glr", 1), ("cusum", 1), ("cusum", 4)])
+def test_small_fault_isolated_by_every_robot(test, block):
     """0.01 m/s per axis: the threshold test misses it; the sequential tests isolate it
-    at every robot within a few seconds (the information bound is 2.1 s: check)."""
-    s = swarmftc.simulate(_paper(test, value=[0.01, 0.01])).summary()
+    at every robot within a few seconds (the information bound is 2.1 s: check), on
+    every residual and on sums of four."""
+    sc = _paper(test, value=[0.01, 0.01])
+    s = swarmftc.simulate(sc.replace(fdi={"block": block})).summary()
     delays = {d["observer"]: d["time"] - 60.0 for d in s["detections"] if d["robot"] == 2}
     assert set(delays) == {1, 2, 3, 4, 5}
     assert all(1.5 < t < 5.0 for t in delays.values()), delays
@@ -227,26 +303,36 @@ def test_small_fault_isolated_by_every_robot(test):
     assert miss["detections"] == []
 
 
-def test_paper_fault_and_resize():
+@pytest.mark.parametrize("block", [1, 4])
+def test_paper_fault_and_resize(block):
     """The paper's fault: isolated within 0.3 s by every robot, excluded, and no false
-    alarm on the four robots left (the tests restart on the new roster)."""
-    s = swarmftc.simulate(_paper("glr", value=[0.5, 0.5])).summary()
+    alarm on the four robots left (the tests restart on the new roster). On sums of
+    ``b`` periods a test has ``b`` times fewer samples to a false alarm: ``log A`` is
+    ``log b`` less."""
+    sc = _paper("glr", value=[0.5, 0.5]).replace(fdi={"block": block})
+    s = swarmftc.simulate(sc).summary()
     delays = [d["time"] - 60.0 for d in s["detections"] if d["robot"] == 2]
     assert len(delays) == 5 and max(delays) < 0.3
     assert s["false_alarms"] == [] and s["final"]["team"] == [1, 3, 4, 5]
     note = next(n for n in s["notes"] if n.startswith("Sequential test glr"))
-    assert "log A = 23.1" in note and "t = 23.4 s" in note
+    log_a = 23.103 - math.log(block)   # armed once the block predictors have settled
+    assert f"log A = {log_a:.3g}" in note and {1: "t = 23.4 s", 4: "t = 23.6 s"}[block] in note
+    assert ("samples of 4 periods" in note) == (block == 4)
 
 
-@pytest.mark.parametrize("test", ["glr", "cusum"])
-def test_no_false_alarm_in_an_hour(test):
+@pytest.mark.parametrize("test,block", [("glr", 1), ("cusum", 1), ("glr", 4)])
+def test_no_false_alarm_in_an_hour(test, block):
     """Five fault-free robot-hours (the design allows 0.005 false alarms in them)."""
-    sc = _paper(test).replace(sim={"duration": 3600.0})
+    sc = _paper(test).replace(sim={"duration": 3600.0}, fdi={"block": block})
     assert swarmftc.simulate(sc).summary()["false_alarms"] == []
 
 
-def test_nodes_backend_runs_the_same_tests():
-    sc = _paper("glr", value=[0.05, 0.05]).replace(sim={"duration": 70.0})
+@pytest.mark.parametrize("block", [1, 3])
+def test_nodes_backend_runs_the_same_tests(block):
+    """The robot processes' code (one per robot) takes the same decisions on the same
+    statistics, on every residual and on block sums."""
+    sc = _paper("glr", value=[0.05, 0.05]).replace(sim={"duration": 70.0},
+                                                   fdi={"block": block})
     ra, rb = swarmftc.simulate(sc), swarmftc.simulate(sc, backend="nodes")
     a, b = ra.summary(), rb.summary()
     assert a["detections"] == b["detections"] and a["resizes"] == b["resizes"]

@@ -264,11 +264,14 @@ def _notes(design, rep: dict) -> list[str]:
         rows = det.rows(frozenset())
         what = (f"a fault of norm {det.nu:.3g} m/s mixed over its direction"
                 if det.kind == 1 else "a fault of any direction and size")
+        on = ("each residual's exact innovations" if det.block == 1 else
+              f"the exact innovations of each residual's sums over {det.block} periods")
+        unit = "periods" if det.block == 1 else f"samples of {det.block} periods"
         notes.append(
-            f"Sequential test {det.test} (likelihood ratio of {what}, on each residual's "
-            f"exact innovations, looking back up to {det.window * design.dt:g} s): threshold "
-            f"log A = {float(np.max(rows['limit'])):.3g} per test, a mean time to a false "
-            f"alarm of at least A periods; it decides from t = {det.arm_step() * design.dt:.3g}"
+            f"Sequential test {det.test} (likelihood ratio of {what}, on {on}, looking back "
+            f"up to {det.window * det.block * design.dt:g} s): threshold log A = "
+            f"{float(np.max(rows['limit'])):.3g} per test, a mean time to a false alarm of at "
+            f"least A {unit}; it decides from t = {det.arm_step() * design.dt:.3g}"
             " s (the initial error gone), the thresholds above before that and after each "
             "resize until the switch has settled.")
     mdf = design.min_detectable_fault

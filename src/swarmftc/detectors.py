@@ -22,7 +22,8 @@ class Detectors:
         fdi = design.scenario.fdi
         self.test = fdi.test
         self.kind = KINDS[fdi.test]
-        self.window = max(1, round(fdi.window / design.dt))
+        self.block = int(fdi.block)   # steps per sample: the tests run on block sums
+        self.window = max(1, round(fdi.window / (design.dt * self.block)))   # samples
         self.lags, self.stride = sq.lag_grid(self.window)
         self.nu = float(design.design_fault_size or 0.0) if self.kind == 1 else 0.0
         self._rows: dict[frozenset[int], dict] = {}
@@ -41,7 +42,8 @@ class Detectors:
             live = np.flatnonzero(d._live(excluded))
             rows = sq.roster_detector(
                 a["lap"], live, d.m, d.ko, d.dt, d.scenario.noise.std, a["variance"],
-                self.test, self.lags, d.scenario.fdi.false_alarm_rate, d.dim, self.nu)
+                self.test, self.lags, d.scenario.fdi.false_alarm_rate, d.dim, self.nu,
+                self.block)
             if self._groups is None:   # the full roster's rows come first (groups)
                 full = rows if not excluded else self.rows(frozenset())
                 self._groups = sq.energy_groups(self.lags, self.stride, full["curv"],
@@ -62,24 +64,30 @@ class Detectors:
         if not self.active:
             return no_detector(len(keys), self.design.m)
         rows = [self.rows(k) for k in keys]
-        fields = ("deg", "gain", "inv_std", "fit", "mode", "curv", "gate", "energy", "alpha",
-                  "beta", "limit")
+        fields = ("lift", "out", "gain", "inv_std", "fit", "mode", "curv", "gate", "energy",
+                  "alpha", "beta", "limit")
         # C order whatever the rows' (the lag columns are fancy-indexed): one type
         # signature of the compiled loops for every test, so one compilation
         arrays = {f: np.ascontiguousarray(np.stack([r[f] for r in rows])) for f in fields}
-        return Detector(self.kind, self.nu, self.lags, self.stride, self.groups, **arrays)
+        return Detector(self.kind, self.nu, self.block, self.lags, self.stride, self.groups,
+                        **arrays)
+
+    def settle_steps(self, excluded: frozenset[int] = frozenset()) -> int:
+        """Steps the roster's predictors take to settle (``settle`` samples, and the rest
+        of a block for a predictor that starts inside one)."""
+        return self.rows(excluded)["settle"] * self.block + self.block - 1
 
     def arm_step(self) -> int:
         """Step from which the full roster's tests decide: once its initial error is
         negligible, then after the predictors' own transients (``settle``)."""
         d = self.design
         std = np.sqrt(d.analysis()["variance"])
-        return sq.arm_step(d.plan().decay, std, d.n_steps) + self.rows(frozenset())["settle"]
+        return sq.arm_step(d.plan().decay, std, d.n_steps) + self.settle_steps()
 
     def rearm_step(self, excluded: frozenset[int], start: int) -> int:
         """Step from which the tests of the roster without ``excluded``, whose predictors
         start at step ``start``, decide: once those have settled."""
-        return start + self.rows(excluded)["settle"]
+        return start + self.settle_steps(excluded)
 
     def state(self, lead: tuple[int, ...]) -> Sequential:
         """Fresh per-observer state for observers of shape ``lead`` (..., m)."""
@@ -107,6 +115,7 @@ class Detectors:
         fdi.seq_power[slot] = 0.0
         fdi.seq_sums[slot] = 0.0
         fdi.seq_held[slot] = -np.inf
+        fdi.seq_acc[slot] = 0.0
         fdi.seq_limit[slot] = self.rows(excluded)["limit"]
         fdi.seq_arm_at[slot] = max(int(until), self.rearm_step(excluded, int(step)))
 
@@ -134,5 +143,5 @@ class Detectors:
                 return None
             p, q = fit[i, k]
             lead = max(0.0, -p / q) if q > 0 else 0.0  # where the signature starts
-            worst = max(worst, (hit[0] + 1 + lead) * self.design.dt)
+            worst = max(worst, (hit[0] + 1 + lead) * self.block * self.design.dt)
         return worst

@@ -257,6 +257,8 @@ class FDI(_Model):
     # residual's innovations (CUSUM for a fault of norm design_fault, or GLR)
     test: Literal["threshold", "cusum", "glr"] = "threshold"
     window: Positive = 20.0   # s, the longest a sequential test looks back for a change
+    # steps per sample of a sequential test: it tests the sums of `block` residuals
+    block: Annotated[int, Field(ge=1, le=64)] = 1
 
     @model_validator(mode="after")
     def _constant_needs_value(self) -> FDI:

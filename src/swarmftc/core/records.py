@@ -116,7 +116,9 @@ class Sequential(NamedTuple):
     stat (m, m): the statistic (log likelihood ratio), the largest of ``held``; limit
         (m, m): its threshold per robot, of each observer's roster (inf: off it).
     held (m, m, R): per stride level, the largest statistic of its lags at their last test
-        (a lag of stride ``2^r`` is tested every ``2^r`` steps; -inf before any).
+        (a lag of stride ``2^r`` is tested every ``2^r`` samples; -inf before any).
+    acc (m, m, n) m: each residual's sum over the block so far (a sample is the sum of
+        ``block`` residuals, :class:`Detector`).
     """
 
     zh: np.ndarray
@@ -128,6 +130,7 @@ class Sequential(NamedTuple):
     stat: np.ndarray
     limit: np.ndarray
     held: np.ndarray
+    acc: np.ndarray
 
 
 def new_sequential(lead: tuple[int, ...], m: int = 0, levels: int = 0, dim: int = 0,
@@ -141,7 +144,8 @@ def new_sequential(lead: tuple[int, ...], m: int = 0, levels: int = 0, dim: int 
                       np.zeros((*lead, m, levels if dim else 0, ring, PREFIX, dim)),
                       np.full(lead, arm_at, dtype=np.int64), np.zeros((*lead, m)),
                       np.full((*lead, m), np.inf),
-                      np.full((*lead, m, levels if dim else 0), -np.inf))
+                      np.full((*lead, m, levels if dim else 0), -np.inf),
+                      np.zeros((*lead, m, dim)))
 
 
 class Schedule(NamedTuple):
@@ -170,18 +174,21 @@ class Schedule(NamedTuple):
     seq_stat: np.ndarray
     seq_limit: np.ndarray
     seq_held: np.ndarray
+    seq_acc: np.ndarray
 
 
 class Detector(NamedTuple):
     """The sequential tests' constants (:mod:`swarmftc.core.sequential`) per roster plan;
     arrays of no entries for the threshold test (``kind`` 0).
 
-    kind: 0 threshold, 1 cusum, 2 glr. design: cusum's fault norm (m/s). lags (G,),
-    stride (G,) int64: the lags tested and every how many of its samples. groups (Q, 2)
-    int64: the lag groups an energy bound may skip, [first, end) indices into ``lags``
-    (:func:`~swarmftc.core.sequential.energy_groups`). deg (P, m): each
-    roster's in-degrees (``F_k`` is applied through the graph); gain (P, m, m, m): each residual's
-    predictor gain [observer, robot, state]; inv_std (P, m, m) 1/m: its innovations'
+    kind: 0 threshold, 1 cusum, 2 glr. design: cusum's fault norm (m/s). block: steps per
+    sample (a sample is the sum of ``block`` consecutive residuals). lags (G,), stride (G,)
+    int64: the lags tested (samples) and every how many samples. groups (Q, 2) int64: the
+    lag groups an energy bound may skip, [first, end) indices into ``lags``
+    (:func:`~swarmftc.core.sequential.energy_groups`). lift (P, m, m, m): each roster's
+    ``F_k^block`` [robot, row, column]; out (P, m, m, m): each residual's output row over a
+    block [observer, robot, state]; gain (P, m, m, m): each residual's predictor gain
+    [observer, robot, state]; inv_std (P, m, m) 1/m: its innovations'
     ``1 / sqrt(S)`` (0 off the roster); fit (P, m, m, 2): the signature ``p + q j`` per m/s;
     mode (P, m, m): each predictor's slowest mode;
     curv (P, m, m, G): ``C`` per lag; gate (P, m, m, G): ``1 / |D|^2`` at which a lag's
@@ -194,10 +201,12 @@ class Detector(NamedTuple):
 
     kind: int
     design: float
+    block: int
     lags: np.ndarray
     stride: np.ndarray
     groups: np.ndarray
-    deg: np.ndarray
+    lift: np.ndarray
+    out: np.ndarray
     gain: np.ndarray
     inv_std: np.ndarray
     fit: np.ndarray
@@ -213,8 +222,8 @@ class Detector(NamedTuple):
 def no_detector(plans: int, m: int) -> Detector:
     """The threshold test's (empty) :class:`Detector` for ``plans`` plans of ``m`` robots."""
     z = np.zeros((plans, 0, 0, 0))
-    return Detector(0, 0.0, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
-                    np.zeros((0, 2), dtype=np.int64), np.zeros((plans, 0)), z,
+    return Detector(0, 0.0, 1, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                    np.zeros((0, 2), dtype=np.int64), z, z, z,
                     np.zeros((plans, 0, 0)), z, np.zeros((plans, 0, 0)), z, z, z,
                     np.zeros((plans, 0, 0, 0, 0)),
                     np.zeros((plans, 0, 0, 0, 0)), np.full((plans, m), np.inf))
@@ -241,10 +250,12 @@ class Plans(NamedTuple):
     tail_span: np.ndarray
     det_kind: int
     det_design: float
+    det_block: int
     det_lags: np.ndarray
     det_stride: np.ndarray
     det_groups: np.ndarray
-    det_deg: np.ndarray
+    det_lift: np.ndarray
+    det_out: np.ndarray
     det_gain: np.ndarray
     det_inv_std: np.ndarray
     det_fit: np.ndarray

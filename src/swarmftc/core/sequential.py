@@ -100,64 +100,127 @@ def ring_levels(stride: np.ndarray) -> int:
 
 @dataclass(frozen=True)
 class Whitening:
-    """The innovation model of one residual (observer ``i`` about robot ``k``, per axis).
+    """The innovation model of one residual (observer ``i`` about robot ``k``, per axis),
+    sampled as sums of ``block`` consecutive residuals (:func:`lifted_model`).
 
     gain (m,): the predictor's gain; variance: innovation variance ``S`` (m^2);
-    signature (J,): the fault's signature in the normalised innovations per m/s (exact,
-    ``J`` samples); fit (2,): the affine ``p + q j`` the test uses; settle: steps after
-    which the predictor's own transients (other than the mode at 1) are below
-    :data:`SETTLE`; mode: the predictor's slowest mode (at or just under 1), along which a
-    transient before the test leaves ``beta mode^t`` in the innovations.
+    lift (m, m): the state's transition over a block, ``F_k^block``; output (m,): the
+    block sum's output row ``c_i^T sum_(t < block) F_k^t``; signature (J,): the fault's
+    signature in the normalised innovations per m/s (exact, ``J`` samples); fit (2,): the
+    affine ``p + q j`` the test uses; settle: samples after which the predictor's own
+    transients (other than the mode at 1) are below :data:`SETTLE`; mode: the predictor's
+    slowest mode (at or just under 1), along which a transient before the test leaves
+    ``beta mode^t`` in the innovations.
     """
 
     gain: np.ndarray
     variance: float
+    lift: np.ndarray
+    output: np.ndarray
     signature: np.ndarray
     fit: np.ndarray
     settle: int
     mode: float
 
 
+def lifted_model(f: np.ndarray, b: np.ndarray, c: np.ndarray, d: float,
+                 block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The model of the sums of ``block`` consecutive outputs of ``z(s+1) = F z + b eta``,
+    ``y = c^T z + d eta`` (``eta`` white, unit variance; f (m, m), b, c (m,)), sampled at
+    each block's first step: ``z' = F^block z + G w``, ``Y = c_b^T z + h^T w`` with ``w``
+    the block's ``block`` noise samples. Returns ``F^block`` (m, m), ``c_b = (sum_(t <
+    block) F^t)^T c`` (m,), ``G`` (m, block) (column ``u``: ``F^(block-1-u) b``) and ``h``
+    (block,) (``h_u = d + c^T sum_(t < block-1-u) F^t b``); ``block = 1`` is the model
+    itself."""
+    lift, partial = block_powers(f, block)
+    cb = partial[block - 1].T @ c
+    g = np.stack([np.linalg.matrix_power(f, block - 1 - u) @ b for u in range(block)], axis=1)
+    h = np.array([d + (c @ partial[block - 2 - u] @ b if u < block - 1 else 0.0)
+                  for u in range(block)])
+    return lift, cb, g, h
+
+
+def block_powers(f: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """``F^block`` (m, m) and the partial sums ``sum_(t <= j) F^t`` (block, m, m)."""
+    powers = [np.eye(len(f))]
+    for _ in range(block):
+        powers.append(f @ powers[-1])
+    return powers[block], np.cumsum(np.stack(powers[:block]), axis=0)
+
+
 def whitening(lap: np.ndarray, ko: float, dt: float, std: float, k: int, i: int,
-              samples: int = SIGNATURE_SAMPLES, floor: float | None = None) -> Whitening:
-    """The steady one-step predictor of ``r_i`` about ``k`` (module docstring) and the
-    signature of a constant fault in its innovations over ``samples`` steps; the model
-    adds white noise of std ``floor`` (m; default :data:`FLOOR_REL` times ``std``) to the
-    residual (rounding: what no computed residual is free of, and what keeps the Riccati
-    equation regular)."""
+              samples: int = SIGNATURE_SAMPLES, floor: float | None = None,
+              block: int = 1) -> Whitening:
+    """The steady one-step predictor of ``r_i`` about ``k`` (module docstring), sampled as
+    sums of ``block`` residuals (:func:`lifted_model`), and the signature of a constant
+    fault in its innovations over ``samples`` samples; the model adds white noise of std
+    ``floor`` (m; default :data:`FLOOR_REL` times ``std``) to each residual (rounding: what
+    no computed residual is free of, and what keeps the Riccati equation regular)."""
     if floor is None:
         floor = FLOOR_REL * std
     a = a_matrix(lap, k)
     m = len(a)
     f = np.eye(m) - dt * ko * a
-    b = np.zeros((m, 1))
-    b[k, 0] = -dt * ko
-    c = a[i][:, None]
+    b = np.zeros(m)
+    b[k] = -dt * ko
+    c = a[i]
     d = 1.0 if i == k else 0.0
-    q = std ** 2 * (b @ b.T)
-    r = np.array([[std ** 2 * d * d + floor ** 2]])
-    cross = std ** 2 * d * b
-    p = riccati(f, c[:, 0], q, float(r[0, 0]), cross[:, 0])
-    s = float(c[:, 0] @ p @ c[:, 0] + r[0, 0])
-    gain = (f @ p @ c[:, 0] + cross[:, 0]) / s
-    closed = f - np.outer(gain, c[:, 0])
+    lift, cb, g, h = lifted_model(f, b, c, d, block)
+    q = std ** 2 * (g @ g.T)
+    r = std ** 2 * float(h @ h) + block * floor ** 2
+    cross = std ** 2 * (g @ h)
+    p = riccati(lift, cb, q, r, cross)
+    s = float(cb @ p @ cb + r)
+    gain = (lift @ p @ cb + cross) / s
+    closed = lift - np.outer(gain, cb)
     mags = np.sort(np.abs(np.linalg.eigvals(closed)))
     mode = float(mags[-1])        # the mode at (or next to) 1: the test regresses it out
     slow = float(mags[-2]) if m > 1 else 0.0
     settle = 0 if slow <= 0 else math.ceil(math.log(SETTLE) / math.log(slow))
-    # the fault's signature: residual g (per m/s, z driven by dt 1), through the predictor
-    rho = np.zeros(samples)
-    z = np.zeros(m)
-    zh = np.zeros(m)
-    for j in range(samples):
-        e = c[:, 0] @ z - c[:, 0] @ zh
-        rho[j] = e
-        zh = f @ zh + gain * e
-        z = f @ z + dt
-    rho /= math.sqrt(s)
+    # the fault's signature: residual g (per m/s, z driven by dt 1 per step) summed over
+    # each block, through the predictor; over a block z' = F^b z + drive and the sum is
+    # c_b^T z + y0 (z at the block's first step)
+    _, partial = block_powers(f, block)
+    drive = partial[block - 1] @ np.full(m, dt)
+    y0 = float(c @ partial[:block - 1].sum(axis=0) @ np.full(m, dt)) if block > 1 else 0.0
+    rho = fault_signature(lift, gain, cb, drive, y0, samples) / math.sqrt(s)
     jj = np.arange(samples, dtype=float)
     fit = np.linalg.lstsq(np.stack([np.ones(samples), jj], axis=1), rho, rcond=None)[0]
-    return Whitening(gain, s, rho, fit, settle, mode)
+    return Whitening(gain, s, lift, cb, rho, fit, settle, mode)
+
+
+@njit(cache=True)
+def fault_signature(lift, gain, cb, drive, y0, samples):  # pragma: no cover - compiled
+    """The innovations (samples,) of the predictor ``zh' = lift zh + gain e``, ``e = cb^T
+    (z - zh) + y0``, for ``z' = lift z + drive`` from ``z = zh = 0`` (:func:`whitening`:
+    a constant fault's signature, before its normalisation)."""
+    m = lift.shape[0]
+    rho = np.empty(samples)
+    z = np.zeros(m)
+    zh = np.zeros(m)
+    nz = np.empty(m)
+    nzh = np.empty(m)
+    for j in range(samples):
+        e = 0.0
+        for a in range(m):
+            e += cb[a] * z[a]
+        e += y0
+        ch = 0.0
+        for a in range(m):
+            ch += cb[a] * zh[a]
+        e -= ch
+        rho[j] = e
+        for a in range(m):
+            t = 0.0
+            tz = 0.0
+            for c in range(m):
+                t += lift[a, c] * zh[c]
+                tz += lift[a, c] * z[c]
+            nzh[a] = t + gain[a] * e
+            nz[a] = tz + drive[a]
+        zh[:] = nzh
+        z[:] = nz
+    return rho
 
 
 DOUBLING_STEPS = 200   # most doubling steps of the Riccati equation
@@ -170,7 +233,8 @@ def riccati(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
     ``y = c^T z + v`` (``E ww^T = q``, ``E v^2 = r > 0``, ``E w v = cross``): the
     stabilising solution of the filter Riccati equation by the structure-preserving doubling
     algorithm (Chu, Fan, Lin and Wang 2004), which converges where the residual's zero at 1
-    puts the pencil's eigenvalues next to the unit circle (quadratically off it)."""
+    puts the pencil's eigenvalues next to the unit circle (quadratically off it); where it
+    does not converge, by :func:`riccati_qz`."""
     m = len(f)
     a = (f - np.outer(cross / r, c)).T          # the cross term removed, control form
     g = np.outer(c, c) / r
@@ -186,13 +250,31 @@ def riccati(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
         h = 0.5 * (h_new + h_new.T)
         if done:
             return h
-    raise ArithmeticError("the predictor's Riccati equation did not converge")
+    return riccati_qz(f, c, q, r, cross)
+
+
+RICCATI_RESIDUAL = 1e-8   # largest relative residual a QZ solution is accepted with
+
+
+def riccati_qz(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
+               cross: np.ndarray) -> np.ndarray:
+    """:func:`riccati` by the generalised Schur (QZ) method, where the doubling does not
+    converge (some block sums of a residual whose model has no noise of its own: the
+    doubling's matrices stay near the unit circle); checked by the equation's residual."""
+    from scipy.linalg import solve_discrete_are
+
+    p = solve_discrete_are(f.T, c[:, None], q, np.array([[r]]), s=cross[:, None])
+    k = f @ p @ c + cross
+    res = f @ p @ f.T - np.outer(k, k) / (c @ p @ c + r) + q - p
+    if not np.abs(res).max() <= RICCATI_RESIDUAL * np.abs(p).max():
+        raise ArithmeticError("the predictor's Riccati equation did not converge")
+    return 0.5 * (p + p.T)
 
 
 def log_threshold(rate_per_hour: float, dt: float, tests: int, kind: str) -> float:
     """``log A``: each of a robot's ``tests`` tests has a mean time to a false alarm of at
-    least ``A`` samples when together they may raise ``rate_per_hour``; ``glr`` adds the
-    log of its number of scales (module docstring)."""
+    least ``A`` samples (of ``dt`` s each) when together they may raise ``rate_per_hour``;
+    ``glr`` adds the log of its number of scales (module docstring)."""
     log_a = math.log(tests * SECONDS_PER_HOUR / (rate_per_hour * dt))
     return log_a + (math.log(len(GLR_SCALES)) if kind == "glr" else 0.0)
 
@@ -347,15 +429,17 @@ def log_ratio(dd: np.ndarray, curv: np.ndarray, kind: str, dim: int,
 
 def roster_detector(lap: np.ndarray, pos: np.ndarray, m: int, ko: float, dt: float,
                     std: float, variance: np.ndarray, kind: str, lags: np.ndarray,
-                    rate_per_hour: float, dim: int, nu: float = 0.0) -> dict:
+                    rate_per_hour: float, dim: int, nu: float = 0.0, block: int = 1) -> dict:
     """One roster's :class:`~swarmftc.core.records.Detector` rows, full size ``m`` (the
     live robots at positions ``pos``; ``lap`` and ``variance`` (per axis, m^2) theirs;
-    ``nu``: cusum's fault norm, m/s): ``deg`` (the roster's in-degrees), ``gain``,
-    ``inv_std``, ``fit``, ``mode``, ``curv``, ``gate``, ``alpha``, ``beta``, ``limit`` and
-    ``settle`` (steps, the slowest predictor's)."""
+    ``nu``: cusum's fault norm, m/s; ``block``: steps per sample, the tests run on sums of
+    ``block`` residuals and ``lags`` count samples): ``lift`` (m, m, m) [robot, row,
+    column] (``F_k^block``), ``out`` (m, m, m) [observer, robot, state] (the block sum's
+    output row), ``gain``, ``inv_std``, ``fit``, ``mode``, ``curv``, ``gate``, ``alpha``,
+    ``beta``, ``limit`` and ``settle`` (samples, the slowest predictor's)."""
     ml = len(pos)
-    deg = np.zeros(m)
-    deg[pos] = np.diag(lap)
+    lift = np.zeros((m, m, m))
+    out = np.zeros((m, m, m))
     gain = np.zeros((m, m, m))
     inv = np.zeros((m, m))
     fit = np.zeros((m, m, 2))
@@ -364,7 +448,9 @@ def roster_detector(lap: np.ndarray, pos: np.ndarray, m: int, ko: float, dt: flo
     for k in range(ml):
         for i in range(ml):
             floor = max(FLOOR_REL * math.sqrt(max(variance[i, k], 0.0)), FLOOR_ABS)
-            w = whitening(lap, ko, dt, std, k, i, floor=floor)
+            w = whitening(lap, ko, dt, std, k, i, floor=floor, block=block)
+            lift[pos[k], pos[:, None], pos[None, :]] = w.lift
+            out[pos[i], pos[k], pos] = w.output
             gain[pos[i], pos[k], pos] = w.gain
             inv[pos[i], pos[k]] = 1.0 / math.sqrt(w.variance)
             fit[pos[i], pos[k]] = w.fit
@@ -376,13 +462,14 @@ def roster_detector(lap: np.ndarray, pos: np.ndarray, m: int, ko: float, dt: flo
     else:
         alpha = beta = np.zeros((m, m, len(lags), 0))
     limit = np.full(m, np.inf)
-    cut = log_threshold(rate_per_hour, dt, ml, kind)
+    cut = log_threshold(rate_per_hour, dt * block, ml, kind)
     limit[pos] = cut
     with np.errstate(divide="ignore"):   # |D|^2 at which the simple bound reaches cut
         reach = 2.0 * cut * curv if kind == "glr" else ((cut + 0.5 * nu ** 2 * curv) / nu) ** 2
         gate = np.where(curv > 0, 1.0 / reach, 0.0)
-    return {"deg": deg, "gain": gain, "inv_std": inv, "fit": fit, "mode": mode, "curv": curv,
-            "gate": gate, "alpha": alpha, "beta": beta, "limit": limit, "settle": settle}
+    return {"lift": lift, "out": out, "gain": gain, "inv_std": inv, "fit": fit, "mode": mode,
+            "curv": curv, "gate": gate, "alpha": alpha, "beta": beta, "limit": limit,
+            "settle": settle}
 
 
 def arm_step(decay, std: np.ndarray, horizon: int) -> int:
@@ -415,14 +502,21 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     residual is ``(nxt - own) / (dt k_o)``, eq. 6); track (m,): its roster; fdi, plans: the
     records :class:`~swarmftc.core.records.Schedule` (its ``seq_*`` state) and
     :class:`~swarmftc.core.records.Plans` (its ``det_*`` constants); pid: its roster plan;
-    team: the graph (``F_k`` is applied through it) and gains; tmp (m, n): scratch.
+    team: the gains; tmp (m, n): scratch.
 
-    The prefix sums ``P`` are kept by step: level 0 holds ``P`` after step ``s`` at slot
-    ``s & mask``, level ``r`` at every ``2^r``-th step; a lag of stride ``2^r`` is tested
-    at the steps ``2^r`` divides (each trial of a batch at the same steps, whatever its
-    restarts). A test starts from a zeroed ring and its first sample (``u = 0``) writes no
-    ``P``, so the slot before its first ``w`` reads ``P(-1) = 0``; a lag needs ``L <= u``,
-    and ``L / stride < RING`` keeps its old slot from being overwritten.
+    A sample is the sum of ``b = plans.det_block`` residuals (``fdi.seq_acc``), the block
+    of steps ``b v' .. b v' + b - 1`` (the same blocks for every trial of a batch); at a
+    block's last step its predictor (``F_k^b``, the block's output row and gain,
+    :func:`whitening`) gives the sample's innovation, and the test takes it as sample
+    ``u`` of its own count. In between, the statistics stay as they were (the largest of
+    ``held``; ``-inf`` after a restart).
+
+    The prefix sums ``P`` are kept by block: level 0 holds ``P`` after block ``v'`` at
+    slot ``v' & mask``, level ``r`` at every ``2^r``-th block; a lag of stride ``2^r`` is
+    tested at the blocks ``2^r`` divides (each trial of a batch at the same blocks,
+    whatever its restarts). A test starts from a zeroed ring and its first sample (``u =
+    0``) writes no ``P``, so the slot before its first ``w`` reads ``P(-1) = 0``; a lag
+    needs ``L <= u``, and ``L / stride < RING`` keeps its old slot from being overwritten.
 
     Only the comparison with the threshold matters, so a lag whose simple upper bound
     (``|D|^2 / 2C`` for glr, ``nu |D| - nu^2 C / 2`` for cusum) is under the threshold is
@@ -435,16 +529,19 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     """
     zh, total, counts, sums = (fdi.seq_zh[slot], fdi.seq_total[slot], fdi.seq_count[slot],
                                fdi.seq_sums[slot])
-    power, mode = fdi.seq_power[slot], plans.det_mode[pid, col]
+    power, mode, acc = fdi.seq_power[slot], plans.det_mode[pid, col], fdi.seq_acc[slot]
     stat, held = fdi.seq_stat[slot], fdi.seq_held[slot]
     armed = s >= fdi.seq_arm_at[slot]
-    deg, gain, inv = plans.det_deg[pid], plans.det_gain[pid, col], plans.det_inv_std[pid, col]
-    ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
-    inv_dtko = 1.0 / dtko
+    lift, out = plans.det_lift[pid], plans.det_out[pid, col]
+    gain, inv = plans.det_gain[pid, col], plans.det_inv_std[pid, col]
+    inv_dtko = 1.0 / (team.dt * team.ko)
     limit = fdi.seq_limit[slot]
     fit, gate = plans.det_fit[pid, col], plans.det_gate[pid, col]
     lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
     energy = plans.det_energy[pid, col]
+    block = plans.det_block
+    ends = (s + 1) % block == 0   # this step ends a block: a sample
+    bs = s // block               # the block's index
     m = track.shape[0]
     n = own.shape[1]
     levels = sums.shape[1]
@@ -453,100 +550,101 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
         if not track[k]:
             stat[k] = -np.inf
             continue
-        u = counts[k]     # samples of this test since it (re)started
-        v = u - 1         # P(v), the prefix sum of samples 0..v, is at level 0's slot s
-        cur = s & mask    # (slots by step, not by sample: the same for every trial of a
-        prev = (s - 1) & mask   # batch, restarted or not, which the SIMD lanes use)
-        # the lags tested now: those whose stride (a power of two, nondecreasing) divides
-        # s, and that reach back no further than the first sample: a prefix of the grid
-        top = 0
-        while top < lags.shape[0] and lags[top] <= u and (s & (stride[top] - 1)) == 0:
-            top += 1
-        zk = zh[k]
-        for i2 in range(m):   # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on the roster
-            if not track[i2]:
-                continue
-            c = deg[i2] + (1.0 if i2 == k else 0.0)
-            for a in range(n):
-                tmp[i2, a] = c * zk[i2, a]
-            for jj in range(ptr[i2], ptr[i2 + 1]):
-                j = idx[jj]
-                if track[j]:
-                    for a in range(n):
-                        tmp[i2, a] -= zk[j, a]
-            for a in range(n):
-                tmp[i2, a] = zk[i2, a] - dtko * tmp[i2, a]
-        x = power[k, 0] * mode[k] if u > 0 else 1.0   # the slow mode's regressor mode^u
-        sxx = power[k, 1]
-        # less the slow mode fitted to what came before: still white (u > 0)
-        coef = x / sxx if u > 0 else 0.0
-        norm = inv[k] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
         for a in range(n):
-            e = ((nxt[k, a] - own[k, a]) - (zk[col, a] - tmp[col, a])) * inv_dtko
-            for i2 in range(m):
-                if track[i2]:
-                    zk[i2, a] = tmp[i2, a] + gain[k, i2] * e
-            if not armed:
-                continue
-            if u > 0:
-                w = (e - total[k, a] * coef) * norm
-                sums[k, 0, cur, 0, a] = sums[k, 0, prev, 0, a] + w   # P(-1) = 0 (below)
-                sums[k, 0, cur, 1, a] = sums[k, 0, prev, 1, a] + v * w
-                sums[k, 0, cur, 2, a] = sums[k, 0, prev, 2, a] + w * w
-            total[k, a] += x * e
-        if armed and u > 0:   # level r keeps P at every 2^r-th s: at slot (s >> r) & mask
-            r = 1
-            while r < levels and (s & ((1 << r) - 1)) == 0:
-                slot_r = (s >> r) & mask
-                for c in range(sums.shape[3]):
-                    for a in range(n):
-                        sums[k, r, slot_r, c, a] = sums[k, 0, cur, c, a]
-                r += 1
-        if armed:
-            power[k, 0] = x
-            power[k, 1] = sxx + x * x
-            counts[k] = u + 1
-        if armed and u > 0:
-            p, q = fit[k, 0], fit[k, 1]
-            cut = limit[k]
-            r = 0   # the levels tested now start again
-            while r < levels and (s & ((1 << r) - 1)) == 0:
-                held[k, r] = -np.inf
-                r += 1
-            r = 0
-            h = 0   # the next lag group
-            g = 0
-            while g < top:
-                lag = lags[g]
-                while (1 << r) < stride[g]:
-                    r += 1
-                if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
-                    end = groups[h, 1]
-                    old = ((s - lags[end - 1]) >> r) & mask   # (before the first sample:
-                    en = 0.0                                  # P(-1) = 0, as below)
-                    for a in range(n):
-                        en += sums[k, 0, cur, 2, a] - sums[k, r, old, 2, a]
-                    val = cut * en * energy[k, h]
-                    h += 1
-                    if val < cut:   # no lag of the group reaches the threshold
-                        if val > held[k, r]:
-                            held[k, r] = val
-                        g = end
-                        continue
-                start = v - lag + 1.0
-                old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
-                dd = 0.0                        # of 2^r, as lag and s are)
+            acc[k, a] += nxt[k, a] - own[k, a]
+        if ends:   # a sample: its innovation, the prefix sums and the lags due
+            u = counts[k]     # samples of this test since it (re)started
+            v = u - 1         # P(v), the prefix sum of samples 0..v, is at level 0's slot bs
+            cur = bs & mask   # (slots by block, not by sample: the same for every trial of
+            prev = (bs - 1) & mask   # a batch, restarted or not, which the SIMD lanes use)
+            # the lags tested now: those whose stride (a power of two, nondecreasing)
+            # divides bs, and that reach back no further than the first sample: a prefix
+            top = 0
+            while top < lags.shape[0] and lags[top] <= u and (bs & (stride[top] - 1)) == 0:
+                top += 1
+            zk, fk = zh[k], lift[k]
+            for i2 in range(m):   # tmp = F_k^b zh (zero off the plan's roster)
                 for a in range(n):
-                    da = lag_axis_term(sums[k, 0, cur, 0, a] - sums[k, r, old, 0, a],
-                                       sums[k, 0, cur, 1, a] - sums[k, r, old, 1, a], p, q,
-                                       start)
-                    dd += da * da
-                val = cut * dd * gate[k, g]
-                if val >= cut:   # the simple bound reaches the threshold: the statistic
-                    val = lag_log_ratio(plans, pid, col, k, g, dd, n)
-                if val > held[k, r]:
-                    held[k, r] = val
-                g += 1
+                    tmp[i2, a] = 0.0
+                for j in range(m):
+                    f = fk[i2, j]
+                    for a in range(n):
+                        tmp[i2, a] += f * zk[j, a]
+            x = power[k, 0] * mode[k] if u > 0 else 1.0   # the slow mode's regressor mode^u
+            sxx = power[k, 1]
+            # less the slow mode fitted to what came before: still white (u > 0)
+            coef = x / sxx if u > 0 else 0.0
+            norm = inv[k] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
+            for a in range(n):
+                ch = 0.0   # the predicted sample
+                for j in range(m):
+                    ch += out[k, j] * zk[j, a]
+                e = acc[k, a] * inv_dtko - ch
+                acc[k, a] = 0.0
+                for i2 in range(m):
+                    if track[i2]:
+                        zk[i2, a] = tmp[i2, a] + gain[k, i2] * e
+                if not armed:
+                    continue
+                if u > 0:
+                    w = (e - total[k, a] * coef) * norm
+                    sums[k, 0, cur, 0, a] = sums[k, 0, prev, 0, a] + w   # P(-1) = 0
+                    sums[k, 0, cur, 1, a] = sums[k, 0, prev, 1, a] + v * w
+                    sums[k, 0, cur, 2, a] = sums[k, 0, prev, 2, a] + w * w
+                total[k, a] += x * e
+            if armed and u > 0:   # level r keeps P at every 2^r-th block: at (bs >> r) & mask
+                r = 1
+                while r < levels and (bs & ((1 << r) - 1)) == 0:
+                    slot_r = (bs >> r) & mask
+                    for c in range(sums.shape[3]):
+                        for a in range(n):
+                            sums[k, r, slot_r, c, a] = sums[k, 0, cur, c, a]
+                    r += 1
+            if armed:
+                power[k, 0] = x
+                power[k, 1] = sxx + x * x
+                counts[k] = u + 1
+            if armed and u > 0:
+                p, q = fit[k, 0], fit[k, 1]
+                cut = limit[k]
+                r = 0   # the levels tested now start again
+                while r < levels and (bs & ((1 << r) - 1)) == 0:
+                    held[k, r] = -np.inf
+                    r += 1
+                r = 0
+                h = 0   # the next lag group
+                g = 0
+                while g < top:
+                    lag = lags[g]
+                    while (1 << r) < stride[g]:
+                        r += 1
+                    if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
+                        end = groups[h, 1]
+                        old = ((bs - lags[end - 1]) >> r) & mask   # (before the first
+                        en = 0.0                                   # sample: P(-1) = 0)
+                        for a in range(n):
+                            en += sums[k, 0, cur, 2, a] - sums[k, r, old, 2, a]
+                        val = cut * en * energy[k, h]
+                        h += 1
+                        if val < cut:   # no lag of the group reaches the threshold
+                            if val > held[k, r]:
+                                held[k, r] = val
+                            g = end
+                            continue
+                    start = v - lag + 1.0
+                    old = ((bs - lag) >> r) & mask   # P(v - lag) at level r (bs - lag: a
+                    dd = 0.0                         # multiple of 2^r, as lag and bs are)
+                    for a in range(n):
+                        da = lag_axis_term(sums[k, 0, cur, 0, a] - sums[k, r, old, 0, a],
+                                           sums[k, 0, cur, 1, a] - sums[k, r, old, 1, a], p,
+                                           q, start)
+                        dd += da * da
+                    val = cut * dd * gate[k, g]
+                    if val >= cut:   # the simple bound reaches the threshold: the statistic
+                        val = lag_log_ratio(plans, pid, col, k, g, dd, n)
+                    if val > held[k, r]:
+                        held[k, r] = val
+                    g += 1
         best = -np.inf   # each lag at its last test (-inf before any: not armed, restarted)
         for r in range(levels):
             if held[k, r] > best:

@@ -11,7 +11,8 @@ block shares, not by each test's sample count (which restarts differ), so every 
 over contiguous lanes; a lag longer than a lane's samples is masked.
 
 Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
-(m, m, m, n, L) [observer, robot, state, axis]; ``seq_total`` (m, m, n, L); ``seq_power``
+(m, m, m, n, L) [observer, robot, state, axis]; ``seq_total``, ``seq_acc`` (m, m, n, L);
+``seq_power``
 (m, m, 2, L); ``seq_count``, ``seq_stat``, ``seq_limit`` (m, m, L); ``seq_sums`` (m, m,
 levels, ring, 3, n, L); ``seq_arm_at`` (m, L); ``seq_held`` (m, m, levels, L). The roster
 plans' constants each lane uses (its observer's plan) are gathered once per call into a
@@ -31,11 +32,12 @@ from ..core.sequential import lag_axis_term, lag_log_ratio
 
 class LaneDetector(NamedTuple):
     """The :class:`~swarmftc.core.records.Detector` rows of each lane's plan, lane last:
-    deg (m, m, L) [observer, state]: in-degrees; gain (m, m, m, L) [observer, robot,
-    state]; inv_std, mode (m, m, L) [observer, robot]; fit (m, m, 2, L); gate (m, m, G, L);
-    energy (m, m, Q, L) (per lag group). Zero-size for the threshold test."""
+    out, gain (m, m, m, L) [observer, robot, state]; inv_std, mode (m, m, L) [observer,
+    robot]; fit (m, m, 2, L); gate (m, m, G, L); energy (m, m, Q, L) (per lag group).
+    Zero-size for the threshold test. (``F_k^b``, the same for every observer of a roster,
+    is read from the plans: :func:`sequential_lanes`.)"""
 
-    deg: np.ndarray
+    out: np.ndarray
     gain: np.ndarray
     inv_std: np.ndarray
     mode: np.ndarray
@@ -53,19 +55,19 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
         m = 0
     G = plans.det_lags.shape[0] if m else 0
     Q = plans.det_groups.shape[0] if m else 0
-    det = LaneDetector(np.empty((m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, L)),
+    det = LaneDetector(np.empty((m, m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, L)),
                        np.empty((m, m, L)), np.empty((m, m, 2, L)), np.empty((m, m, G, L)),
                        np.empty((m, m, Q, L)))
     for i in range(m):
         for l in range(L):
             p = pid[i, l]
             for k in range(m):
-                det.deg[i, k, l] = plans.det_deg[p, k]
                 det.inv_std[i, k, l] = plans.det_inv_std[p, i, k]
                 det.mode[i, k, l] = plans.det_mode[p, i, k]
                 det.fit[i, k, 0, l] = plans.det_fit[p, i, k, 0]
                 det.fit[i, k, 1, l] = plans.det_fit[p, i, k, 1]
                 for j in range(m):
+                    det.out[i, k, j, l] = plans.det_out[p, i, k, j]
                     det.gain[i, k, j, l] = plans.det_gain[p, i, k, j]
                 for g in range(G):
                     det.gate[i, k, g, l] = plans.det_gate[p, i, k, g]
@@ -76,7 +78,7 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
 
 class LaneScratch(NamedTuple):
     """Scratch of :func:`sequential_lanes` for one block: tmp (m, n, L); e, x, sxx, coef,
-    norm, best, dd, en (L,) floats; u (L,) int64 and uf (L,) the same counts as floats;
+    norm, best, dd, en, f (L,) floats; u (L,) int64 and uf (L,) the same counts as floats;
     armed, live, skip (L,) bool."""
 
     tmp: np.ndarray
@@ -93,6 +95,7 @@ class LaneScratch(NamedTuple):
     live: np.ndarray
     en: np.ndarray
     skip: np.ndarray
+    f: np.ndarray
 
 
 @njit(cache=True)
@@ -101,7 +104,8 @@ def lane_scratch(m, n, L):  # pragma: no cover - compiled
     return LaneScratch(np.empty((m, n, L)), np.empty(L), np.empty(L), np.empty(L), np.empty(L),
                        np.empty(L), np.empty(L), np.empty(L), np.empty(L, dtype=np.int64),
                        np.empty(L), np.empty(L, dtype=np.bool_),
-                       np.empty(L, dtype=np.bool_), np.empty(L), np.empty(L, dtype=np.bool_))
+                       np.empty(L, dtype=np.bool_), np.empty(L), np.empty(L, dtype=np.bool_),
+                       np.empty(L))
 
 
 @njit(cache=True, inline="always")
@@ -121,170 +125,188 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
     (m, n, L) m: its estimate row before and after this period's update; track (m, L): its
     roster; fdi: the block's :class:`~swarmftc.core.records.Schedule`; plans: the shared
     :class:`~swarmftc.core.records.Plans`; det: the block's :class:`LaneDetector`; pid
-    (L,): its plan per lane; team: the graph and gains; scr: a :class:`LaneScratch`.
+    (L,): its plan per lane; team: the gains; scr: a :class:`LaneScratch`.
     Writes ``fdi.seq_stat[i]`` and, per lane, whether the tests decide (armed) into
     ``scr.armed``."""
     zh, total, counts, sums = fdi.seq_zh[i], fdi.seq_total[i], fdi.seq_count[i], \
         fdi.seq_sums[i]
-    power, stat, limit = fdi.seq_power[i], fdi.seq_stat[i], fdi.seq_limit[i]
+    power, stat, limit, acc = fdi.seq_power[i], fdi.seq_stat[i], fdi.seq_limit[i], \
+        fdi.seq_acc[i]
     held = fdi.seq_held[i]
-    deg, gain, inv, mode = det.deg[i], det.gain[i], det.inv_std[i], det.mode[i]
+    out, gain, inv, mode = det.out[i], det.gain[i], det.inv_std[i], det.mode[i]
     fit, gate, energy = det.fit[i], det.gate[i], det.energy[i]
-    ptr, idx, dtko = team.ptr, team.idx, team.dt * team.ko
-    inv_dtko = 1.0 / dtko
+    inv_dtko = 1.0 / (team.dt * team.ko)
     lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
     us, uf, armed, live, dd = scr.u, scr.uf, scr.armed, scr.live, scr.dd
-    en, skip = scr.en, scr.skip
+    en, skip, fl = scr.en, scr.skip, scr.f
     m, n, L = own.shape
     G = lags.shape[0]
     levels = sums.shape[1]
     mask = sums.shape[2] - 1   # RING slots per level, a power of two
+    block = plans.det_block
+    ends = (s + 1) % block == 0   # this step ends a block: a sample (every lane's)
+    bs = s // block
+    same = True   # every lane's observer on one plan: F_k^b read once, not per lane
     for l in range(L):
         armed[l] = s >= fdi.seq_arm_at[i, l]
-    cur, prev = s & mask, (s - 1) & mask   # the slots by step: every lane's
-    top_s = 0   # the lags whose stride divides s (a prefix of the grid)
-    while top_s < G and (s & (stride[top_s] - 1)) == 0:
+        same &= pid[l] == pid[0]
+    cur, prev = bs & mask, (bs - 1) & mask   # the slots by block: every lane's
+    top_s = 0   # the lags whose stride divides bs (a prefix of the grid)
+    while top_s < G and (bs & (stride[top_s] - 1)) == 0:
         top_s += 1
     for k in range(m):
-        # which lanes test k, and how many samples each has (a lag needs L <= u)
-        u_max = 0   # the most samples of a lane that tests k: the lags it reaches
-        for l in range(L):
-            u = counts[k, l]
-            us[l] = u
-            uf[l] = float(u)
-            live[l] = track[k, l] & armed[l] & (u > 0)
-            u_max = max(u_max, u if live[l] else 0)
-        top_max = 0
-        while top_max < top_s and lags[top_max] <= u_max:
-            top_max += 1
-        # tmp = F_k zh = zh - dt k_o (L zh + e_k zh_k), on each lane's roster
-        for i2 in range(m):
-            one = 1.0 if i2 == k else 0.0
-            for a in range(n):
-                for l in range(L):
-                    tmp[i2, a, l] = (deg[i2, l] + one) * zh[k, i2, a, l]
-            for jj in range(ptr[i2], ptr[i2 + 1]):
-                j = idx[jj]
-                for a in range(n):
-                    for l in range(L):
-                        tmp[i2, a, l] -= zh[k, j, a, l] if track[j, l] else 0.0
-            for a in range(n):
-                for l in range(L):
-                    tmp[i2, a, l] = zh[k, i2, a, l] - dtko * tmp[i2, a, l]
-        for l in range(L):   # the slow mode's regressor mode^u, less what came before
-            u = us[l]
-            x = power[k, 0, l] * mode[k, l] if u > 0 else 1.0
-            sxx = power[k, 1, l]
-            coef = x / sxx if u > 0 else 0.0
-            xs[l] = x
-            sxxs[l] = sxx
-            coefs[l] = coef
-            norms[l] = inv[k, l] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
         for a in range(n):
             for l in range(L):
-                e[l] = ((nxt[k, a, l] - own[k, a, l]) - (zh[k, i, a, l] - tmp[i, a, l])) \
-                    * inv_dtko
+                t = acc[k, a, l] + (nxt[k, a, l] - own[k, a, l])
+                acc[k, a, l] = t if track[k, l] else acc[k, a, l]
+        if ends:   # a sample in every lane: innovations, prefix sums, the lags due
+            # which lanes test k, and how many samples each has (a lag needs L <= u)
+            u_max = 0   # the most samples of a lane that tests k: the lags it reaches
+            for l in range(L):
+                u = counts[k, l]
+                us[l] = u
+                uf[l] = float(u)
+                live[l] = track[k, l] & armed[l] & (u > 0)
+                u_max = max(u_max, u if live[l] else 0)
+            top_max = 0
+            while top_max < top_s and lags[top_max] <= u_max:
+                top_max += 1
+            # tmp = F_k^b zh (zero off each lane's roster)
             for i2 in range(m):
-                for l in range(L):
-                    upd = tmp[i2, a, l] + gain[k, i2, l] * e[l]
-                    zh[k, i2, a, l] = upd if track[i2, l] & track[k, l] else zh[k, i2, a, l]
-            for l in range(L):   # (lanes that do not test k keep their sums)
-                w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
-                s0 = sums[k, 0, prev, 0, a, l] + w
-                s1 = sums[k, 0, prev, 1, a, l] + (us[l] - 1) * w
-                s2 = sums[k, 0, prev, 2, a, l] + w * w
-                sums[k, 0, cur, 0, a, l] = s0 if live[l] else sums[k, 0, cur, 0, a, l]
-                sums[k, 0, cur, 1, a, l] = s1 if live[l] else sums[k, 0, cur, 1, a, l]
-                sums[k, 0, cur, 2, a, l] = s2 if live[l] else sums[k, 0, cur, 2, a, l]
-            for l in range(L):
-                t = total[k, a, l] + xs[l] * e[l]
-                total[k, a, l] = t if track[k, l] & armed[l] else total[k, a, l]
-        r = 1   # level r keeps P at every 2^r-th step: at slot (s >> r) & mask
-        while r < levels and (s & ((1 << r) - 1)) == 0:
-            slot_r = (s >> r) & mask
-            for c in range(sums.shape[3]):
                 for a in range(n):
                     for l in range(L):
-                        sums[k, r, slot_r, c, a, l] = (sums[k, 0, cur, c, a, l] if live[l]
-                                                       else sums[k, r, slot_r, c, a, l])
-            r += 1
-        for l in range(L):
-            if track[k, l] & armed[l]:
-                power[k, 0, l] = xs[l]
-                power[k, 1, l] = sxxs[l] + xs[l] * xs[l]
-                counts[k, l] = us[l] + 1
-        r = 0   # the levels tested now start again (in the lanes that test k)
-        while r < levels and (s & ((1 << r) - 1)) == 0:
-            for l in range(L):
-                held[k, r, l] = -np.inf if live[l] else held[k, r, l]
-            r += 1
-        r = 0
-        h = 0          # the next lag group
-        gated = 0      # lags before this are in a group whose bound skips them in the
-        g = 0          # lanes where skip is set (not in every lane: they are looked at)
-        while g < top_max:   # lag g in every lane (masked where not due)
-            lag = lags[g]
-            lagf = float(lag)
-            while (1 << r) < stride[g]:
+                        tmp[i2, a, l] = 0.0
+                for j in range(m):
+                    if same:
+                        f = plans.det_lift[pid[0], k, i2, j]
+                        for a in range(n):
+                            for l in range(L):
+                                tmp[i2, a, l] += f * zh[k, j, a, l]
+                    else:
+                        for l in range(L):
+                            fl[l] = plans.det_lift[pid[l], k, i2, j]
+                        for a in range(n):
+                            for l in range(L):
+                                tmp[i2, a, l] += fl[l] * zh[k, j, a, l]
+            for l in range(L):   # the slow mode's regressor mode^u, less what came before
+                u = us[l]
+                x = power[k, 0, l] * mode[k, l] if u > 0 else 1.0
+                sxx = power[k, 1, l]
+                coef = x / sxx if u > 0 else 0.0
+                xs[l] = x
+                sxxs[l] = sxx
+                coefs[l] = coef
+                norms[l] = inv[k, l] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
+            for a in range(n):
+                for l in range(L):   # the predicted sample, then the innovation
+                    e[l] = 0.0
+                for j in range(m):
+                    for l in range(L):
+                        e[l] += out[k, j, l] * zh[k, j, a, l]
+                for l in range(L):
+                    e[l] = acc[k, a, l] * inv_dtko - e[l]
+                    acc[k, a, l] = 0.0 if track[k, l] else acc[k, a, l]
+                for i2 in range(m):
+                    for l in range(L):
+                        upd = tmp[i2, a, l] + gain[k, i2, l] * e[l]
+                        zh[k, i2, a, l] = upd if track[i2, l] & track[k, l] else zh[k, i2, a, l]
+                for l in range(L):   # (lanes that do not test k keep their sums)
+                    w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
+                    s0 = sums[k, 0, prev, 0, a, l] + w
+                    s1 = sums[k, 0, prev, 1, a, l] + (us[l] - 1) * w
+                    s2 = sums[k, 0, prev, 2, a, l] + w * w
+                    sums[k, 0, cur, 0, a, l] = s0 if live[l] else sums[k, 0, cur, 0, a, l]
+                    sums[k, 0, cur, 1, a, l] = s1 if live[l] else sums[k, 0, cur, 1, a, l]
+                    sums[k, 0, cur, 2, a, l] = s2 if live[l] else sums[k, 0, cur, 2, a, l]
+                for l in range(L):
+                    t = total[k, a, l] + xs[l] * e[l]
+                    total[k, a, l] = t if track[k, l] & armed[l] else total[k, a, l]
+            r = 1   # level r keeps P at every 2^r-th block: at slot (bs >> r) & mask
+            while r < levels and (bs & ((1 << r) - 1)) == 0:
+                slot_r = (bs >> r) & mask
+                for c in range(sums.shape[3]):
+                    for a in range(n):
+                        for l in range(L):
+                            sums[k, r, slot_r, c, a, l] = (sums[k, 0, cur, c, a, l] if live[l]
+                                                           else sums[k, r, slot_r, c, a, l])
                 r += 1
-            if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
-                end = groups[h, 1]
-                old = ((s - lags[end - 1]) >> r) & mask
-                e2c, e2o = sums[k, 0, cur, 2], sums[k, r, old, 2]
+            for l in range(L):
+                if track[k, l] & armed[l]:
+                    power[k, 0, l] = xs[l]
+                    power[k, 1, l] = sxxs[l] + xs[l] * xs[l]
+                    counts[k, l] = us[l] + 1
+            r = 0   # the levels tested now start again (in the lanes that test k)
+            while r < levels and (bs & ((1 << r) - 1)) == 0:
                 for l in range(L):
-                    en[l] = 0.0
-                for a in range(n):
+                    held[k, r, l] = -np.inf if live[l] else held[k, r, l]
+                r += 1
+            r = 0
+            h = 0          # the next lag group
+            gated = 0      # lags before this are in a group whose bound skips them in the
+            g = 0          # lanes where skip is set (not in every lane: they are looked at)
+            while g < top_max:   # lag g in every lane (masked where not due)
+                lag = lags[g]
+                lagf = float(lag)
+                while (1 << r) < stride[g]:
+                    r += 1
+                if h < groups.shape[0] and groups[h, 0] == g:   # a group's energy bound
+                    end = groups[h, 1]
+                    old = ((bs - lags[end - 1]) >> r) & mask
+                    e2c, e2o = sums[k, 0, cur, 2], sums[k, r, old, 2]
                     for l in range(L):
-                        en[l] += e2c[a, l] - e2o[a, l]
-                bk, hk, lk = energy[k, h], held[k, r], limit[k]
-                h += 1
-                every = True   # the bound skips the group in every lane that tests it
-                for l in range(L):
-                    val = lk[l] * en[l] * bk[l]
-                    due = live[l] & (lagf <= uf[l])
-                    sk = val < lk[l]
-                    skip[l] = sk
-                    every &= sk | ~due
-                    hk[l] = val if due & sk & (val > hk[l]) else hk[l]
-                if every:
-                    g = end
-                    continue
-                gated = end
-            inside = g < gated
-            old = ((s - lag) >> r) & mask   # P(v - lag) at level r (s - lag: a multiple
-            c0, c1 = sums[k, 0, cur, 0], sums[k, 0, cur, 1]   # of 2^r, as lag and s are)
-            o0, o1 = sums[k, r, old, 0], sums[k, r, old, 1]
-            p, q = fit[k, 0], fit[k, 1]
-            if n == 2:   # |D|^2 over the axes in one pass (the plane: most teams)
-                for l in range(L):
-                    da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
-                    db = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 1, l)
-                    dd[l] = da * da + db * db
-            else:
-                for l in range(L):
-                    da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
-                    dd[l] = da * da
-                for a in range(1, n):
+                        en[l] = 0.0
+                    for a in range(n):
+                        for l in range(L):
+                            en[l] += e2c[a, l] - e2o[a, l]
+                    bk, hk, lk = energy[k, h], held[k, r], limit[k]
+                    h += 1
+                    every = True   # the bound skips the group in every lane that tests it
                     for l in range(L):
-                        da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l)
-                        dd[l] += da * da
-            hit = False   # held: the bound where it is under the threshold, and lanes
-            gk, hk, lk = gate[k, g], held[k, r], limit[k]   # where the lag is not due keep
-            for l in range(L):                              # theirs
-                val = lk[l] * dd[l] * gk[l]
-                due = live[l] & (lagf <= uf[l]) & ~(inside & skip[l])
-                hit |= due & (val >= lk[l])
-                hk[l] = val if due & (val > hk[l]) & (val < lk[l]) else hk[l]
-            if hit:   # the simple bound reaches the threshold: the statistic (rare)
-                for l in range(L):
+                        val = lk[l] * en[l] * bk[l]
+                        due = live[l] & (lagf <= uf[l])
+                        sk = val < lk[l]
+                        skip[l] = sk
+                        every &= sk | ~due
+                        hk[l] = val if due & sk & (val > hk[l]) else hk[l]
+                    if every:
+                        g = end
+                        continue
+                    gated = end
+                inside = g < gated
+                old = ((bs - lag) >> r) & mask   # P(v - lag) at level r (bs - lag: a multiple
+                c0, c1 = sums[k, 0, cur, 0], sums[k, 0, cur, 1]   # of 2^r, as lag and bs are)
+                o0, o1 = sums[k, r, old, 0], sums[k, r, old, 1]
+                p, q = fit[k, 0], fit[k, 1]
+                if n == 2:   # |D|^2 over the axes in one pass (the plane: most teams)
+                    for l in range(L):
+                        da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
+                        db = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 1, l)
+                        dd[l] = da * da + db * db
+                else:
+                    for l in range(L):
+                        da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, 0, l)
+                        dd[l] = da * da
+                    for a in range(1, n):
+                        for l in range(L):
+                            da = _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l)
+                            dd[l] += da * da
+                hit = False   # held: the bound where it is under the threshold, and lanes
+                gk, hk, lk = gate[k, g], held[k, r], limit[k]   # where the lag is not due keep
+                for l in range(L):                              # theirs
                     val = lk[l] * dd[l] * gk[l]
                     due = live[l] & (lagf <= uf[l]) & ~(inside & skip[l])
-                    if due & (val >= lk[l]):
-                        val = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
-                        hk[l] = val if val > hk[l] else hk[l]
-            g += 1
+                    hit |= due & (val >= lk[l])
+                    hk[l] = val if due & (val > hk[l]) & (val < lk[l]) else hk[l]
+                if hit:   # the simple bound reaches the threshold: the statistic (rare)
+                    for l in range(L):
+                        val = lk[l] * dd[l] * gk[l]
+                        due = live[l] & (lagf <= uf[l]) & ~(inside & skip[l])
+                        if due & (val >= lk[l]):
+                            val = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
+                            hk[l] = val if val > hk[l] else hk[l]
+                g += 1
         for l in range(L):   # each lag at its last test
             best[l] = -np.inf
         for r in range(levels):
