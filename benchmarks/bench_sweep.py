@@ -6,10 +6,12 @@ the same trials one by one (target: at least 10x); the same 1,000 trials as a sw
 the local process pool and on a local Dask cluster of 2 worker processes; then the tests
 on the residuals side by side on the same trials (``--test-trials``, the paper scenario with
 a 0.01 m/s fault per axis): each test batched as SIMD lanes (the default) and in per-trial
-loops (target of the sequential tests cusum and glr: at most 1.5x the threshold test in
-lanes).
+loops, and the sequential tests on block sums (``fdi.block``, ``--blocks``) in lanes
+(target of the sequential tests cusum and glr: at most 1.5x the threshold test in lanes).
+A row's delay is the median over the trials of the last observer's first isolation of the
+faulty robot, after the fault's start.
 
-    python benchmarks/bench_sweep.py [--trials 1000] [--test-trials 200]
+    python benchmarks/bench_sweep.py [--trials 1000] [--test-trials 200] [--blocks 4,8]
 """
 
 from __future__ import annotations
@@ -32,25 +34,45 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--test-trials", type=int, default=200)
     ap.add_argument("--only-tests", action="store_true", help="only the tests' comparison")
+    ap.add_argument("--blocks", default="4", help="fdi.block values for the sequential "
+                    "tests in lanes, besides 1 (comma-separated; '' for none)")
     args = ap.parse_args()
     n = args.trials
     if not args.only_tests:
         throughput(n)
-    compare_tests(args.test_trials)
+    compare_tests(args.test_trials, [int(b) for b in args.blocks.split(",") if b.strip()])
 
 
-def compare_tests(n: int) -> None:
+def _median_delay(results, start: float, robot: int) -> float:
+    """Median over the trials of the last observer's first isolation of ``robot`` after
+    ``start`` (s; inf where not every other observer isolated it)."""
+    import numpy as np
+
+    delays = []
+    for r in results:
+        first: dict[int, float] = {}
+        for d in r.summary()["detections"]:
+            if d["robot"] == robot and d["observer"] != robot:
+                first.setdefault(d["observer"], d["time"])
+        team = len(r.summary()["final"]["team"]) + len(r.summary()["exclusions"])
+        delays.append(max(first.values()) - start if len(first) == team - 1 else np.inf)
+    return float(np.median(delays))
+
+
+def compare_tests(n: int, blocks: list[int]) -> None:
     """The three tests on the same ``n`` trials (compiled first), side by side."""
     sc = swarmftc.load_scenario(PAPER).replace(
         fdi={"design_fault": 0.0141},
         faults=[{"robot": 2, "start": 60.0, "kind": "constant", "value": [0.01, 0.01]}])
     trials = [Trial(seed=20_000 + b) for b in range(n)]
-    runs = [(f"{test}, {'lanes' if lanes else 'per-trial loops'}", test, lanes)
+    runs = [(f"{test}, {'lanes' if lanes else 'per-trial loops'}", test, lanes, 1)
             for test in ("threshold", "cusum", "glr") for lanes in (True, False)]
+    runs += [(f"{test}, block {b}, lanes", test, True, b) for test in ("cusum", "glr")
+             for b in blocks if b != 1]
     print(f"\ntests on the residuals: {n} trials of the paper scenario, 0.01 m/s per axis")
     times = {}
-    for label, test, lanes in runs:
-        one = sc.replace(fdi={"test": test})
+    for label, test, lanes, block in runs:
+        one = sc.replace(fdi={"test": test, "block": block})
         simulate_batch(one, trials[:4], record_every=1000, residuals=False, lanes=lanes)
         t0 = time.perf_counter()
         res = simulate_batch(one, trials, record_every=1000, residuals=False, lanes=lanes)
@@ -58,7 +80,8 @@ def compare_tests(n: int) -> None:
         found = sum(r.summary()["detections"] != [] for r in res)
         base = times["threshold, lanes"]
         print(f"{label:28s} {times[label]:7.2f} s  ({times[label] / n * 1e3:6.1f} ms/trial; "
-              f"{times[label] / base:5.2f}x the lanes)  detected in {found}/{n}")
+              f"{times[label] / base:5.2f}x the lanes)  detected in {found}/{n}, median "
+              f"delay {_median_delay(res, 60.0, 2):.2f} s")
 
 
 def throughput(n: int) -> None:

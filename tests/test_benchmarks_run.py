@@ -23,7 +23,7 @@ def test_bench_sweep_runs():
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     for fragment in ["batched", "one by one", "local pool", "Dask", "per-trial loops",
-                     "cusum", "glr"]:
+                     "cusum", "glr", "block 4, lanes", "median delay"]:
         assert fragment in proc.stdout
 
 

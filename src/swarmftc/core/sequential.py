@@ -35,6 +35,11 @@ over every change time, ``R_t``, has ``R_t - t`` a martingale, and the rule that
 ``max log Lambda >= log A`` (a subset of change times, any lag grid) has a mean time to a
 false alarm of at least ``A`` samples (``A`` times the number of scales for ``glr``).
 ``A`` is set from ``fdi.false_alarm_rate`` per robot-hour with the robot's ``m`` tests.
+
+With ``fdi.block = b`` a sample is the sum of ``b`` consecutive residuals: the output of
+the lifted model at the block rate (:func:`lifted_model`: ``F_k^b``, the block's output row,
+its ``b`` noise samples in state and output), whose predictor, signature and thresholds
+follow as above with every count in samples of ``b`` periods.
 """
 
 from __future__ import annotations

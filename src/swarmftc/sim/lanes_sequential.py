@@ -6,9 +6,10 @@ same operations in the same order per lane, so that each lane's statistics are t
 trial run alone (``tests/test_batch.py`` holds them equal, bit for bit). Where the
 per-trial code skips work (a robot off the roster, a test not armed, its first sample) the
 lanes compute and keep the old value instead (a subtraction of 0.0 where it skips one: the
-same bits). The prefix sums' slots and the lags due go by the step, which every lane of a
-block shares, not by each test's sample count (which restarts differ), so every loop runs
-over contiguous lanes; a lag longer than a lane's samples is masked.
+same bits). The prefix sums' slots and the lags due go by the step's block (``fdi.block``
+periods), which every lane of a block shares, not by each test's sample count (which
+restarts differ), so every loop runs over contiguous lanes; a lag longer than a lane's
+samples is masked.
 
 Layout, per block (lane last): the :class:`~swarmftc.core.records.Schedule`'s ``seq_zh``
 (m, m, m, n, L) [observer, robot, state, axis]; ``seq_total``, ``seq_acc`` (m, m, n, L);
