@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -92,17 +94,22 @@ def test_lanes_equal_the_per_trial_loops(paper_scenario, recovery, loss):
         assert all(r.summary()["recoveries"] for r in lanes[2::4])
 
 
-@pytest.mark.parametrize("test,recovery,block", [("cusum", {"strategy": "exclude"}, 3),
-                                                 ("glr", {"strategy": "grace", "grace": 5.0},
-                                                  1)])
+@pytest.mark.parametrize("test,recovery,block,sparse", [
+    ("cusum", {"strategy": "exclude"}, 3, False),
+    ("glr", {"strategy": "grace", "grace": 5.0}, 1, False),
+    ("cusum", {"strategy": "exclude"}, 2, True)])
 def test_sequential_tests_in_lanes_equal_the_per_trial_loops(paper_scenario, test, recovery,
-                                                             block):
+                                                             block, sparse, monkeypatch):
     """The sequential tests in SIMD lanes (``sim.lanes_sequential``: lanes at one sample
     count, then apart once a test restarts after an isolation or a resize, and on different
     roster plans) against each trial in its own loop: every recorded number (the tests'
     statistics among them), isolation and resize, with small faults (found by the
     sequential test only), the paper's, and one that stops (under grace: cleared in some);
-    on samples of one residual and on sums of three (``fdi.block``)."""
+    on samples of one residual and on sums of two or three (``fdi.block``), the
+    predictors' ``F_k^b`` dense or as products through the graph."""
+    from swarmftc import detectors
+
+    monkeypatch.setattr(detectors, "DENSE_COST", math.inf if sparse else 0.0)
     sc = paper_scenario.replace(
         fdi={"test": test, "design_fault": 0.014, "block": block}, recovery=recovery,
         sim={"duration": 50.0},

@@ -19,6 +19,7 @@ from scipy.stats import chi
 import swarmftc
 from swarmftc.analysis import plot_residuals, plot_test_statistic
 from swarmftc.core import information, sequential
+from swarmftc.detectors import sparse_products
 from swarmftc.errors import ScenarioError
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
@@ -151,6 +152,30 @@ def test_riccati_where_the_doubling_stalls():
             np.testing.assert_array_equal(p, qz)
         else:
             assert cb @ qz @ cb + r == pytest.approx(cb @ p @ cb + r, rel=1e-8)
+
+
+def test_riccati_where_the_doubling_converges_to_no_solution():
+    """30 robots on a ring with chords, observer 10 about robot 7 (far from it, so the
+    sums carry only the rounding floor of their own, 1.16e-9 m): the doubling settles on
+    a matrix that leaves the equation a residual of order 1 (an innovation variance under
+    0); the solution returned solves it, and agrees with the plain recursion."""
+    m = 30
+    lap = _lap(m, [(j, (j + 2) % m) for j in range(m)])
+    ko, dt, std, floor, block = 5.0, 0.01, 0.0015, 1.1637797403188986e-09, 2
+    a = sequential.a_matrix(lap, 6)
+    f = np.eye(m) - dt * ko * a
+    b = -dt * ko * np.eye(m)[6]
+    lift, cb, g, h = sequential.lifted_model(f, b, a[9], 0.0, block)
+    q, cross = std ** 2 * g @ g.T, std ** 2 * g @ h
+    r = std ** 2 * h @ h + block * floor ** 2
+    p = sequential.riccati(lift, cb, q, r, cross)
+    assert sequential.riccati_residual(lift, cb, q, r, cross, p) <= 1e-8
+    it = q.copy()
+    for _ in range(2000):
+        k = lift @ it @ cb + cross
+        it = lift @ it @ lift.T - np.outer(k, k) / (cb @ it @ cb + r) + q
+    assert cb @ p @ cb + r > 0
+    assert cb @ p @ cb + r == pytest.approx(cb @ it @ cb + r, rel=1e-6)
 
 
 def test_log_sphere_mean():
@@ -325,6 +350,39 @@ def test_no_false_alarm_in_an_hour(test, block):
     """Five fault-free robot-hours (the design allows 0.005 false alarms in them)."""
     sc = _paper(test).replace(sim={"duration": 3600.0}, fdi={"block": block})
     assert swarmftc.simulate(sc).summary()["false_alarms"] == []
+
+
+@pytest.mark.parametrize("block", [1, 2, 3])
+def test_predictors_dense_or_through_the_graph(block, monkeypatch):
+    """``F_k^b zh`` as one dense product or ``b`` products through the graph
+    (``detectors.sparse_products`` picks the cheaper; both forced here): the same
+    isolations and resizes, the statistics equal to rounding."""
+    from swarmftc import detectors
+
+    sc = _paper("glr", value=[0.05, 0.05]).replace(
+        sim={"duration": 66.0, "record_every": 10}, fdi={"block": block})
+    runs = []
+    for cost in (0.0, math.inf):   # dense, sparse
+        monkeypatch.setattr(detectors, "DENSE_COST", cost)
+        assert swarmftc.TeamDesign(sc).detectors.stacked([frozenset()]).sparse == (cost > 0)
+        runs.append(swarmftc.simulate(sc))
+    dense, sparse = runs
+    assert dense.isolations == sparse.isolations and len(dense.isolations) >= 5
+    assert dense.resizes == sparse.resizes
+    live = np.isfinite(dense.statistic)
+    assert live.mean() > 0.3
+    np.testing.assert_array_equal(live, np.isfinite(sparse.statistic))
+    np.testing.assert_allclose(sparse.statistic[live], dense.statistic[live], rtol=1e-8,
+                               atol=1e-9)
+
+
+def test_sparse_products_where_they_are_cheaper():
+    """Dense ``F_k^b`` takes ``m^2`` operations per residual (about half the time each),
+    ``b`` graph products ``b (d + 3) m`` (``d`` the mean in-degree): the paper's team
+    (m 5, d 2) dense; 30 robots at d 2 sparse up to b = 2."""
+    assert not sparse_products(5, 10, 1)
+    assert sparse_products(30, 60, 1) and sparse_products(30, 60, 2)
+    assert not sparse_products(30, 60, 3)
 
 
 @pytest.mark.parametrize("block", [1, 3])

@@ -12,6 +12,17 @@ from .core import sequential as sq
 from .core.records import Detector, Schedule, Sequential, new_sequential, no_detector
 
 KINDS = {"threshold": 0, "cusum": 1, "glr": 2}
+DENSE_COST = 0.5   # a dense F_k^b takes m^2 operations per residual, b products through
+#                    the graph b (mean in-degree + 3) m; the dense ones vectorise, about
+#                    twice as fast per operation (30 robots, 2026-12-24)
+
+
+def sparse_products(m: int, links: int, block: int) -> bool:
+    """Whether a team of ``m`` robots with ``links`` in-links applies ``F_k^block`` to its
+    predictors as ``block`` products through the graph: where that is cheaper than one
+    dense product, ``block (links / m + 3) m < DENSE_COST m^2`` (large teams, short
+    blocks)."""
+    return block * (links / m + 3) * m < DENSE_COST * m * m
 
 
 class Detectors:
@@ -64,13 +75,15 @@ class Detectors:
         if not self.active:
             return no_detector(len(keys), self.design.m)
         rows = [self.rows(k) for k in keys]
-        fields = ("lift", "out", "gain", "inv_std", "fit", "mode", "curv", "gate", "energy",
+        fields = ("deg", "lift", "out", "gain", "inv_std", "fit", "mode", "curv", "gate", "energy",
                   "alpha", "beta", "limit")
         # C order whatever the rows' (the lag columns are fancy-indexed): one type
         # signature of the compiled loops for every test, so one compilation
         arrays = {f: np.ascontiguousarray(np.stack([r[f] for r in rows])) for f in fields}
-        return Detector(self.kind, self.nu, self.block, self.lags, self.stride, self.groups,
-                        **arrays)
+        d = self.design
+        sparse = sparse_products(d.m, len(d.nbr_idx), self.block)
+        return Detector(self.kind, self.nu, self.block, sparse, self.lags, self.stride,
+                        self.groups, **arrays)
 
     def settle_steps(self, excluded: frozenset[int] = frozenset()) -> int:
         """Steps the roster's predictors take to settle (``settle`` samples, and the rest

@@ -182,10 +182,13 @@ class Detector(NamedTuple):
     arrays of no entries for the threshold test (``kind`` 0).
 
     kind: 0 threshold, 1 cusum, 2 glr. design: cusum's fault norm (m/s). block: steps per
-    sample (a sample is the sum of ``block`` consecutive residuals). lags (G,), stride (G,)
+    sample (a sample is the sum of ``block`` consecutive residuals). sparse: the predictors
+    apply ``F_k`` through the graph ``block`` times (with ``deg``), not ``lift`` (the
+    cheaper, :class:`~swarmftc.detectors.Detectors`). lags (G,), stride (G,)
     int64: the lags tested (samples) and every how many samples. groups (Q, 2) int64: the
     lag groups an energy bound may skip, [first, end) indices into ``lags``
-    (:func:`~swarmftc.core.sequential.energy_groups`). lift (P, m, m, m): each roster's
+    (:func:`~swarmftc.core.sequential.energy_groups`). deg (P, m): each roster's
+    in-degrees. lift (P, m, m, m): each roster's
     ``F_k^block`` [robot, row, column]; out (P, m, m, m): each residual's output row over a
     block [observer, robot, state]; gain (P, m, m, m): each residual's predictor gain
     [observer, robot, state]; inv_std (P, m, m) 1/m: its innovations'
@@ -202,9 +205,11 @@ class Detector(NamedTuple):
     kind: int
     design: float
     block: int
+    sparse: bool
     lags: np.ndarray
     stride: np.ndarray
     groups: np.ndarray
+    deg: np.ndarray
     lift: np.ndarray
     out: np.ndarray
     gain: np.ndarray
@@ -222,8 +227,9 @@ class Detector(NamedTuple):
 def no_detector(plans: int, m: int) -> Detector:
     """The threshold test's (empty) :class:`Detector` for ``plans`` plans of ``m`` robots."""
     z = np.zeros((plans, 0, 0, 0))
-    return Detector(0, 0.0, 1, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
-                    np.zeros((0, 2), dtype=np.int64), z, z, z,
+    return Detector(0, 0.0, 1, False, np.zeros(0, dtype=np.int64),
+                    np.zeros(0, dtype=np.int64), np.zeros((0, 2), dtype=np.int64),
+                    np.zeros((plans, 0)), z, z, z,
                     np.zeros((plans, 0, 0)), z, np.zeros((plans, 0, 0)), z, z, z,
                     np.zeros((plans, 0, 0, 0, 0)),
                     np.zeros((plans, 0, 0, 0, 0)), np.full((plans, m), np.inf))
@@ -251,9 +257,11 @@ class Plans(NamedTuple):
     det_kind: int
     det_design: float
     det_block: int
+    det_sparse: bool
     det_lags: np.ndarray
     det_stride: np.ndarray
     det_groups: np.ndarray
+    det_deg: np.ndarray
     det_lift: np.ndarray
     det_out: np.ndarray
     det_gain: np.ndarray

@@ -230,6 +230,8 @@ def fault_signature(lift, gain, cb, drive, y0, samples):  # pragma: no cover - c
 
 DOUBLING_STEPS = 200   # most doubling steps of the Riccati equation
 DOUBLING_TOL = 1e-12   # relative change of the solution at which the doubling stops
+RICCATI_RESIDUAL = 1e-8   # largest relative residual of the equation a solution may leave
+RICCATI_ITERATIONS = 20_000   # most steps of the plain recursion, the last resort
 
 
 def riccati(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
@@ -239,7 +241,8 @@ def riccati(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
     stabilising solution of the filter Riccati equation by the structure-preserving doubling
     algorithm (Chu, Fan, Lin and Wang 2004), which converges where the residual's zero at 1
     puts the pencil's eigenvalues next to the unit circle (quadratically off it); where it
-    does not converge, by :func:`riccati_qz`."""
+    does not converge to a solution (residual over :data:`RICCATI_RESIDUAL`), by
+    :func:`riccati_qz`."""
     m = len(f)
     a = (f - np.outer(cross / r, c)).T          # the cross term removed, control form
     g = np.outer(c, c) / r
@@ -254,26 +257,48 @@ def riccati(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
         done = np.abs(h_new - h).max() <= DOUBLING_TOL * np.abs(h_new).max()
         h = 0.5 * (h_new + h_new.T)
         if done:
-            return h
+            if riccati_residual(f, c, q, r, cross, h) <= RICCATI_RESIDUAL:
+                return h
+            break   # converged to what does not solve the equation (ill-conditioned)
     return riccati_qz(f, c, q, r, cross)
 
 
-RICCATI_RESIDUAL = 1e-8   # largest relative residual a QZ solution is accepted with
+def riccati_residual(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
+                     cross: np.ndarray, p: np.ndarray) -> float:
+    """The filter Riccati equation's residual at ``p``, relative to ``p``'s largest entry
+    (:func:`riccati`'s arguments)."""
+    k = f @ p @ c + cross
+    res = f @ p @ f.T - np.outer(k, k) / (c @ p @ c + r) + q - p
+    return float(np.abs(res).max() / max(np.abs(p).max(), 1e-300))
 
 
 def riccati_qz(f: np.ndarray, c: np.ndarray, q: np.ndarray, r: float,
                cross: np.ndarray) -> np.ndarray:
     """:func:`riccati` by the generalised Schur (QZ) method, where the doubling does not
-    converge (some block sums of a residual whose model has no noise of its own: the
-    doubling's matrices stay near the unit circle); checked by the equation's residual."""
+    converge or converges to what does not solve the equation (some block sums of a
+    residual whose model has no noise of its own: the doubling's matrices stay near the
+    unit circle); checked by the equation's residual. Where QZ fails too, the recursion
+    itself (at most :data:`RICCATI_ITERATIONS` steps)."""
     from scipy.linalg import solve_discrete_are
 
-    p = solve_discrete_are(f.T, c[:, None], q, np.array([[r]]), s=cross[:, None])
-    k = f @ p @ c + cross
-    res = f @ p @ f.T - np.outer(k, k) / (c @ p @ c + r) + q - p
-    if not np.abs(res).max() <= RICCATI_RESIDUAL * np.abs(p).max():
-        raise ArithmeticError("the predictor's Riccati equation did not converge")
-    return 0.5 * (p + p.T)
+    try:
+        p = solve_discrete_are(f.T, c[:, None], q, np.array([[r]]), s=cross[:, None])
+    except np.linalg.LinAlgError:   # the pencil too close to the unit circle for QZ
+        p = np.full_like(q, np.nan)
+    if riccati_residual(f, c, q, r, cross, p) <= RICCATI_RESIDUAL:
+        return 0.5 * (p + p.T)
+    p = q.copy()   # last: the Riccati recursion itself, from P = Q
+    for _ in range(RICCATI_ITERATIONS):
+        k = f @ p @ c + cross
+        nxt = f @ p @ f.T - np.outer(k, k) / (c @ p @ c + r) + q
+        nxt = 0.5 * (nxt + nxt.T)
+        if np.abs(nxt - p).max() <= DOUBLING_TOL * np.abs(nxt).max():
+            if riccati_residual(f, c, q, r, cross, nxt) <= RICCATI_RESIDUAL:
+                return nxt
+            break
+        p = nxt
+    raise ArithmeticError("the predictor's Riccati equation did not converge (doubling, "
+                          "QZ and the recursion)")
 
 
 def log_threshold(rate_per_hour: float, dt: float, tests: int, kind: str) -> float:
@@ -438,11 +463,14 @@ def roster_detector(lap: np.ndarray, pos: np.ndarray, m: int, ko: float, dt: flo
     """One roster's :class:`~swarmftc.core.records.Detector` rows, full size ``m`` (the
     live robots at positions ``pos``; ``lap`` and ``variance`` (per axis, m^2) theirs;
     ``nu``: cusum's fault norm, m/s; ``block``: steps per sample, the tests run on sums of
-    ``block`` residuals and ``lags`` count samples): ``lift`` (m, m, m) [robot, row,
+    ``block`` residuals and ``lags`` count samples): ``deg`` (the roster's in-degrees),
+    ``lift`` (m, m, m) [robot, row,
     column] (``F_k^block``), ``out`` (m, m, m) [observer, robot, state] (the block sum's
     output row), ``gain``, ``inv_std``, ``fit``, ``mode``, ``curv``, ``gate``, ``alpha``,
     ``beta``, ``limit`` and ``settle`` (samples, the slowest predictor's)."""
     ml = len(pos)
+    deg = np.zeros(m)
+    deg[pos] = np.diag(lap)
     lift = np.zeros((m, m, m))
     out = np.zeros((m, m, m))
     gain = np.zeros((m, m, m))
@@ -472,9 +500,9 @@ def roster_detector(lap: np.ndarray, pos: np.ndarray, m: int, ko: float, dt: flo
     with np.errstate(divide="ignore"):   # |D|^2 at which the simple bound reaches cut
         reach = 2.0 * cut * curv if kind == "glr" else ((cut + 0.5 * nu ** 2 * curv) / nu) ** 2
         gate = np.where(curv > 0, 1.0 / reach, 0.0)
-    return {"lift": lift, "out": out, "gain": gain, "inv_std": inv, "fit": fit, "mode": mode,
-            "curv": curv, "gate": gate, "alpha": alpha, "beta": beta, "limit": limit,
-            "settle": settle}
+    return {"deg": deg, "lift": lift, "out": out, "gain": gain, "inv_std": inv, "fit": fit,
+            "mode": mode, "curv": curv, "gate": gate, "alpha": alpha, "beta": beta,
+            "limit": limit, "settle": settle}
 
 
 def arm_step(decay, std: np.ndarray, horizon: int) -> int:
@@ -498,6 +526,27 @@ __all__ = ["GLR_SCALES", "TESTS", "Whitening", "arm_step", "cusum_log_ratio", "e
 
 
 @njit(cache=True, inline="always")
+def graph_product(src, dst, k, track, deg, ptr, idx, dtko):  # pragma: no cover - compiled
+    """``dst = F_k src = src - dt k_o (L src + e_k src_k)`` (m, n) on the roster ``track``
+    (m,), through the graph (CSR ``ptr``, ``idx``; ``deg`` (m,) the roster's in-degrees;
+    ``dtko = dt k_o``); rows off the roster are left as they are."""
+    m, n = src.shape
+    for i2 in range(m):
+        if not track[i2]:
+            continue
+        c = deg[i2] + (1.0 if i2 == k else 0.0)
+        for a in range(n):
+            dst[i2, a] = c * src[i2, a]
+        for jj in range(ptr[i2], ptr[i2 + 1]):
+            j = idx[jj]
+            if track[j]:
+                for a in range(n):
+                    dst[i2, a] -= src[j, a]
+        for a in range(n):
+            dst[i2, a] = src[i2, a] - dtko * dst[i2, a]
+
+
+@njit(cache=True, inline="always")
 def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                    tmp):  # pragma: no cover - compiled
     """One observer's sequential tests at step ``s`` (module docstring); returns True if
@@ -507,7 +556,7 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     residual is ``(nxt - own) / (dt k_o)``, eq. 6); track (m,): its roster; fdi, plans: the
     records :class:`~swarmftc.core.records.Schedule` (its ``seq_*`` state) and
     :class:`~swarmftc.core.records.Plans` (its ``det_*`` constants); pid: its roster plan;
-    team: the gains; tmp (m, n): scratch.
+    team: the graph and gains; tmp (m, n): scratch.
 
     A sample is the sum of ``b = plans.det_block`` residuals (``fdi.seq_acc``), the block
     of steps ``b v' .. b v' + b - 1`` (the same blocks for every trial of a batch); at a
@@ -537,9 +586,10 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
     power, mode, acc = fdi.seq_power[slot], plans.det_mode[pid, col], fdi.seq_acc[slot]
     stat, held = fdi.seq_stat[slot], fdi.seq_held[slot]
     armed = s >= fdi.seq_arm_at[slot]
-    lift, out = plans.det_lift[pid], plans.det_out[pid, col]
+    lift, out, deg = plans.det_lift[pid], plans.det_out[pid, col], plans.det_deg[pid]
     gain, inv = plans.det_gain[pid, col], plans.det_inv_std[pid, col]
-    inv_dtko = 1.0 / (team.dt * team.ko)
+    dtko = team.dt * team.ko
+    inv_dtko = 1.0 / dtko
     limit = fdi.seq_limit[slot]
     fit, gate = plans.det_fit[pid, col], plans.det_gate[pid, col]
     lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
@@ -567,28 +617,37 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
             top = 0
             while top < lags.shape[0] and lags[top] <= u and (bs & (stride[top] - 1)) == 0:
                 top += 1
-            zk, fk = zh[k], lift[k]
-            for i2 in range(m):   # tmp = F_k^b zh (zero off the plan's roster)
-                for a in range(n):
-                    tmp[i2, a] = 0.0
-                for j in range(m):
-                    f = fk[i2, j]
-                    for a in range(n):
-                        tmp[i2, a] += f * zk[j, a]
+            zk = zh[k]
             x = power[k, 0] * mode[k] if u > 0 else 1.0   # the slow mode's regressor mode^u
             sxx = power[k, 1]
             # less the slow mode fitted to what came before: still white (u > 0)
             coef = x / sxx if u > 0 else 0.0
             norm = inv[k] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
-            for a in range(n):
-                ch = 0.0   # the predicted sample
+            for a in range(n):   # the innovation (kept in acc until the update below)
+                ch = 0.0         # the predicted sample
                 for j in range(m):
                     ch += out[k, j] * zk[j, a]
-                e = acc[k, a] * inv_dtko - ch
+                acc[k, a] = acc[k, a] * inv_dtko - ch
+            nxt_zh = tmp   # F_k^b zh: a dense product, or block products through the graph
+            if plans.det_sparse:
+                for r in range(block):   # alternately into tmp and zk: the last is nxt_zh
+                    src, nxt_zh = (zk, tmp) if r % 2 == 0 else (tmp, zk)
+                    graph_product(src, nxt_zh, k, track, deg, team.ptr, team.idx, dtko)
+            else:
+                fk = lift[k]
+                for i2 in range(m):   # (zero off the plan's roster)
+                    for a in range(n):
+                        tmp[i2, a] = 0.0
+                    for j in range(m):
+                        f = fk[i2, j]
+                        for a in range(n):
+                            tmp[i2, a] += f * zk[j, a]
+            for a in range(n):
+                e = acc[k, a]
                 acc[k, a] = 0.0
                 for i2 in range(m):
                     if track[i2]:
-                        zk[i2, a] = tmp[i2, a] + gain[k, i2] * e
+                        zk[i2, a] = nxt_zh[i2, a] + gain[k, i2] * e
                 if not armed:
                     continue
                 if u > 0:

@@ -33,11 +33,13 @@ from ..core.sequential import lag_axis_term, lag_log_ratio
 
 class LaneDetector(NamedTuple):
     """The :class:`~swarmftc.core.records.Detector` rows of each lane's plan, lane last:
-    out, gain (m, m, m, L) [observer, robot, state]; inv_std, mode (m, m, L) [observer,
+    deg (m, m, L) [observer, state]: in-degrees; out, gain (m, m, m, L) [observer, robot,
+    state]; inv_std, mode (m, m, L) [observer,
     robot]; fit (m, m, 2, L); gate (m, m, G, L); energy (m, m, Q, L) (per lag group).
     Zero-size for the threshold test. (``F_k^b``, the same for every observer of a roster,
     is read from the plans: :func:`sequential_lanes`.)"""
 
+    deg: np.ndarray
     out: np.ndarray
     gain: np.ndarray
     inv_std: np.ndarray
@@ -56,13 +58,15 @@ def lane_detector(plans, pid):  # pragma: no cover - compiled
         m = 0
     G = plans.det_lags.shape[0] if m else 0
     Q = plans.det_groups.shape[0] if m else 0
-    det = LaneDetector(np.empty((m, m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, L)),
+    det = LaneDetector(np.empty((m, m, L)), np.empty((m, m, m, L)), np.empty((m, m, m, L)),
+                       np.empty((m, m, L)),
                        np.empty((m, m, L)), np.empty((m, m, 2, L)), np.empty((m, m, G, L)),
                        np.empty((m, m, Q, L)))
     for i in range(m):
         for l in range(L):
             p = pid[i, l]
             for k in range(m):
+                det.deg[i, k, l] = plans.det_deg[p, k]
                 det.inv_std[i, k, l] = plans.det_inv_std[p, i, k]
                 det.mode[i, k, l] = plans.det_mode[p, i, k]
                 det.fit[i, k, 0, l] = plans.det_fit[p, i, k, 0]
@@ -118,6 +122,26 @@ def _axis_term(c0, o0, c1, o1, p, q, uf, lagf, a, l):  # pragma: no cover - comp
     return lag_axis_term(c0[a, l] - o0[a, l], c1[a, l] - o1[a, l], p[l], q[l], uf[l] - lagf)
 
 
+@njit(cache=True, inline="always")
+def _graph_product_lanes(src, dst, k, track, deg, ptr, idx,
+                         dtko):  # pragma: no cover - compiled
+    """:func:`~swarmftc.core.sequential.graph_product` in every lane: ``dst = F_k src``
+    (m, n, L) on each lane's roster ``track`` (m, L) (``deg`` (m, L)); a neighbour off a
+    lane's roster subtracts 0.0, and rows off it (or lanes without ``k``) keep their
+    values."""
+    m, n, L = src.shape
+    for i2 in range(m):
+        one = 1.0 if i2 == k else 0.0
+        for a in range(n):
+            for l in range(L):
+                t = (deg[i2, l] + one) * src[i2, a, l]
+                for jj in range(ptr[i2], ptr[i2 + 1]):
+                    j = idx[jj]
+                    t -= src[j, a, l] if track[j, l] else 0.0
+                t = src[i2, a, l] - dtko * t
+                dst[i2, a, l] = t if track[i2, l] & track[k, l] else dst[i2, a, l]
+
+
 @njit(cache=True)
 def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                      scr):  # pragma: no cover - compiled
@@ -135,8 +159,9 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
         fdi.seq_acc[i]
     held = fdi.seq_held[i]
     out, gain, inv, mode = det.out[i], det.gain[i], det.inv_std[i], det.mode[i]
-    fit, gate, energy = det.fit[i], det.gate[i], det.energy[i]
-    inv_dtko = 1.0 / (team.dt * team.ko)
+    fit, gate, energy, deg = det.fit[i], det.gate[i], det.energy[i], det.deg[i]
+    dtko = team.dt * team.ko
+    inv_dtko = 1.0 / dtko
     lags, stride, groups = plans.det_lags, plans.det_stride, plans.det_groups
     tmp, e, xs, sxxs, coefs, norms, best = scr.tmp, scr.e, scr.x, scr.sxx, scr.coef, \
         scr.norm, scr.best
@@ -174,23 +199,6 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
             top_max = 0
             while top_max < top_s and lags[top_max] <= u_max:
                 top_max += 1
-            # tmp = F_k^b zh (zero off each lane's roster)
-            for i2 in range(m):
-                for a in range(n):
-                    for l in range(L):
-                        tmp[i2, a, l] = 0.0
-                for j in range(m):
-                    if same:
-                        f = plans.det_lift[pid[0], k, i2, j]
-                        for a in range(n):
-                            for l in range(L):
-                                tmp[i2, a, l] += f * zh[k, j, a, l]
-                    else:
-                        for l in range(L):
-                            fl[l] = plans.det_lift[pid[l], k, i2, j]
-                        for a in range(n):
-                            for l in range(L):
-                                tmp[i2, a, l] += fl[l] * zh[k, j, a, l]
             for l in range(L):   # the slow mode's regressor mode^u, less what came before
                 u = us[l]
                 x = power[k, 0, l] * mode[k, l] if u > 0 else 1.0
@@ -200,18 +208,46 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                 sxxs[l] = sxx
                 coefs[l] = coef
                 norms[l] = inv[k, l] / math.sqrt(1.0 + x * coef) if u > 0 else 0.0
-            for a in range(n):
-                for l in range(L):   # the predicted sample, then the innovation
+            for a in range(n):   # the innovation (kept in acc until the update below)
+                for l in range(L):   # the predicted sample
                     e[l] = 0.0
                 for j in range(m):
                     for l in range(L):
                         e[l] += out[k, j, l] * zh[k, j, a, l]
                 for l in range(L):
-                    e[l] = acc[k, a, l] * inv_dtko - e[l]
+                    t = acc[k, a, l] * inv_dtko - e[l]
+                    acc[k, a, l] = t if track[k, l] else acc[k, a, l]
+            zk = zh[k]
+            nxt_zh = tmp   # F_k^b zh: a dense product, or block products through the graph
+            if plans.det_sparse:
+                for r in range(block):   # alternately into tmp and zk: the last is nxt_zh
+                    src, nxt_zh = (zk, tmp) if r % 2 == 0 else (tmp, zk)
+                    _graph_product_lanes(src, nxt_zh, k, track, deg, team.ptr, team.idx,
+                                         dtko)
+            else:   # (zero off each lane's roster)
+                for i2 in range(m):
+                    for a in range(n):
+                        for l in range(L):
+                            tmp[i2, a, l] = 0.0
+                    for j in range(m):
+                        if same:
+                            f = plans.det_lift[pid[0], k, i2, j]
+                            for a in range(n):
+                                for l in range(L):
+                                    tmp[i2, a, l] += f * zh[k, j, a, l]
+                        else:
+                            for l in range(L):
+                                fl[l] = plans.det_lift[pid[l], k, i2, j]
+                            for a in range(n):
+                                for l in range(L):
+                                    tmp[i2, a, l] += fl[l] * zh[k, j, a, l]
+            for a in range(n):
+                for l in range(L):
+                    e[l] = acc[k, a, l]
                     acc[k, a, l] = 0.0 if track[k, l] else acc[k, a, l]
                 for i2 in range(m):
                     for l in range(L):
-                        upd = tmp[i2, a, l] + gain[k, i2, l] * e[l]
+                        upd = nxt_zh[i2, a, l] + gain[k, i2, l] * e[l]
                         zh[k, i2, a, l] = upd if track[i2, l] & track[k, l] else zh[k, i2, a, l]
                 for l in range(L):   # (lanes that do not test k keep their sums)
                     w = (e[l] - total[k, a, l] * coefs[l]) * norms[l]
