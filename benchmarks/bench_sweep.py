@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 import swarmftc
 from swarmftc import Trial, simulate_batch
 from swarmftc.sweep import load_sweep, run_sweep
@@ -43,18 +45,16 @@ def main() -> None:
     compare_tests(args.test_trials, [int(b) for b in args.blocks.split(",") if b.strip()])
 
 
-def _median_delay(results, start: float, robot: int) -> float:
-    """Median over the trials of the last observer's first isolation of ``robot`` after
-    ``start`` (s; inf where not every other observer isolated it)."""
-    import numpy as np
-
+def _median_delay(summaries: list[dict], start: float, robot: int, team: int) -> float:
+    """Median over the trials (their ``summary()``) of the last observer's first isolation
+    of ``robot`` after ``start`` (s; inf where not every other of the ``team`` robots
+    isolated it)."""
     delays = []
-    for r in results:
+    for s in summaries:
         first: dict[int, float] = {}
-        for d in r.summary()["detections"]:
+        for d in s["detections"]:
             if d["robot"] == robot and d["observer"] != robot:
                 first.setdefault(d["observer"], d["time"])
-        team = len(r.summary()["final"]["team"]) + len(r.summary()["exclusions"])
         delays.append(max(first.values()) - start if len(first) == team - 1 else np.inf)
     return float(np.median(delays))
 
@@ -77,11 +77,12 @@ def compare_tests(n: int, blocks: list[int]) -> None:
         t0 = time.perf_counter()
         res = simulate_batch(one, trials, record_every=1000, residuals=False, lanes=lanes)
         times[label] = time.perf_counter() - t0
-        found = sum(r.summary()["detections"] != [] for r in res)
+        summaries = [r.summary() for r in res]
+        found = sum(s["detections"] != [] for s in summaries)
         base = times["threshold, lanes"]
         print(f"{label:28s} {times[label]:7.2f} s  ({times[label] / n * 1e3:6.1f} ms/trial; "
               f"{times[label] / base:5.2f}x the lanes)  detected in {found}/{n}, median "
-              f"delay {_median_delay(res, 60.0, 2):.2f} s")
+              f"delay {_median_delay(summaries, 60.0, 2, len(sc.team.ids)):.2f} s")
 
 
 def throughput(n: int) -> None:
