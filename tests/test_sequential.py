@@ -352,6 +352,25 @@ def test_no_false_alarm_in_an_hour(test, block):
     assert swarmftc.simulate(sc).summary()["false_alarms"] == []
 
 
+def test_block_statistics_change_only_at_a_blocks_end():
+    """On sums of 3 periods a statistic changes at a block's last step only; in between it
+    stays, but for a test restarted by an isolation, whose statistic is -inf from the next
+    period on (and NaN where the thresholds decide or off the roster)."""
+    sc = _paper("glr", value=[0.05, 0.05]).replace(
+        sim={"duration": 66.0, "record_every": 1}, fdi={"block": 3})
+    r = swarmftc.simulate(sc)
+    st, steps = r.statistic, r.steps
+    restarted = {(s + 1, i, k) for s, i, k in r.isolations}
+    ends = (steps + 1) % 3 == 0
+    moved = ~((st[1:] == st[:-1]) | (np.isnan(st[1:]) & np.isnan(st[:-1])))
+    assert moved[ends[1:]].any()   # (they do change at the ends)
+    for row, i, k in zip(*np.nonzero(moved & ~ends[1:, None, None])):
+        new = st[row + 1, i, k]
+        assert np.isnan(new) or (new == -np.inf and (steps[row + 1], i, k) in restarted), (
+            steps[row + 1], i, k, st[row, i, k], new)
+    assert any(st[s, i, k] == -np.inf for s, i, k in restarted if s < len(steps))
+
+
 @pytest.mark.parametrize("block", [1, 2, 3])
 def test_predictors_dense_or_through_the_graph(block, monkeypatch):
     """``F_k^b zh`` as one dense product or ``b`` products through the graph

@@ -709,11 +709,14 @@ def sequential_row(s, slot, col, own, nxt, track, fdi, plans, pid, team,
                     if val > held[k, r]:
                         held[k, r] = val
                     g += 1
-        best = -np.inf   # each lag at its last test (-inf before any: not armed, restarted)
-        for r in range(levels):
-            if held[k, r] > best:
-                best = held[k, r]
-        stat[k] = best
+        if ends:   # each lag at its last test (-inf before any: not armed, restarted)
+            best = -np.inf
+            for r in range(levels):
+                if held[k, r] > best:
+                    best = held[k, r]
+            stat[k] = best
+        elif counts[k] == 0:   # held changes at a block's end, or at a restart (which
+            stat[k] = -np.inf  # zeroes the count): otherwise the statistic stays
     return armed
 
 

@@ -142,7 +142,7 @@ def _graph_product_lanes(src, dst, k, track, deg, ptr, idx,
                 dst[i2, a, l] = t if track[i2, l] & track[k, l] else dst[i2, a, l]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")   # (in the period loop: a call cost 5-20 %, 2026-12-24)
 def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                      scr):  # pragma: no cover - compiled
     """Observer ``i``'s sequential tests at step ``s`` in every lane of a block (module
@@ -344,13 +344,17 @@ def sequential_lanes(s, i, own, nxt, track, fdi, plans, det, pid, team,
                             val = lag_log_ratio(plans, pid[l], i, k, g, dd[l], n)
                             hk[l] = val if val > hk[l] else hk[l]
                 g += 1
-        for l in range(L):   # each lag at its last test
-            best[l] = -np.inf
-        for r in range(levels):
+        if ends:   # each lag at its last test
             for l in range(L):
-                best[l] = held[k, r, l] if held[k, r, l] > best[l] else best[l]
-        for l in range(L):
-            stat[k, l] = best[l] if track[k, l] else -np.inf
+                best[l] = -np.inf
+            for r in range(levels):
+                for l in range(L):
+                    best[l] = held[k, r, l] if held[k, r, l] > best[l] else best[l]
+            for l in range(L):
+                stat[k, l] = best[l] if track[k, l] else -np.inf
+        else:   # held changes at a block's end, or at a restart (which zeroes the count)
+            for l in range(L):
+                stat[k, l] = stat[k, l] if track[k, l] & (counts[k, l] > 0) else -np.inf
 
 
 @njit(cache=True)
