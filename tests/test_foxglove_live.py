@@ -79,13 +79,12 @@ def _listen(port: int, until: threading.Event, got: dict, info: dict) -> None:
                     (channel["schemaName"], bytes(msg[13:])))
 
 
-def test_a_client_receives_the_live_run(tmp_path):
+def _served(tmp_path, clock: str):
+    """The paper's scenario, 14 s with the fault at 5 s, launched with ``--foxglove`` on
+    ``clock`` while a client listens: (the run's Result, what arrived per topic, the
+    server's JSON messages per op)."""
     text = (ROOT / "scenarios" / "paper.toml").read_text()
     scenario = tmp_path / "live.toml"
-    # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the first
-    # periods are slow (run first in a fresh pytest process right after a two-worker run of
-    # the rest of the suite, both a 3 s and this 5 s window saw none: not yet understood,
-    # docs/performance.md of 2026-12-23; serially and alone it passes)
     scenario.write_text(text.replace("duration = 120.0", "duration = 14.0")
                         .replace("start = 60.0", "start = 5.0"))
     port = _free_port()
@@ -95,10 +94,19 @@ def test_a_client_receives_the_live_run(tmp_path):
     client = threading.Thread(target=_listen, args=(port, done, got, info), daemon=True)
     client.start()
     try:
-        result = launch(scenario, tmp_path / "out", clock="realtime", foxglove=port)
+        result = launch(scenario, tmp_path / "out", clock=clock, foxglove=port)
     finally:
         done.set()
         client.join(timeout=30)
+    return result, got, info
+
+
+def test_a_client_receives_the_live_run(tmp_path):
+    # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the first
+    # periods are slow (under load none came: a live record the view found while its robot
+    # still filled it read as written up to its last row, and that robot stayed STALE;
+    # new_steps now fills it under another name, test_runtime_parts, 2026-12-24)
+    result, got, info = _served(tmp_path, "realtime")
     ids = list(result.ids)
     assert info["serverInfo"][0]["name"] == "swarmftc"
     advertised = {c["topic"]: (c["schemaName"], c["encoding"], c["schemaEncoding"])
@@ -132,6 +140,18 @@ def test_a_client_receives_the_live_run(tmp_path):
     assert all(lv[o] in (ros2.OK, ros2.WARN) for o in others for lv in after[:5])
     # once the processes end their records stop: STALE, as a viewer should see it
     assert levels[-1]["swarmftc/robot_1"] in (ros2.OK, ros2.WARN, ros2.STALE)
+
+
+def test_a_lockstep_run_is_served_live_too(tmp_path):
+    """``launch --foxglove`` with the default lock-step clock: its periods mark their rows
+    written as realtime ones do, so the view sends every robot's pose and the team's
+    diagnostics up to the run's end (before, it sent none)."""
+    result, got, _ = _served(tmp_path, "lockstep")
+    for rid in result.ids:
+        poses = [ros2.decode(b, k) for k, b in got.get(f"/robot_{rid}/pose", [])]
+        assert poses, rid
+        assert poses[-1].header.stamp.sec >= 13   # up to the end of the 14 s run
+    assert got.get("/diagnostics") and result.exclusions
 
 
 def test_a_taken_port_is_a_clear_error(tmp_path):

@@ -56,6 +56,9 @@ def test_lockstep_processes_reproduce_the_simulation(tmp_path, topology):
     for rid in [1, 2, 3, 4, 5]:
         log = np.load(work / f"robot-{rid}.npz")
         assert int(log["late"]) == 0 and json.loads(str(log["dropped"])) == {}
+        steps = log["meas_step"]   # every period marks its row written (the live view
+        assert (steps == np.arange(len(steps))).all()   # reads those), with what it used
+        assert np.isfinite(log["meas_used"]).all()
     assert int(np.load(work / "plant.npz")["missing"]) == 0
 
 

@@ -352,7 +352,8 @@ def test_the_proxy_delays_a_loopback_round_trip_by_twice_its_delay(tmp_path):
 def test_a_dead_process_live_record_becomes_its_log(tmp_path):
     """What a killed robot process left (its live record and JSON) is written as its log,
     with every step it ran and its events; a live process's record is left alone; a
-    record without its JSON (killed before its first period) is removed."""
+    record without its JSON (killed before its first period) or one still being created
+    is removed."""
     import subprocess
     import sys
 
@@ -379,6 +380,8 @@ def test_a_dead_process_live_record_becomes_its_log(tmp_path):
     new_steps(50, 5, 2, mine[0])
     orphan = live_paths(tmp_path, 5, dead.pid)[0]
     new_steps(50, 5, 2, orphan)
+    creating = orphan.with_name(f"robot-6.live-{dead.pid}.npy.part")   # killed creating it
+    creating.write_bytes(b"")
     assert recover_logs(tmp_path) == [tmp_path / "robot-3.npz"]
     log = np.load(tmp_path / "robot-3.npz")
     assert "after step 19" in str(log["gave_up"]) and int(log["undecided"]) == 7
@@ -386,4 +389,40 @@ def test_a_dead_process_live_record_becomes_its_log(tmp_path):
     assert np.isnan(log["r_norm"][20:]).all() and log["events"].tolist() == [[12, 0, 1, 0]]
     assert set(npz_fields(small)) <= set(log.files)
     assert not rec.exists() and not side.exists() and not orphan.exists()
+    assert not creating.exists()
     assert mine[0].exists()   # alive: untouched
+
+
+def test_a_live_record_appears_only_once_its_rows_read_as_unwritten(tmp_path):
+    """A reader that finds a robot's live record (the live view polls for it) never sees
+    rows that look written before the robot wrote them: the file is filled with each
+    field's empty value (``meas_step`` -1) under another name, then renamed. (Created in
+    place, its zero-filled rows read as written at step 0, and the live view's cursor
+    jumped to the last row and stayed: the robot showed STALE for the whole run.)"""
+    import threading
+
+    from swarmftc.runtime.robot_record import live_paths, new_steps
+
+    path = live_paths(tmp_path, 1)[0]
+    seen: list[bool] = []
+    done = threading.Event()
+
+    def poll() -> None:
+        while not done.is_set():
+            for found in tmp_path.glob("robot-1.live-*.npy"):
+                try:
+                    rows = np.load(found, mmap_mode="r")
+                except (OSError, ValueError):   # (without the fix: the header not yet)
+                    continue
+                seen.append(bool((rows["meas_step"][::1000] < 0).all()))
+
+    reader = threading.Thread(target=poll)
+    reader.start()
+    try:
+        rows = new_steps(300_000, 5, 2, path)   # about 0.1 GB: a fill that takes a while
+    finally:
+        done.set()
+        reader.join()
+    assert (rows["meas_step"] == -1).all() and path.exists()
+    assert all(seen)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]   # nothing left besides

@@ -374,7 +374,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
                                     wall=time.time(), to=readers),
                     timestamp_instrumentation=stamped())
 
-        def period(s: int, z: np.ndarray, inbox: dict, decide: bool = True,
+        def period(s: int, z: np.ndarray, inbox: dict, measured: int, decide: bool = True,
                    near: dict | None = None) -> None:
             if crash_at is not None and s == crash_at:
                 os._exit(3)  # a crash: no goodbye, no log
@@ -395,6 +395,7 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
             logs.events += [(s, me, pos(l), 0) for l in out.isolated]
             logs.events += [(s, me, pos(l), 1) for l in out.recovered]
             logs.resizes += [(s, me, pos(l)) for l in out.resized]
+            logs.meas_used[s], logs.meas_step[s] = z, measured   # last: the row is written
             logs.flush(urgent=bool(out.isolated or out.recovered or out.resized))
             if (out.isolated or out.adopted) and planner is not None:
                 planner.ahead(node)
@@ -510,7 +511,7 @@ def _lockstep(design, node, box: _Mailbox, logs: _Logs, period, timeout: float) 
             box.prune(s)
             z = box.meas.pop(s)[0]
             near = box.near.pop(s, None)
-        period(s, z, inbox, near=near)
+        period(s, z, inbox, s, near=near)
 
 
 def _inputs_here(box: _Mailbox, senders: list[int], s: int, used: int | None) -> bool:
@@ -642,8 +643,7 @@ def _realtime(design, node, box: _Mailbox, logs: _Logs, period, t0: float,
         elif k < s:  # a measurement of an older step: advanced by this robot's commands since
             z = z + node.U - u_before[k]
         used = k
-        logs.meas_used[s], logs.meas_step[s] = z, k
-        period(s, z, inbox, decide, near)
+        period(s, z, inbox, k, decide, near)
         u_before[s + 1] = node.U.copy()
         for old in [q for q in u_before if q < k - 2]:
             del u_before[old]

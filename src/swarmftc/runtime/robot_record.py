@@ -51,12 +51,18 @@ def step_dtype(m: int, n: int) -> np.dtype:
 
 def new_steps(steps: int, m: int, n: int, path: Path | None) -> np.ndarray:
     """``steps`` rows of :func:`step_dtype`, filled with each field's empty value;
-    memory-mapped at ``path`` (a new ``.npy``) unless it is None."""
+    memory-mapped at ``path`` (a new ``.npy``) unless it is None. The file is filled under
+    another name (``<path>.part``) and then renamed, so that a reader that finds it (the
+    live view) never takes its zero-filled rows for rows written at step 0."""
     dtype = step_dtype(m, n)
-    rows = (np.zeros(steps, dtype) if path is None
-            else np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=(steps,)))
+    part = None if path is None else Path(f"{path}.part")
+    rows = (np.zeros(steps, dtype) if part is None
+            else np.lib.format.open_memmap(part, mode="w+", dtype=dtype, shape=(steps,)))
     for name, _, _, fill in _STEP_FIELDS:
         rows[name] = fill
+    if part is not None:
+        rows.flush()
+        os.replace(part, path)   # (the mapping follows the file)
     return rows
 
 
@@ -110,16 +116,22 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _gone(pid: str) -> bool:
+    """Whether ``pid`` (a record name's process id) names another process, now dead."""
+    return pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid))
+
+
 def recover_logs(out_dir: str | Path, robot_id: int | None = None) -> list[Path]:
     """Write the log of every dead process whose live record is in ``out_dir`` (of robot
     ``robot_id``, or of every robot) and remove its live files; returns the logs written.
     The log is ``robot-<id>.npz``, or ``robot-<id>.killed-<pid>.npz`` if that exists
-    already; a record without its JSON (killed before its first period) is removed."""
+    already; a record without its JSON (killed before its first period), or still being
+    created (``.part``, :func:`new_steps`), is removed."""
     written = []
     for rec in sorted(Path(out_dir).glob(f"robot-{'*' if robot_id is None else robot_id}"
                                          ".live-*.npy")):
         rid, pid = rec.name[len("robot-"):-len(".npy")].split(".live-")
-        if not (rid.isdigit() and pid.isdigit()) or int(pid) == os.getpid() or _alive(int(pid)):
+        if not (rid.isdigit() and _gone(pid)):
             continue
         side = rec.with_suffix(".json")
         try:
@@ -143,4 +155,8 @@ def recover_logs(out_dir: str | Path, robot_id: int | None = None) -> list[Path]
         rec.unlink()
         side.unlink()
         written.append(path)
+    for part in Path(out_dir).glob(f"robot-{'*' if robot_id is None else robot_id}"
+                                   ".live-*.npy.part"):   # killed while creating its record
+        if _gone(part.name[:-len(".npy.part")].rsplit(".live-", 1)[-1]):
+            part.unlink(missing_ok=True)
     return written
