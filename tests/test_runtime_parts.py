@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -426,3 +427,48 @@ def test_a_live_record_appears_only_once_its_rows_read_as_unwritten(tmp_path):
     assert (rows["meas_step"] == -1).all() and path.exists()
     assert all(seen)
     assert [p.name for p in tmp_path.iterdir()] == [path.name]   # nothing left besides
+
+
+_NO_COMPILE_AFTER_LOAD = """
+import sys
+import numba
+import numpy as np
+from numba.core.registry import CPUDispatcher
+from swarmftc.design import TeamDesign
+from swarmftc.runtime.robot_proc import load_kernels
+from swarmftc.scenario import load_scenario
+
+def compiled():
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("swarmftc"):
+            for attr, f in list(vars(mod).items()):
+                if isinstance(f, CPUDispatcher):
+                    out[f"{name}.{attr}"] = len(f.signatures)
+    return out
+
+design = TeamDesign(load_scenario(sys.argv[1]))
+load_kernels(design, design.ids[0])
+before = compiled()
+for row in range(design.m):   # what every robot's first resize asks of the design
+    design.transition(frozenset(), frozenset({1}), 6000, row)
+after = compiled()
+new = sorted(k for k, v in after.items() if v > before.get(k, 0))
+assert "swarmftc.core.errordynamics._powers_of_ones" in after, sorted(after)
+print("NEW", new)
+"""
+
+
+def test_a_robot_compiles_what_its_first_resize_runs_before_it_starts(tmp_path):
+    """``load_kernels`` (each robot process, before its first period) leaves nothing for a
+    roster switch to compile: on a fresh install the switch's kernels were compiled at the
+    first resize, which stalled every realtime robot for about 15 s, and its teammates
+    excluded healthy robots as silent (2026-12-24)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILE_AFTER_LOAD,
+                          str(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "NEW []" in out.stdout, out.stdout

@@ -642,6 +642,19 @@ def switched_initial_response(lap_old: np.ndarray, lap_new: np.ndarray, keep: np
                       f"{dt * ko * (np.max(np.diag(lap_new)) + 1):.3g} > 1")
 
 
+def warm_switch_kernels() -> None:
+    """Compile (or load from numba's cache) every kernel a roster switch runs
+    (:func:`switched_initial_response`, :func:`switch_excess_bound`), on a 3-robot complete
+    graph losing one robot: milliseconds once cached, about 8 s on a fresh install. A
+    robot process does it before its first period, where a compile in the loop stalls it
+    for seconds at its first resize (its teammates then excluded it as silent)."""
+    full = 3.0 * np.eye(3) - np.ones((3, 3))
+    pair = 2.0 * np.eye(2) - np.ones((2, 2))
+    keep = np.arange(2)
+    switched_initial_response(full, pair, keep, 1.0, 0.01, 1)
+    switch_excess_bound(full, pair, keep, 1.0, 0.01, 0.01, np.ones((2, 2)))
+
+
 SWITCH_TIGHTNESS = 1e-8   # a switch bound's geometric tail once the ratios agree to this
 
 

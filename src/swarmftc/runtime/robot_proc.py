@@ -428,8 +428,14 @@ def load_kernels(design: TeamDesign, robot_id: int) -> None:
     """One throwaway period of a :class:`~swarmftc.robot.RobotNode`: its compiled kernels
     loaded, or compiled into numba's cache on a fresh install (about 30 s on a 2-core
     machine: ``swarmftc launch`` does it once before it starts the robots, which then load
-    them; five robots compiling at once on two cores took longer than the plant waits)."""
+    them; five robots compiling at once on two cores took longer than the plant waits),
+    and those of a roster switch (:func:`~swarmftc.core.errordynamics.warm_switch_kernels`:
+    compiled at the first resize, they stalled every robot for 15 s of a realtime run,
+    which then excluded healthy robots as silent)."""
+    from ..core.errordynamics import warm_switch_kernels
+
     RobotNode(design, robot_id).step(0, np.zeros(design.dim), {})
+    warm_switch_kernels()
 
 
 def _wait_for_start(box: _Mailbox, ready, team: str, robot_id: int, signer) -> None:
