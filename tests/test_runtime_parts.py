@@ -429,46 +429,53 @@ def test_a_live_record_appears_only_once_its_rows_read_as_unwritten(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]   # nothing left besides
 
 
+
 _NO_COMPILE_AFTER_LOAD = """
+import json
 import sys
-import numba
+
 import numpy as np
 from numba.core.registry import CPUDispatcher
+
 from swarmftc.design import TeamDesign
+from swarmftc.robot import RobotNode
 from swarmftc.runtime.robot_proc import load_kernels
 from swarmftc.scenario import load_scenario
 
 def compiled():
-    out = {}
-    for name, mod in list(sys.modules.items()):
-        if name.startswith("swarmftc"):
-            for attr, f in list(vars(mod).items()):
-                if isinstance(f, CPUDispatcher):
-                    out[f"{name}.{attr}"] = len(f.signatures)
-    return out
+    return {f"{name}.{attr}": len(f.signatures)
+            for name, mod in list(sys.modules.items()) if name.startswith("swarmftc")
+            for attr, f in list(vars(mod).items()) if isinstance(f, CPUDispatcher)}
 
-design = TeamDesign(load_scenario(sys.argv[1]))
+design = TeamDesign(load_scenario(sys.argv[1]).replace(**json.loads(sys.argv[2])))
 load_kernels(design, design.ids[0])
 before = compiled()
-for row in range(design.m):   # what every robot's first resize asks of the design
-    design.transition(frozenset(), frozenset({1}), 6000, row)
+node = RobotNode(design, design.ids[0])   # what a robot's resizes run: one on its own
+node.step(0, np.zeros(design.dim), {})    # (a silent teammate), one agreed by the team
+node.exclude(design.ids[1], 1, "silent")
+node.step(1, np.zeros(design.dim), {})
+for row in range(design.m):
+    design.transition(frozenset(), frozenset({2}), 6000, row)
+design.detectors.stacked([frozenset({2})])
 after = compiled()
-new = sorted(k for k, v in after.items() if v > before.get(k, 0))
 assert "swarmftc.core.errordynamics._powers_of_ones" in after, sorted(after)
-print("NEW", new)
+print("NEW", sorted(k for k, v in after.items() if v > before.get(k, 0)))
 """
 
 
-def test_a_robot_compiles_what_its_first_resize_runs_before_it_starts(tmp_path):
+@pytest.mark.parametrize("fdi", [{}, {"test": "glr", "block": 4}])
+def test_a_robot_compiles_what_its_resizes_run_before_it_starts(fdi):
     """``load_kernels`` (each robot process, before its first period) leaves nothing for a
-    roster switch to compile: on a fresh install the switch's kernels were compiled at the
-    first resize, which stalled every realtime robot for about 15 s, and its teammates
+    resize to compile: on a fresh install a roster switch's kernels were compiled at the
+    first resize, which stalled every realtime robot for seconds, and its teammates
     excluded healthy robots as silent (2026-12-24)."""
+    import json
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", _NO_COMPILE_AFTER_LOAD,
-                          str(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")],
-                         capture_output=True, text=True, timeout=600)
+    paper = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILE_AFTER_LOAD, str(paper),
+                          json.dumps({"fdi": fdi})], capture_output=True, text=True,
+                         timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "NEW []" in out.stdout, out.stdout
