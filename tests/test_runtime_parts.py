@@ -458,7 +458,7 @@ for row in range(design.m):
     design.transition(frozenset(), frozenset({2}), 6000, row)
 design.detectors.stacked([frozenset({2})])
 after = compiled()
-assert "swarmftc.core.errordynamics._powers_of_ones" in after, sorted(after)
+assert "swarmftc.core.errordynamics._advance_ones" in after, sorted(after)
 print("NEW", sorted(k for k, v in after.items() if v > before.get(k, 0)))
 """
 

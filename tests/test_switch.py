@@ -15,6 +15,10 @@ from scipy.linalg import solve_discrete_lyapunov
 
 import swarmftc
 from swarmftc.core.errordynamics import (
+    LapCSR,
+    OnesPowers,
+    _advance_ones,
+    _csr,
     a_matrix,
     switch_excess_bound,
     switched_initial_response,
@@ -166,6 +170,27 @@ def test_the_switched_initial_error_is_the_dense_recursion(case, step):
             top[:, k] = np.maximum(top[:, k], np.abs(w))
             v = f @ v
     assert np.all(dec.peak() >= top * (1 - 1e-9))
+
+
+@settings(max_examples=25, deadline=None)
+@given(switches(), st.lists(st.integers(0, 60), min_size=1, max_size=12),
+       st.sampled_from([4, 7, 256]), st.integers(0, 6))
+def test_powers_from_checkpoints_are_those_from_one(case, steps, every, room):
+    """``OnesPowers.at(t)``, in any order of calls and whatever checkpoints earlier calls
+    left (every ``every`` steps, at most ``room`` of them), is bit for bit the ``t`` steps
+    from 1; what it returns is the caller's (changing it changes no later answer)."""
+    lap_old = case[0]
+    m, h = len(lap_old), 0.01 * 5.0
+    powers = type("Powers", (OnesPowers,), {"EVERY": every})(lap_old, h,
+                                                             budget=8 * m * m * room)
+    for t in steps:
+        got = powers.at(t)
+        want = np.ones((m, m))
+        _advance_ones(LapCSR(*_csr(lap_old)), h, want, t)
+        assert np.array_equal(got, want), t
+        got[...] = np.nan
+        assert len(powers._saved) <= room + 1
+    assert all(t % every == 0 for t in powers._saved)
 
 
 def _swarm(size, delay=3.0, duration=60.0):

@@ -342,9 +342,13 @@ class TeamDesign:
             live_old, live_new = self._live(old), self._live(new)
             keep = np.flatnonzero(live_new[live_old])
             m_n = len(keep)
+            powers = a_old.get("powers")   # F^t 1 of the old roster, from checkpoints
+            if powers is None:
+                powers = a_old.setdefault("powers", ed.OnesPowers(a_old["lap"],
+                                                                  self.dt * self.ko))
             with ThreadPoolExecutor(1) as pool:   # compiled, without the GIL: both cores
                 later = pool.submit(ed.switched_initial_response, a_old["lap"], a_new["lap"],
-                                    keep, self.ko, self.dt, step)
+                                    keep, self.ko, self.dt, step, powers=powers)
                 var, steps, slow = self._transition_excess(old, new)
                 initial = later.result()
             q = th.chi_quantile(self.scenario.fdi.false_alarm_rate, self.dt, m_n, self.dim)

@@ -13,6 +13,7 @@ O(m nnz) by :func:`_a_times`).
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -599,26 +600,61 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
 
 
 @njit(cache=True, nogil=True)
-def _powers_of_ones(lap, dt_ko, steps):  # pragma: no cover - compiled
-    """``F_k^steps 1`` for every k (column k), (m, m); ``lap``: :class:`LapCSR`."""
-    m = lap.deg.shape[0]
-    v = np.ones((m, m))
-    w = np.empty((m, m))
+def _advance_ones(lap, dt_ko, v, steps):  # pragma: no cover - compiled
+    """``v <- F_k^steps v`` for every k (column k of ``v``, (m, m)), in place; ``lap``:
+    :class:`LapCSR`. From ``v = 1``: ``F_k^steps 1``."""
+    w = np.empty_like(v)
     for _ in range(steps):
         _a_times(lap.deg, lap.ptr, lap.idx, v, w)
         v -= dt_ko * w
-    return v
+
+
+class OnesPowers:
+    """``F_k^t 1`` for every k (column k, (m, m)) at any step ``t`` of one roster's
+    observer recursion (``dt_ko``: ``dt k_o``), bit for bit what ``t`` steps from ``1``
+    give, continued from the latest checkpoint at or before ``t``: earlier calls leave one
+    every :attr:`EVERY` steps (at most ``budget`` bytes of them). A batch whose trials
+    switch rosters at different steps then iterates at most ``EVERY`` steps per switch
+    after the first, not ``t`` (the paper's team: 1.6 ms at step 5,000). Thread-safe."""
+
+    EVERY = 256
+
+    def __init__(self, lap: np.ndarray, dt_ko: float, budget: int = TABLE_BUDGET_BYTES):
+        m = lap.shape[0]
+        self._lap, self._dt_ko = LapCSR(*_csr(lap)), float(dt_ko)
+        self._room = budget // (8 * m * m)   # checkpoints kept besides step 0
+        self._saved = {0: np.ones((m, m))}   # step -> F_k^step 1 (never written after)
+        self._lock = threading.Lock()
+
+    def at(self, step: int) -> np.ndarray:
+        """``F_k^step 1`` (m, m), a new array."""
+        step = int(step)
+        with self._lock:
+            start = max(t for t in self._saved if t <= step)
+            v = self._saved[start].copy()
+        while start < step:
+            stop = min((start // self.EVERY + 1) * self.EVERY, step)
+            _advance_ones(self._lap, self._dt_ko, v, stop - start)
+            start = stop
+            if start % self.EVERY == 0:
+                with self._lock:
+                    if start not in self._saved and len(self._saved) <= self._room:
+                        self._saved[start] = v.copy()
+        return v
 
 
 def switched_initial_response(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray,
                               ko: float, dt: float, step: int, tol: float = 1e-8,
-                              max_steps: int = MAX_RESPONSE_STEPS) -> Decay:
+                              max_steps: int = MAX_RESPONSE_STEPS,
+                              powers: OnesPowers | None = None) -> Decay:
     """The initial error's part of the residuals after a switch at ``step`` (as
     :func:`transition_excess`), per unit of initial error: ``A_new F_new^t u`` over the
     steps ``t`` after it, ``u = (F_old^step 1)[keep]`` the old roster's initial error then,
     as a :class:`~swarmftc.core.envelope.Decay` [t, observer, robot] (m_n, m_n), exact
     where stored, its largest rows where not, then a certified geometric tail (every ``F``
     nonnegative: :func:`initial_response`), or exact rows to ``tol`` otherwise.
+    ``powers``: the old roster's :class:`OnesPowers`, whose checkpoints later switches
+    reuse (a new one if None).
 
     The new roster's own term (:func:`initial_response` read at ``step + t``) is the same
     quantity only for ``u = F_new^step 1``; where the old roster's slow mode has left a
@@ -627,7 +663,9 @@ def switched_initial_response(lap_old: np.ndarray, lap_new: np.ndarray, keep: np
     held of their sum (``A_new u`` against ``A_old`` of the same state): this is that jump
     and its decay."""
     keep = np.asarray(keep, dtype=np.int64)
-    u = _powers_of_ones(LapCSR(*_csr(lap_old)), dt * ko, int(step))
+    if powers is None:
+        powers = OnesPowers(lap_old, dt * ko)
+    u = powers.at(step)
     u = np.ascontiguousarray(np.maximum(u[np.ix_(keep, keep)], 0.0))
     m = lap_new.shape[0]
     tail_ok = nonnegative_steps(lap_new, ko, dt)
