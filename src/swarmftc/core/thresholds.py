@@ -39,6 +39,7 @@ each observer holds the thresholds of the switch until it has died down
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -69,6 +70,7 @@ class ThresholdSet:
         return self.steady[None] + self.decay.series(steps)
 
 
+@functools.lru_cache(maxsize=256)   # (scipy's isf: 0.15 ms a call, two a resize)
 def chi_quantile(rate_per_hour: float, dt: float, m: int, dim: int) -> float:
     """Multiple ``q`` of the per-axis std: ``P(||r||^2 > q^2 S) = rate dt / (3600 m)``."""
     p = rate_per_hour * dt / (SECONDS_PER_HOUR * m)
