@@ -143,8 +143,8 @@ def _team(tmp_path, m: int = 8):
 
 def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
     """After an isolation, the roster without the isolated robot is planned on the planner's
-    thread, so the resize finds it in the design's cache; the plan is the one the loop
-    would have computed."""
+    thread, and the switch to it at the resize's step derived, so the resize finds both in
+    the design's cache; they are what the loop would have computed."""
     design = _team(tmp_path)
     node = RobotNode(design, 1)
     planner = _Planner(design)
@@ -166,6 +166,14 @@ def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
         np.testing.assert_array_equal(ready.decay.table, fresh.decay.table)
         assert (ready.decay.start, ready.decay.end) == (fresh.decay.start, fresh.decay.end)
         assert ready.hold_steps == fresh.hold_steps
+        key = ("switch", frozenset(), frozenset({3}), 120)
+        while key not in design._analysis and time.monotonic() < deadline:
+            time.sleep(0.01)
+        held, settle, steady = design._analysis[key]   # (this design derives switches)
+        want = _team(tmp_path).switch(frozenset(), frozenset({3}), 120)
+        assert settle == want[1]
+        np.testing.assert_array_equal(held, want[0])
+        np.testing.assert_array_equal(steady, want[2])
     finally:
         planner.close()
 

@@ -237,9 +237,13 @@ class _Mailbox:
 
 class _Planner:
     """Prepares, on a thread of its own, the plan of the roster that the scheduled resizes
-    will leave (:meth:`TeamDesign.plan`): a roster's thresholds take tens of ms, which in
-    the loop would stall that period and, on a loaded machine, hundreds of ms after it.
-    The resize itself then finds the plan ready (or waits for it)."""
+    will leave (:meth:`TeamDesign.plan`) and the switch to it at the first scheduled step
+    (:meth:`TeamDesign.switch`): a roster's thresholds take tens of ms, which in the loop
+    would stall that period and, on a loaded machine, hundreds of ms after it. The resize
+    itself then finds both ready (or waits for them); a switch agreed at another step
+    finds its parts that do not depend on the step ready (the paper's team: the resize's
+    period took 11.5-12.7 ms of CPU with the plan prepared and the switch not, against
+    0.08 ms a period, and each robot missed 3 periods)."""
 
     def __init__(self, design: TeamDesign):
         from concurrent.futures import ThreadPoolExecutor
@@ -254,7 +258,15 @@ class _Planner:
         roster = node.excluded | {int(l) for l in pending}
         if len(pending) and roster not in self._asked:
             self._asked.add(roster)
-            self._pool.submit(self.design.plan, roster)
+            due = node.resize_at[node.resize_at >= 0]
+            self._pool.submit(self._prepare, node.excluded, roster,
+                              int(due.min()) if len(due) else None)
+
+    def _prepare(self, before: frozenset[int], roster: frozenset[int],
+                 step: int | None) -> None:
+        self.design.plan(roster)
+        if step is not None:
+            self.design.switch(before, roster, step)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
