@@ -105,7 +105,9 @@ def test_a_client_receives_the_live_run(tmp_path):
     # the fault at 5 s: a few seconds of all-OK diagnostics before it, even if the first
     # periods are slow (under load none came: a live record the view found while its robot
     # still filled it read as written up to its last row, and that robot stayed STALE;
-    # new_steps now fills it under another name, test_runtime_parts, 2026-12-24)
+    # new_steps now fills it under another name, test_runtime_parts; and with numba's
+    # cache empty the first resize compiled kernels in every robot's loop, which stalled
+    # the team and excluded healthy robots: load_kernels runs them now, 2026-12-24)
     result, got, info = _served(tmp_path, "realtime")
     ids = list(result.ids)
     assert info["serverInfo"][0]["name"] == "swarmftc"
