@@ -243,7 +243,7 @@ class _Planner:
     itself then finds both ready (or waits for them); a switch agreed at another step
     finds its parts that do not depend on the step ready (the paper's team: the resize's
     period took 11.5-12.7 ms of CPU with the plan prepared and the switch not, against
-    0.08 ms a period, and each robot missed 3 periods)."""
+    0.08 ms a period, and the next three started 6-23 ms late)."""
 
     def __init__(self, design: TeamDesign):
         from concurrent.futures import ThreadPoolExecutor
@@ -442,7 +442,7 @@ def load_kernels(design: TeamDesign, robot_id: int) -> None:
     machine: ``swarmftc launch`` does it once before it starts the robots, which then load
     them; five robots compiling at once on two cores took longer than the plant waits),
     and those of a roster switch (:func:`~swarmftc.core.errordynamics.warm_switch_kernels`:
-    compiled at the first resize, they stalled every robot for 15 s of a realtime run,
+    compiled at the first resize, they stalled every robot for seconds of a realtime run,
     which then excluded healthy robots as silent)."""
     from ..core.errordynamics import warm_switch_kernels
 
