@@ -346,11 +346,16 @@ class TeamDesign:
             if powers is None:
                 powers = a_old.setdefault("powers", ed.OnesPowers(a_old["lap"],
                                                                   self.dt * self.ko))
-            with ThreadPoolExecutor(1) as pool:   # compiled, without the GIL: both cores
-                later = pool.submit(ed.switched_initial_response, a_old["lap"], a_new["lap"],
-                                    keep, self.ko, self.dt, step, powers=powers)
+            initial_args = (a_old["lap"], a_new["lap"], keep, self.ko, self.dt, step)
+            if ("transition", old, new) in self._analysis:   # (a thread: 0.1-0.2 ms)
+                initial = ed.switched_initial_response(*initial_args, powers=powers)
                 var, steps, slow = self._transition_excess(old, new)
-                initial = later.result()
+            else:   # the first switch between them: both at once, each on a core
+                with ThreadPoolExecutor(1) as pool:   # (compiled, without the GIL)
+                    later = pool.submit(ed.switched_initial_response, *initial_args,
+                                        powers=powers)
+                    var, steps, slow = self._transition_excess(old, new)
+                    initial = later.result()
             q = th.chi_quantile(self.scenario.fdi.false_alarm_rate, self.dt, m_n, self.dim)
             factor = self.initial_error_bound / math.sqrt(self.m)   # ||e_k|| at t = 0
             fast = initial.end if initial.is_exact or initial.end <= initial.start else (
