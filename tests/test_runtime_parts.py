@@ -178,6 +178,23 @@ def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
         planner.close()
 
 
+def test_a_realtime_robot_derives_first_switches_before_it_starts(tmp_path):
+    """``prepare_transitions`` derives the step-free part of the switch to every roster
+    without one robot (what the planner otherwise derives at a first isolation, holding
+    the GIL: the next periods started up to 15 ms late), within its time budget; a switch
+    then finds it and gives what a fresh design gives."""
+    design = _team(tmp_path)
+    assert design.prepare_transitions(-1.0) == 0
+    assert design.prepare_transitions(60.0) == design.m
+    for l in range(design.m):
+        assert design._analysis[("transition", frozenset(), frozenset({l}))] is not None
+    got = design.switch(frozenset(), frozenset({3}), 200)
+    want = _team(tmp_path).switch(frozenset(), frozenset({3}), 200)
+    assert got[1] == want[1]
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[2], want[2])
+
+
 def test_plans_asked_from_two_threads_are_computed_once(tmp_path, monkeypatch):
     design = _team(tmp_path)
     from swarmftc.core import errordynamics as ed

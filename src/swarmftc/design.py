@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
@@ -385,6 +386,22 @@ class TeamDesign:
         return bool(fdi.thresholds == "statistical" and not np.any(self.edge_loss > 0)
                     and self.scenario.noise.std > 0 and old <= new
                     and connected(self._live(old)) and connected(self._live(new)))
+
+    def prepare_transitions(self, budget: float) -> int:
+        """Derive, for at most ``budget`` s, the part of each switch out of the full roster
+        to one without a single robot that does not depend on its step (the noise carried
+        over, :meth:`switch`), in roster order; returns how many are ready. A realtime
+        robot does this before it starts: derived on its planner thread at an isolation,
+        it held the GIL for about 15 ms (the paper's team) and made the next periods
+        start up to 15 ms late."""
+        end = time.monotonic() + budget
+        done = 0
+        for l in range(self.m):
+            if time.monotonic() > end:
+                break
+            self._transition_excess(frozenset(), frozenset({l}))
+            done += 1
+        return done
 
     def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
         """(variance (m_n, m_n) after the switch at its largest, the steps

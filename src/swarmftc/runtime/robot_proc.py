@@ -127,6 +127,7 @@ REALTIME_PHASE = 0.5  # robots run half a period after the plant's measurement
 REALTIME_SETTLE = 5   # on-time periods with fresh inputs before FDI decisions resume
 SETTLE_PER_STALE = 3  # fresh periods owed per stale one before FDI decisions resume
 SETTLE_MAX = 1.0      # s, the most that can be owed
+PREPARE_BUDGET = 2.0   # s a realtime robot derives first switches before it starts
 START_TIMEOUT = 60.0  # s a robot announces itself ready before it gives up on a start
 REALTIME_WAIT = 20.0  # periods past its slot a period waits for inputs still on their way
 WAIT_QUIET = 0.3      # s: a sender quiet for longer is not waited for
@@ -365,6 +366,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     if planner is not None:
         sys.setswitchinterval(0.0005)  # the loop waits at most this for the planner's GIL
     load_kernels(design, robot_id)   # now, not in the first period
+    if planner is not None:   # what the planner would derive at a first isolation
+        design.prepare_transitions(PREPARE_BUDGET)
     cpu0, wall0 = time.process_time(), time.time()
     logs.sources = (node, box, cpu0, wall0)
     try:
