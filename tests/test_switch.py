@@ -178,7 +178,8 @@ def test_the_switched_initial_error_is_the_dense_recursion(case, step):
 def test_powers_from_checkpoints_are_those_from_one(case, steps, every, room):
     """``OnesPowers.at(t)``, in any order of calls and whatever checkpoints earlier calls
     left (every ``every`` steps, at most ``room`` of them), is bit for bit the ``t`` steps
-    from 1; what it returns is the caller's (changing it changes no later answer)."""
+    from 1; what it returns is the caller's (changing it changes no later answer); it
+    keeps checkpoints where it has room."""
     lap_old = case[0]
     m, h = len(lap_old), 0.01 * 5.0
     powers = type("Powers", (OnesPowers,), {"EVERY": every})(lap_old, h,
@@ -191,6 +192,8 @@ def test_powers_from_checkpoints_are_those_from_one(case, steps, every, room):
         got[...] = np.nan
         assert len(powers._saved) <= room + 1
     assert all(t % every == 0 for t in powers._saved)
+    if room and max(steps) >= every:   # (it does keep them: later calls start there)
+        assert len(powers._saved) > 1
 
 
 def _swarm(size, delay=3.0, duration=60.0):
