@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import swarmftc
@@ -124,6 +124,67 @@ def _oracle_excess(lap_old, lap_new, keep, ko, dt, std, steps):
             out[t, :, k] = np.diag(a @ (p - p_inf) @ a.T)
             p = f @ p @ f.T + q
     return out
+
+
+def _sub_laplacian(edges: list[tuple[int, int]], live: np.ndarray) -> np.ndarray:
+    """The Laplacian of the live robots' subgraph (``(j, i)``: i hears j)."""
+    pos = np.flatnonzero(live)
+    at = {int(p): q for q, p in enumerate(pos)}
+    lap = np.zeros((len(pos), len(pos)))
+    for j, i in set(edges):
+        if j in at and i in at:
+            lap[at[i], at[j]] -= 1.0
+            lap[at[i], at[i]] += 1.0
+    return lap
+
+
+def _strongly_connected(lap: np.ndarray) -> bool:
+    reach = (np.abs(lap) > 0) | np.eye(len(lap), dtype=bool)
+    for _ in range(len(lap)):
+        reach = reach | ((reach.astype(int) @ reach.astype(int)) > 0)
+    return bool(reach.all())
+
+
+@settings(deadline=None, max_examples=40)
+@given(m=st.integers(3, 7), gone=st.integers(0, 6),
+       extra=st.lists(st.tuples(st.integers(0, 6), st.integers(0, 6)), max_size=10),
+       ko=st.sampled_from([2.0, 5.0, 10.0]))
+@example(m=4, gone=2, extra=[(0, 2), (1, 0), (1, 3)], ko=2.0)
+def test_what_a_switch_carries_over_is_its_definition_on_any_graph(m, gone, extra, ko):
+    """``transition_excess`` (a compiled scan through the graph) against its definition
+    (dense matrices, scipy's Lyapunov solver: ``_oracle_excess``) on directed graphs a
+    ring and random edges make, any robot dropped, over a horizon well past the switch's
+    settling: the largest carried-over variance, to within the ``rtol`` of the new
+    variance that the settling allows; and the settling itself, the step after the last
+    at which a residual's excess is over ``rtol`` of its new variance (to one step:
+    rounding at the boundary). An excess can pass under that and rise again: the scan
+    stopped at the first step where a robot's were all under it until 2026-12-24, and in
+    the example (found by hypothesis) took robot 0's largest excess on observer 2 as
+    1.8e-11 m^2 instead of 7.1e-10 (2 % of its new variance; that roster's thresholds 1 %
+    too low)."""
+    from hypothesis import assume
+
+    from swarmftc.core.errordynamics import residual_variance, transition_excess
+
+    gone %= m
+    edges = [(j, (j + 1) % m) for j in range(m)] + [(j % m, i % m) for j, i in extra
+                                                    if j % m != i % m]
+    live = np.arange(m) != gone
+    lap_old, lap_new = _sub_laplacian(edges, np.ones(m, bool)), _sub_laplacian(edges, live)
+    assume(_strongly_connected(lap_new))
+    dt, std, rtol = 0.01, 0.01, 1e-3
+    assume(dt * ko * (lap_old.diagonal().max() + 1.0) <= 1.0)
+    keep = np.flatnonzero(live)
+    excess, settle = transition_excess(lap_old, lap_new, keep, ko, dt, std, rtol=rtol)
+    series = _oracle_excess(lap_old, lap_new, keep, ko, dt, std, 3 * settle + 2000)
+    steady = residual_variance(lap_new, ko, dt, std)
+    limit = rtol * steady
+    want = np.maximum(series.max(axis=0), 0.0)
+    assert np.all(excess <= want + 1e-9 * steady.max())
+    assert np.all(excess >= want - limit - 1e-9 * steady.max())
+    over = np.flatnonzero(np.any(np.abs(series) > limit, axis=(1, 2)))
+    want_settle = int(over[-1]) + 1 if len(over) else 0
+    assert abs(settle - want_settle) <= 1
 
 
 def test_the_thresholds_of_the_switch_follow_its_exact_variance():

@@ -12,7 +12,10 @@ the thresholds derived for that switch, ``TeamDesign.transition``; and again in 
 when the switch's held thresholds took the initial error as the old roster left it,
 ``errordynamics.switched_initial_response``, instead of the old roster's term at the
 switch: thresholds during the hold changed by at most 1.6e-7 m, 2e-5 relative; every
-summary the same.)
+summary the same. And on 2026-12-24, when ``errordynamics.transition_excess`` scanned
+until its excess is certified to stay small rather than to the first step where it is:
+the largest excess of a residual of the paper's team rose by 1.7e-10 m^2, its held
+thresholds by at most 6.3e-7 m, 7e-7 relative; every summary the same.)
 
 The cases run in a process of their own with OpenBLAS's Haswell kernels
 (``OPENBLAS_CORETYPE``, :data:`CORETYPE`): the design's linear algebra (numpy's and scipy's
@@ -117,16 +120,16 @@ CASES = {
 }
 
 BATCH = [  # trial by trial; the lanes and the per-trial loops give the same numbers
-    'e73fd50e0401475b8278e469',
-    'a157f595be007f708862903a',
-    'bb31b67fd13036c6b8caf271',
-    'c9a4560ab4329f5598efd303',
-    '801a3c93e68ff733c43f6a63',
-    'a3b4bf9add8d8af4db6b7c8d',
-    '25a6d44576cb6eda410d7e78',
-    '84a8af791895fa5e1e96d3f7',
-    '43bbf2b45baf54c950ba941a',
-    '353315ea1510a905cd221fd3',
+    'dad20ff61cc0a012df5fcb2c',
+    'cf16aff8916d2e3c616a0c29',
+    '42ab7440fc2f07882a843f29',
+    'b652c45fd0f44bfd8d4e454e',
+    '6715b06f35ba4d735258d6a8',
+    'c702b1832f04edbc63da0618',
+    '1c447824f9f9d77619df2215',
+    '8826a8f1a3cdf63116f6ad7d',
+    '4f1343b929ddb402757a7b7b',
+    '2cf69c73cc8add60881c343a',
 ]
 GOLDEN = {
     'batch_lanes': BATCH,
@@ -135,9 +138,9 @@ GOLDEN = {
     'large_threads_lossy': ['aaf0cce9d1bc5b890dec15c9'],
     'lossy_grace': ['f9c0528615208bbe4cf11fb7'],
     'lossy_grace_nodes': ['6e3c119fdb0af391a012e3ca'],
-    'paper': ['325c77b3adf848c6e30452d7'],
-    'short': ['31a97c65fbe7b3ebfc028891'],
-    'short_nodes': ['3d58fcdf74ba9ad3967de551'],
+    'paper': ['9ae0ae861876f6ed8450a4d7'],
+    'short': ['234cb2d3a33508874827dfc5'],
+    'short_nodes': ['74cd7d2e9c395cecf1ed66ac'],
 }
 
 

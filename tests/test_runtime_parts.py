@@ -184,15 +184,34 @@ def test_a_realtime_robot_derives_first_switches_before_it_starts(tmp_path):
     the GIL: the next periods started up to 15 ms late), within its time budget; a switch
     then finds it and gives what a fresh design gives."""
     design = _team(tmp_path)
+    # fewer rosters kept than robots: their analyses evict each other, not the switches
+    # (which shared their cache until 2026-12-24: a team of 20 robots kept 18)
+    design.PLAN_CACHE = 4
     assert design.prepare_transitions(-1.0) == 0
     assert design.prepare_transitions(60.0) == design.m
     for l in range(design.m):
-        assert design._analysis[("transition", frozenset(), frozenset({l}))] is not None
+        assert design._transitions[(frozenset(), frozenset({l}))] is not None
     got = design.switch(frozenset(), frozenset({3}), 200)
     want = _team(tmp_path).switch(frozenset(), frozenset({3}), 200)
     assert got[1] == want[1]
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_array_equal(got[2], want[2])
+
+
+def test_the_switches_kept_fit_their_budget_and_the_others_are_derived_again(tmp_path):
+    """The step-free parts of the switches are kept up to ``TRANSITION_BUDGET`` bytes, the
+    oldest dropped first; a switch whose part was dropped derives it again, the same."""
+    design = _team(tmp_path)
+    first = design._transition_excess(frozenset(), frozenset({0}))
+    size = sum(a.nbytes for a in first if isinstance(a, np.ndarray))
+    design.TRANSITION_BUDGET = 3 * size
+    assert design.prepare_transitions(60.0) == design.m
+    kept = [l for l in range(design.m) if design._transition_known(frozenset(), frozenset({l}))]
+    assert kept == [design.m - 3, design.m - 2, design.m - 1]
+    again = design._transition_excess(frozenset(), frozenset({0}))
+    assert again[1] == first[1]
+    np.testing.assert_array_equal(again[0], first[0])
+    assert len(design._transitions) == 3
 
 
 def test_plans_asked_from_two_threads_are_computed_once(tmp_path, monkeypatch):

@@ -108,6 +108,10 @@ class TeamDesign:
         self.warnings: list[str] = []
         self._notes_cache: list[str] | None = None
         self._analysis: dict[frozenset[int], dict[str, np.ndarray]] = {}
+        # the step-free part of each switch (:meth:`_transition_excess`), apart from the
+        # rosters' analyses: a realtime robot derives one per robot before it starts
+        # (:meth:`prepare_transitions`), more than PLAN_CACHE rosters would keep
+        self._transitions: dict[tuple[frozenset[int], frozenset[int]], tuple | None] = {}
         self._lock = threading.RLock()   # plans may be prepared on another thread
 
     def _edge_loss(self) -> np.ndarray:
@@ -311,7 +315,7 @@ class TeamDesign:
         row_steady[live] = steady[p]
         return out, step + settle, row_steady
 
-    TRANSITION_MAX_M = 20   # largest roster whose switch variance is exact (dense, m^4 per step)
+    TRANSITION_MAX_M = 20   # largest roster whose switch variance is exact (m dense Lyapunov)
     SWITCH_TOLERANCE = 1e-3   # a switch's excess variance is held until under this of the new
     SWITCH_CACHE = 4          # switches kept (one per step of a batch's trials)
 
@@ -348,7 +352,7 @@ class TeamDesign:
                 powers = a_old.setdefault("powers", ed.OnesPowers(a_old["lap"],
                                                                   self.dt * self.ko))
             initial_args = (a_old["lap"], a_new["lap"], keep, self.ko, self.dt, step)
-            if ("transition", old, new) in self._analysis:   # (a thread: 0.1-0.2 ms)
+            if self._transition_known(old, new):   # (else a thread: 0.1-0.2 ms more)
                 initial = ed.switched_initial_response(*initial_args, powers=powers)
                 var, steps, slow = self._transition_excess(old, new)
             else:   # the first switch between them: both at once, each on a core
@@ -392,8 +396,9 @@ class TeamDesign:
         to one without a single robot that does not depend on its step (the noise carried
         over, :meth:`switch`), in roster order; returns how many are ready. A realtime
         robot does this before it starts: derived on its planner thread at an isolation,
-        it held the GIL for about 15 ms (the paper's team) and made the next periods
-        start up to 15 ms late."""
+        it held the GIL for about 15 ms (the paper's team, before its scan was compiled)
+        and made the next periods start up to 15 ms late; its scipy and numpy parts still
+        hold it, 1-2 ms."""
         end = time.monotonic() + budget
         done = 0
         for l in range(self.m):
@@ -403,6 +408,12 @@ class TeamDesign:
             done += 1
         return done
 
+    TRANSITION_BUDGET = 64 << 20   # bytes of switches' step-free parts kept (the oldest go)
+
+    def _transition_known(self, old: frozenset[int], new: frozenset[int]) -> bool:
+        """Whether the step-free part of the switch from ``old`` to ``new`` is derived."""
+        return (old, new) in self._transitions
+
     def _transition_excess(self, old: frozenset[int], new: frozenset[int]):
         """(variance (m_n, m_n) after the switch at its largest, the steps
         after which its excess is negligible or bounded by the third item, a standard
@@ -410,9 +421,9 @@ class TeamDesign:
         :meth:`transition`): exact up to
         :attr:`TRANSITION_MAX_M` robots (:func:`~swarmftc.core.errordynamics.transition_excess`),
         an upper bound above (:func:`~swarmftc.core.errordynamics.switch_excess_bound`)."""
-        key = ("transition", old, new)
-        if key in self._analysis:
-            return self._analysis[key]
+        key = (old, new)
+        if key in self._transitions:
+            return self._transitions[key]
         live_old, live_new = self._live(old), self._live(new)
         if not self._derives_switch(old, new):
             result = None
@@ -430,7 +441,15 @@ class TeamDesign:
                 result = ed.switch_excess_bound(*args, a_new["variance"], process=process,
                                                 rtol=self.SWITCH_TOLERANCE)
         with self._lock:
-            self._analysis[key] = result
+            self._transitions[key] = result
+            size = [0 if v is None else sum(a.nbytes for a in v if isinstance(a, np.ndarray))
+                    for v in self._transitions.values()]
+            total = sum(size)
+            for k, b in zip(list(self._transitions)[:-1], size, strict=False):
+                if total <= self.TRANSITION_BUDGET:
+                    break
+                del self._transitions[k]
+                total -= b
         return result
 
     def _hold_steps(self, excluded: frozenset[int]) -> int:

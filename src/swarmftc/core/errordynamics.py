@@ -570,7 +570,9 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
     roster's stationary one plus ``E_t[i, k] = (A_k F^t (P_0 - P) F^tT A_k^T)_ii``. Returns
     the largest ``E_t`` over ``t`` (m_n, m_n) m^2, [observer, robot] (at least 0) and the
     number of steps after which ``E_t`` stays below ``rtol`` times the new stationary
-    variance. Dense (m^3 per component and step): for rosters of tens of robots."""
+    variance (certified, not the first step under it). ``O(m nnz)`` per component and step
+    (:func:`_excess_scan`, compiled, without the GIL), from dense stationary covariances:
+    for rosters of tens of robots."""
     m_n = lap_new.shape[0]
     dtko = dt * ko
     excess = np.zeros((m_n, m_n))
@@ -583,20 +585,89 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
         q[k, k] += (dtko * std) ** 2
         return a, np.eye(len(a)) - dtko * a, q
 
+    csr = _csr(lap_new)
     for k in range(m_n):
         _, f_old, q_old = model(lap_old, int(keep[k]))
         a_new, f_new, q_new = model(lap_new, k)
         d = _stationary(f_old, q_old)[np.ix_(keep, keep)] - _stationary(f_new, q_new)
-        for t in range(max_steps):
-            e = np.einsum("ij,jl,il->i", a_new, d, a_new)
-            np.maximum(excess[:, k], e, out=excess[:, k])
-            if np.all(np.abs(e) <= rtol * steady[:, k]):
-                steps = max(steps, t)
-                break
-            d = f_new @ d @ f_new.T
-        else:
+        limit = rtol * steady[:, k]
+        # a certificate that E stays under the limit (_excess_scan): F Y F^T = Y - I <= Y
+        y = _stationary(f_new, np.eye(m_n))
+        whiten = np.linalg.inv(np.linalg.cholesky(y))
+        reach = float(np.max(np.einsum("ij,jl,il->i", a_new, y, a_new)
+                             / np.maximum(limit, np.finfo(float).tiny)))
+        col = np.zeros(m_n)
+        t = _excess_scan(*csr, k, dtko, np.ascontiguousarray(d), limit, col, whiten, reach,
+                         max_steps)
+        if t < 0:
             raise RuntimeError("the switched observer error does not settle")
+        excess[:, k] = col
+        steps = max(steps, t)
     return excess, steps
+
+
+CERTIFY_EVERY = 8   # steps between the scan's checks that the excess stays under its limit
+
+
+@njit(cache=True, nogil=True)
+def _excess_scan(deg, ptr, idx, k, dt_ko, d, limit, excess, whiten, reach,
+                 max_steps):  # pragma: no cover - compiled
+    """The scan of :func:`transition_excess` for robot ``k``: from ``d = P_0 - P`` (m, m),
+    ``E_t = diag(A_k d A_k^T)``, ``excess = max(excess, E_t)`` (m,) and ``d <- F_k d
+    F_k^T`` each step, through the graph (``deg``, ``ptr``, ``idx``: :class:`LapCSR`;
+    ``O(m nnz)`` a step: ``F d F^T = d - dt k_o (A d + (A d)^T) + (dt k_o)^2 A d A^T``),
+    without the GIL (a realtime robot's planner runs it beside the loop). Returns the
+    step after the last at which some ``|E_t[i]| > limit[i]``, or -1 if not certified
+    within ``max_steps``; ``d`` is overwritten, ``excess`` updated in place.
+
+    A residual's excess can pass under its limit and rise again (it is a sum of modes of
+    both signs), so the scan goes on until no later step can exceed it: with ``Y = F Y F^T
+    + I`` (``whiten = chol(Y)^-1``), ``|d| <= c Y`` for ``c = ||whiten d whiten^T||_F``
+    (Loewner order), and then every later ``d`` too (``F Y F^T <= Y``), so ``|E[i]| <= c
+    a_i^T Y a_i``: certified once ``c * reach <= 1`` (``reach = max_i a_i^T Y a_i /
+    limit[i]``), checked every :data:`CERTIFY_EVERY` steps."""
+    m = d.shape[0]
+    cols = np.full(m, k, dtype=np.int64)
+    ad = np.empty((m, m))
+    adt = np.empty((m, m))
+    ada = np.empty((m, m))
+    wd = np.empty((m, m))
+    last = -1   # the last step at which some E is over its limit
+    for t in range(max_steps):
+        _a_times_cols(deg, ptr, idx, cols, d, ad)        # A d
+        for i in range(m):
+            for j in range(m):
+                adt[i, j] = ad[j, i]                      # (A d)^T = d A^T
+        _a_times_cols(deg, ptr, idx, cols, adt, ada)     # A d A^T
+        for i in range(m):
+            e = ada[i, i]
+            if e > excess[i]:
+                excess[i] = e
+            if abs(e) > limit[i]:
+                last = t
+        if last < t and t % CERTIFY_EVERY == 0:   # |d| <= c Y from here on?
+            for i in range(m):                     # wd = whiten d (whiten lower triangular)
+                for j in range(m):
+                    acc = 0.0
+                    for l in range(i + 1):
+                        acc += whiten[i, l] * d[l, j]
+                    wd[i, j] = acc
+            c2 = 0.0
+            for i in range(m):                     # ||wd whiten^T||_F^2
+                for j in range(m):
+                    acc = 0.0
+                    for l in range(j + 1):
+                        acc += wd[i, l] * whiten[j, l]
+                    c2 += acc * acc
+            if c2 * reach * reach <= 1.0:
+                return last + 1
+        for i in range(m):
+            for j in range(i, m):
+                v = (d[i, j] - dt_ko * (ad[i, j] + ad[j, i])
+                     + dt_ko * dt_ko * 0.5 * (ada[i, j] + ada[j, i]))
+                d[i, j] = v
+                d[j, i] = v
+    return -1
 
 
 @njit(cache=True, nogil=True)
@@ -682,7 +753,8 @@ def switched_initial_response(lap_old: np.ndarray, lap_new: np.ndarray, keep: np
 
 def warm_switch_kernels() -> None:
     """Compile (or load from numba's cache) every kernel a roster switch runs
-    (:func:`switched_initial_response`, :func:`switch_excess_bound`), on a 3-robot complete
+    (:func:`switched_initial_response`, :func:`transition_excess`,
+    :func:`switch_excess_bound`), on a 3-robot complete
     graph losing one robot: milliseconds once cached, about 8 s on a fresh install. A
     robot process does it before its first period, where a compile in the loop stalls it
     for seconds at its first resize (its teammates then excluded it as silent)."""
@@ -690,6 +762,7 @@ def warm_switch_kernels() -> None:
     pair = 2.0 * np.eye(2) - np.ones((2, 2))
     keep = np.arange(2)
     switched_initial_response(full, pair, keep, 1.0, 0.01, 1)
+    transition_excess(full, pair, keep, 1.0, 0.01, 0.01)
     switch_excess_bound(full, pair, keep, 1.0, 0.01, 0.01, np.ones((2, 2)))
 
 
