@@ -178,6 +178,30 @@ def test_the_planner_prepares_the_roster_a_pending_resize_leaves(tmp_path):
         planner.close()
 
 
+def test_what_the_planner_fails_to_prepare_is_logged(tmp_path, monkeypatch, caplog):
+    """An error in the planner's thread is logged, with the roster it was preparing (its
+    future is never read: before 2026-12-24 the error was dropped with it)."""
+    design = _team(tmp_path)
+    node = RobotNode(design, 1)
+    planner = _Planner(design)
+
+    def broken(excluded):
+        raise ValueError("no plan today")
+
+    monkeypatch.setattr(design, "plan", broken)
+    try:
+        with caplog.at_level("WARNING", logger="swarmftc.runtime.robot_proc"):
+            node.resize_at[3] = 120
+            planner.ahead(node)
+            deadline = time.monotonic() + 30
+            while not caplog.records and time.monotonic() < deadline:
+                time.sleep(0.01)
+        assert any("robots [4] was not prepared (ValueError: no plan today)" in r.getMessage()
+                   for r in caplog.records)
+    finally:
+        planner.close()
+
+
 def test_a_realtime_robot_derives_first_switches_before_it_starts(tmp_path):
     """``prepare_transitions`` derives the step-free part of the switch to every roster
     without one robot (what the planner otherwise derives at a first isolation, holding

@@ -265,9 +265,16 @@ class _Planner:
 
     def _prepare(self, before: frozenset[int], roster: frozenset[int],
                  step: int | None) -> None:
-        self.design.plan(roster)
-        if step is not None:
-            self.design.switch(before, roster, step)
+        """The plan of ``roster`` and the switch to it from ``before`` at ``step``; what
+        fails here is logged and left to the loop, which derives it again (and raises)."""
+        try:
+            self.design.plan(roster)
+            if step is not None:
+                self.design.switch(before, roster, step)
+        except Exception as exc:   # (the future is never read: logged, not dropped)
+            gone = sorted(self.design.ids[p] for p in roster)
+            log.warning("planner: the roster without robots %s was not prepared (%s: %s); "
+                        "the loop derives it at the resize", gone, type(exc).__name__, exc)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
