@@ -56,6 +56,11 @@ class RosterPlan:
 EXCESS_CHUNK = 4_000_000   # entries of a switch's terms compared at once
 
 
+def _nbytes(value: tuple | None) -> int:
+    """Bytes of the arrays in a switch's step-free part (:meth:`TeamDesign._transition_excess`)."""
+    return 0 if value is None else sum(a.nbytes for a in value if isinstance(a, np.ndarray))
+
+
 def _excess_over(term: Decay, own: Decay, step: int, start: int, horizon: int) -> np.ndarray:
     """``max(0, sup_t (|term[t]| - |own[step + t]|))`` (m, m) over ``start <= t < horizon``:
     step by step (in chunks of :data:`EXCESS_CHUNK` entries) up to where both are in their
@@ -440,16 +445,11 @@ class TeamDesign:
             else:
                 result = ed.switch_excess_bound(*args, a_new["variance"], process=process,
                                                 rtol=self.SWITCH_TOLERANCE)
-        with self._lock:
+        with self._lock:   # the oldest go first; the newest is always kept
             self._transitions[key] = result
-            size = [0 if v is None else sum(a.nbytes for a in v if isinstance(a, np.ndarray))
-                    for v in self._transitions.values()]
-            total = sum(size)
-            for k, b in zip(list(self._transitions)[:-1], size, strict=False):
-                if total <= self.TRANSITION_BUDGET:
-                    break
-                del self._transitions[k]
-                total -= b
+            while (len(self._transitions) > 1 and sum(map(_nbytes, self._transitions.values()))
+                   > self.TRANSITION_BUDGET):
+                del self._transitions[next(iter(self._transitions))]
         return result
 
     def _hold_steps(self, excluded: frozenset[int]) -> int:
