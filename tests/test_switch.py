@@ -20,6 +20,7 @@ from swarmftc.core.errordynamics import (
     _advance_ones,
     _csr,
     a_matrix,
+    nonnegative_steps,
     switch_excess_bound,
     switched_initial_response,
 )
@@ -108,6 +109,25 @@ def test_the_switch_bound_covers_the_exact_variance_at_every_step(case):
     after = np.sqrt(np.maximum(total[steps:], 0.0))
     allowed = np.sqrt(steady * (1 + 1e-3)) + rest
     assert np.all(after <= allowed[None] * (1 + 1e-9))
+
+
+@settings(max_examples=25, deadline=None)
+@given(switches())
+def test_the_switch_bound_holds_where_its_sums_stop_on_negligible_terms(case):
+    """With every ``F`` nonnegative (dt = 0.01), a column whose terms become negligible
+    before its telescoped sum is certified still has its rest bounded
+    (``errordynamics._rest_factors``): a tolerance of 1e30 makes every column stop so, a few
+    steps in, and ``(sqrt(S) + b_0)^2`` still covers the exact variance at every step (the
+    rest was dropped before: this failed)."""
+    lap_old, lap_new, keep, _, process = case
+    ko, std, dt = 5.0, 0.03, 0.01
+    assert nonnegative_steps(lap_new, ko, dt) and nonnegative_steps(lap_old, ko, dt)
+    _, steady = _exact_excess(lap_old, lap_new, keep, ko, dt, std, process, 1)
+    var, steps, _ = switch_excess_bound(lap_old, lap_new, keep, ko, dt, std, steady,
+                                        process=process, rtol=1e30)
+    assert steps <= len(keep) + 2   # stopped on negligible terms, not by the certificate
+    excess, _ = _exact_excess(lap_old, lap_new, keep, ko, dt, std, process, 2000)
+    assert np.all(var[None] >= (steady[None] + excess) * (1 - 1e-9) - 1e-300)
 
 
 def test_the_switch_bound_at_100_robots_is_within_four_times_the_exact_deviation():

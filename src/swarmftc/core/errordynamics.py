@@ -791,8 +791,11 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
     from the old roster's impulse responses (:func:`_difference_variance`), ``b_t`` from
     the new one's (:func:`_switch_response`): with every ``F`` nonnegative
     (:func:`nonnegative_steps`) each sum ends in closed form (a telescoped sum once
-    ``A F^q e_j >= 0``, whose value then also bounds every later ``b_t``; a certified
-    geometric tail for ``sigma``). Lossless links only.
+    ``A F^q e_j >= 0``, whose value then also bounds every later ``b_t``, or, where the
+    terms become negligible first, ``2 max_i Y_s[i] A^-1 1 / (dt k_o)^2`` for the rest:
+    :func:`_rest_factors`; a certified geometric tail for ``sigma``). Where some ``F`` has
+    negative entries, the sums stop once their terms are negligible (under 1e-12 of the
+    tolerance, and of the sum for ``sigma``), not certified. Lossless links only.
     """
     m_o, m_n = lap_old.shape[0], lap_new.shape[0]
     keep = np.asarray(keep, dtype=np.int64)
@@ -818,12 +821,35 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
         raise RuntimeError("observer error does not decay: the graph or dt is not stable")
     sigma = dt_ko * np.sqrt(np.maximum(sig2[:, keep], 0.0))    # (p, m_n) per axis
     floor = (np.sqrt(1.0 + rtol) - 1.0) * np.sqrt(steady)
-    bump, closed, rest, ok = _switch_response(LapCSR(*_csr(lap_new)), new_of[changed.rows],
-                                              np.ascontiguousarray(sigma), dt_ko, floor,
-                                              nonnegative_steps(lap_new, ko, dt), max_steps)
+    bump, closed, rest, tail, ok = _switch_response(
+        LapCSR(*_csr(lap_new)), new_of[changed.rows], np.ascontiguousarray(sigma), dt_ko,
+        floor, nonnegative_steps(lap_new, ko, dt), max_steps)
     if not ok:
         raise RuntimeError("the switched observer error does not settle")
+    cols = np.flatnonzero(tail > 0.0)   # closed on negligible terms: bound the rest
+    if len(cols):
+        extra = tail[cols] * _rest_factors(lap_new, cols, dt_ko)
+        bump[:, cols] += extra
+        rest[:, cols] = extra
     return (np.sqrt(steady) + bump) ** 2, int(closed.max()), rest
+
+
+def _rest_factors(lap: np.ndarray, cols: np.ndarray, dt_ko: float) -> np.ndarray:
+    """``2 A_k^-1 1 / (dt k_o)^2`` (m, len(cols)) for each k in ``cols``: with ``F_k = I -
+    dt k_o A_k`` nonnegative, a bound on ``sum_(q >= s) |A_k F_k^q e_j|`` per unit of ``max
+    Y_s`` (``Y_s = F_k^s e_j >= 0``), since ``|A Y_q| <= (Y_q + Y_(q+1)) / (dt k_o)``, and
+    ``F 1 <= 1`` with ``A^-1 >= 0`` give ``sum_(q >= s) Y_q = (I - F)^-1 Y_s <= max Y_s
+    A^-1 1 / (dt k_o)`` (a sparse solve per column)."""
+    from scipy.sparse import csc_matrix
+    from scipy.sparse.linalg import spsolve
+
+    m = lap.shape[0]
+    base, ones = csc_matrix(lap), np.ones(m)
+    out = np.empty((m, len(cols)))
+    for c, k in enumerate(cols):
+        pick = csc_matrix(([1.0], ([k], [k])), shape=(m, m))
+        out[:, c] = spsolve((base + pick).tocsc(), ones)
+    return 2.0 * np.maximum(out, 0.0) / dt_ko ** 2
 
 
 class ChangedRows(NamedTuple):
@@ -924,12 +950,15 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
 def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pragma: no cover
     """``b_0[i, k] = sum_j sigma[j, k] sum_q |A_k F_k^q e_j|_i`` (m, m) over the changed
     rows j (p,) of the new roster; per column the step ``s`` its sums closed (m,) and the
-    bound ``b_s`` (m, m) on every later ``b_t``; whether every column closed.
+    bound ``b_s`` (m, m) on every later ``b_t``; per column, where it closed on negligible
+    terms with ``F`` nonnegative, ``sum_j sigma_j max_i Y_s[i]`` (m,) (else 0), whose rest
+    :func:`switch_excess_bound` then bounds; whether every column closed.
     ``Y = F_k^q e_j`` for every k at once; once ``A Y >= 0`` in a column (then for every
     later q, ``F`` being nonnegative), the rest telescopes:
     ``sum_(q >= s) A F^q e_j = Y_s / (dt k_o)``, so ``b_t <= b_s = sum_j sigma_j Y_s /
-    (dt k_o)`` for t >= s. Without the certificate (or where it is reached later) a column
-    closes once every term is under 1e-12 of ``floor`` (m, m), with ``b_s = 0``."""
+    (dt k_o)`` for t >= s. Otherwise a column closes once every term is under 1e-12 of
+    ``floor`` (m, m), with ``b_s = 0``: with ``F`` nonnegative its rest is bounded after
+    (the third result); with negative entries it is not certified."""
     deg, ptr, idx = lap.deg, lap.ptr, lap.idx
     m = deg.shape[0]
     p = rows.shape[0]
@@ -939,6 +968,7 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
     w = np.empty((p, m, m))
     bump = np.zeros((m, m))
     rest = np.zeros((m, m))
+    tail = np.zeros(m)
     closed = np.full(m, -1, dtype=np.int64)
     left = m
     for step in range(max_steps):
@@ -966,6 +996,12 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
                 left -= 1
                 continue
             if tiny and step > m:
+                if tail_ok:   # the rest from Y_s: switch_excess_bound
+                    for jj in range(p):
+                        top = 0.0
+                        for i in range(m):
+                            top = max(top, y[jj, i, k])
+                        tail[k] += sigma[jj, k] * top
                 closed[k] = step
                 left -= 1
                 continue
@@ -974,10 +1010,10 @@ def _switch_response(lap, rows, sigma, dt_ko, floor, tail_ok, max_steps):  # pra
                 for i in range(m):
                     bump[i, k] += s * abs(w[jj, i, k])
         if left == 0:
-            return bump, closed, rest, True
+            return bump, closed, rest, tail, True
         for jj in range(p):
             y[jj] -= dt_ko * w[jj]
-    return bump, closed, rest, False
+    return bump, closed, rest, tail, False
 
 
 FINISH_AFTER = 1000          # steps a delay bound streams before it may solve the rest
