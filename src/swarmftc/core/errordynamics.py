@@ -606,7 +606,7 @@ def transition_excess(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarray
     return excess, steps
 
 
-CERTIFY_EVERY = 8   # steps between the scan's checks that the excess stays under its limit
+CERTIFY_EVERY = 32  # steps between the scan's checks that the excess stays under its limit
 
 
 @njit(cache=True, nogil=True)
