@@ -19,7 +19,10 @@ from swarmftc.core.errordynamics import (
     OnesPowers,
     _advance_ones,
     _csr,
+    _difference_rest,
+    _difference_variance,
     a_matrix,
+    changed_rows,
     nonnegative_steps,
     switch_excess_bound,
     switched_initial_response,
@@ -128,6 +131,40 @@ def test_the_switch_bound_holds_where_its_sums_stop_on_negligible_terms(case):
     assert steps <= len(keep) + 2   # stopped on negligible terms, not by the certificate
     excess, _ = _exact_excess(lap_old, lap_new, keep, ko, dt, std, process, 2000)
     assert np.all(var[None] >= (steady[None] + excess) * (1 - 1e-9) - 1e-300)
+
+
+@settings(max_examples=25, deadline=None)
+@given(switches())
+def test_the_old_rosters_deviation_is_bounded_where_its_sums_stop_on_negligible_terms(case):
+    """``Var(c_j . z_k)`` of the old roster (``errordynamics._difference_variance``, the
+    ``sigma`` of the switch bound) where its columns stop on negligible terms once their
+    sums are not 0 (a tolerance of 1e30, dt = 0.01: every ``F`` nonnegative), plus the rest
+    ``_difference_rest`` bounds, covers its definition summed over 20,000 steps (the rest
+    was dropped before: this failed)."""
+    lap_old, _, keep, _, process = case
+    ko, std, dt = 5.0, 0.03, 0.01
+    h, m = dt * ko, lap_old.shape[0]
+    changed = changed_rows(lap_old, keep)
+    if not len(changed.rows):
+        return
+    acc, top, ok = _difference_variance(LapCSR(*_csr(lap_old)), changed, h, std, process,
+                                        1e30, 1e-8, True, 20000)
+    assert ok and top.any()   # columns stopped so (one whose sum is still 0 goes on)
+    bound = acc + _difference_rest(lap_old, changed, top, h, (process / std) ** 2)
+    cs = np.zeros((len(changed.rows), m))   # the c_j, dense
+    for jj, j in enumerate(changed.rows):
+        for l in changed.idx[changed.ptr[jj]:changed.ptr[jj + 1]]:
+            cs[jj, j] += 1.0
+            cs[jj, l] -= 1.0
+    exact = np.zeros_like(acc)
+    for k in range(m):
+        f = np.eye(m) - h * a_matrix(lap_old, k)
+        v, ones = np.zeros(m), np.ones(m)
+        v[k] = h * std
+        for _ in range(20000):   # z_k = sum_s F^s (b w + process 1 e)
+            exact[:, k] += (cs @ v) ** 2 + process ** 2 * (cs @ ones) ** 2
+            v, ones = f @ v, f @ ones
+    assert np.all(bound >= exact * (1 - 1e-9))
 
 
 def test_the_switch_bound_at_100_robots_is_within_four_times_the_exact_deviation():

@@ -793,32 +793,25 @@ def switch_excess_bound(lap_old: np.ndarray, lap_new: np.ndarray, keep: np.ndarr
     (:func:`nonnegative_steps`) each sum ends in closed form (a telescoped sum once
     ``A F^q e_j >= 0``, whose value then also bounds every later ``b_t``, or, where the
     terms become negligible first, ``2 max_i Y_s[i] A^-1 1 / (dt k_o)^2`` for the rest:
-    :func:`_rest_factors`; a certified geometric tail for ``sigma``). Where some ``F`` has
+    :func:`_rest_factors`; a certified geometric tail for ``sigma``, or its rest bounded
+    where its terms become negligible first: :func:`_difference_rest`). Where some ``F`` has
     negative entries, the sums stop once their terms are negligible (under 1e-12 of the
     tolerance, and of the sum for ``sigma``), not certified. Lossless links only.
     """
     m_o, m_n = lap_old.shape[0], lap_new.shape[0]
     keep = np.asarray(keep, dtype=np.int64)
-    gone = np.setdiff1d(np.arange(m_o), keep)
     new_of = np.full(m_o, -1, dtype=np.int64)
     new_of[keep] = np.arange(m_n)
-    rows, ptr, idx = [], [0], []
-    for j in keep:
-        heard = [int(l) for l in gone if lap_old[j, l] != 0.0]
-        if heard:
-            rows.append(int(j))
-            idx.extend(heard)
-            ptr.append(len(idx))
-    if not rows:
+    changed = changed_rows(lap_old, keep)
+    if not len(changed.rows):
         return steady.copy(), 0, np.zeros((m_n, m_n))
-    changed = ChangedRows(np.array(rows, dtype=np.int64), np.array(ptr, dtype=np.int64),
-                          np.array(idx, dtype=np.int64))
     dt_ko = dt * ko
-    sig2, ok = _difference_variance(LapCSR(*_csr(lap_old)), changed, dt_ko, std, process,
-                                    1e-12, SWITCH_TIGHTNESS,
-                                    nonnegative_steps(lap_old, ko, dt), max_steps)
+    sig2, top, ok = _difference_variance(LapCSR(*_csr(lap_old)), changed, dt_ko, std,
+                                         process, 1e-12, SWITCH_TIGHTNESS,
+                                         nonnegative_steps(lap_old, ko, dt), max_steps)
     if not ok:
         raise RuntimeError("observer error does not decay: the graph or dt is not stable")
+    sig2 += _difference_rest(lap_old, changed, top, dt_ko, (process / std) ** 2)
     sigma = dt_ko * np.sqrt(np.maximum(sig2[:, keep], 0.0))    # (p, m_n) per axis
     floor = (np.sqrt(1.0 + rtol) - 1.0) * np.sqrt(steady)
     bump, closed, rest, tail, ok = _switch_response(
@@ -852,6 +845,33 @@ def _rest_factors(lap: np.ndarray, cols: np.ndarray, dt_ko: float) -> np.ndarray
     return 2.0 * np.maximum(out, 0.0) / dt_ko ** 2
 
 
+def _difference_rest(lap: np.ndarray, changed: ChangedRows, top: np.ndarray, dt_ko: float,
+                     pw: float) -> np.ndarray:
+    """What :func:`_difference_variance` left out (p, m) m^2 where a column stopped on
+    negligible terms with ``F_k`` nonnegative (``top[k] = max v_s > 0``: the state it
+    stopped at; 0 elsewhere). With ``v_q >= 0`` and ``sum_q c . v_q = 0`` (``A_k 1 =
+    e_k``, ``c . 1 = 0``): ``sum_(q >= s) (c . v_q)^2 <= (|c| . (I - F)^-1 v_s)^2`` and
+    ``|run_q| <= |c| . (I - F)^-1 v_q``, so ``sum_(q >= s) run_q^2 <= (|c| . (I - F)^-2
+    v_s)^2``; ``(I - F)^-1 = A^-1 / (dt k_o)`` is nonnegative, and ``v_s <= top 1``."""
+    from scipy.sparse import csc_matrix
+    from scipy.sparse.linalg import splu
+
+    m, p = lap.shape[0], len(changed.rows)
+    out = np.zeros((p, m))
+    base = csc_matrix(lap)
+    for k in np.flatnonzero(top > 0.0):
+        lu = splu((base + csc_matrix(([1.0], ([k], [k])), shape=(m, m))).tocsc())
+        u1 = np.maximum(lu.solve(np.ones(m)), 0.0) / dt_ko       # (I - F)^-1 1
+        u2 = np.maximum(lu.solve(u1), 0.0) / dt_ko               # (I - F)^-2 1
+        for jj in range(p):
+            heard = changed.idx[changed.ptr[jj]:changed.ptr[jj + 1]]
+            j, n = changed.rows[jj], len(heard)
+            c1 = n * u1[j] + u1[heard].sum()
+            c2 = n * u2[j] + u2[heard].sum()
+            out[jj, k] = top[k] ** 2 * (c1 * c1 + pw * c2 * c2)
+    return out
+
+
 class ChangedRows(NamedTuple):
     """The observers of a switch whose in-neighbours lose robots, in old positions:
     ``rows`` (p,) and, in CSR (ptr (p + 1,), idx), the removed robots each one heard."""
@@ -859,6 +879,21 @@ class ChangedRows(NamedTuple):
     rows: np.ndarray
     ptr: np.ndarray
     idx: np.ndarray
+
+
+def changed_rows(lap_old: np.ndarray, keep: np.ndarray) -> ChangedRows:
+    """The :class:`ChangedRows` of a switch from the roster of ``lap_old`` (m_o, m_o) to
+    the robots at positions ``keep`` (p = 0 if no kept robot heard a removed one)."""
+    gone = np.setdiff1d(np.arange(lap_old.shape[0]), keep)
+    rows, ptr, idx = [], [0], []
+    for j in keep:
+        heard = [int(l) for l in gone if lap_old[j, l] != 0.0]
+        if heard:
+            rows.append(int(j))
+            idx.extend(heard)
+            ptr.append(len(idx))
+    return ChangedRows(np.array(rows, dtype=np.int64), np.array(ptr, dtype=np.int64),
+                       np.array(idx, dtype=np.int64))
 
 
 @njit(cache=True, inline="always")
@@ -873,7 +908,9 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
                          max_steps):  # pragma: no cover - compiled
     """``Var(c_j . z_k)`` (p, m) m^2 per axis in the roster of ``lap`` (stationary), for
     ``c_j = sum_(l in heard) (e_j - e_l)`` of each changed row (:class:`ChangedRows`) and
-    every robot k; and whether every column was summed.
+    every robot k, but for the rest of a column that stopped on negligible terms with
+    ``tail_ok``: the state's largest entry there (m,) (0 elsewhere), from which
+    :func:`_difference_rest` bounds it; and whether every column was summed.
 
     ``z_k = sum_s F_k^s (b w + process 1 e)``, ``v_s = F_k^s b`` with ``b = dt k_o std e_k``;
     the common part ``F_k^s 1 = 1 - sum_(q<s) v_q / std`` (``A_k 1 = e_k``) has
@@ -891,6 +928,7 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
     cv = np.empty(p)
     cabs = np.empty(p)
     open_col = np.ones(m, dtype=np.bool_)
+    top = np.zeros(m)
     left = m
     pw = (process / std) ** 2
     for step in range(max_steps):
@@ -912,6 +950,9 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
                 if a * a + pw * run[jj, k] ** 2 > rtol * acc[jj, k]:
                     small = False
             if small:
+                if tail_ok:   # the rest from v_s: _difference_rest
+                    for i in range(m):
+                        top[k] = max(top[k], v[i, k])
                 open_col[k] = False
                 left -= 1
                 continue
@@ -941,9 +982,9 @@ def _difference_variance(lap, changed, dt_ko, std, process, rtol, tight, tail_ok
                 acc[jj, k] += cv[jj] * cv[jj] + pw * run[jj, k] ** 2
                 run[jj, k] += cv[jj]
         if left == 0:
-            return acc, True
+            return acc, top, True
         v -= dt_ko * w
-    return acc, False
+    return acc, top, False
 
 
 @njit(cache=True, nogil=True)
