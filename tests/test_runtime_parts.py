@@ -205,16 +205,21 @@ def test_what_the_planner_fails_to_prepare_is_logged(tmp_path, monkeypatch, capl
 def test_a_realtime_robot_derives_first_switches_before_it_starts(tmp_path):
     """``prepare_transitions`` derives the step-free part of the switch to every roster
     without one robot (what the planner otherwise derives at a first isolation, holding
-    the GIL: the next periods started up to 15 ms late), within its time budget; a switch
-    then finds it and gives what a fresh design gives."""
+    the GIL: the next periods started up to 15 ms late), within its time budget, and the
+    plans of those rosters while the plan cache has room; a switch then finds it and
+    gives what a fresh design gives."""
     design = _team(tmp_path)
     # fewer rosters kept than robots: their analyses evict each other, not the switches
     # (which shared their cache until 2026-12-24: a team of 20 robots kept 18)
     design.PLAN_CACHE = 4
     assert design.prepare_transitions(-1.0) == 0
+    full = design.plan(frozenset())
     assert design.prepare_transitions(60.0) == design.m
     for l in range(design.m):
         assert design._transitions[(frozenset(), frozenset({l}))] is not None
+    # the rosters' plans while the cache has room for one more: nothing evicted
+    assert list(design._plans) == [frozenset(), frozenset({0}), frozenset({1})]
+    assert design.plan(frozenset()) is full
     got = design.switch(frozenset(), frozenset({3}), 200)
     want = _team(tmp_path).switch(frozenset(), frozenset({3}), 200)
     assert got[1] == want[1]

@@ -399,18 +399,26 @@ class TeamDesign:
     def prepare_transitions(self, budget: float) -> int:
         """Derive, for at most ``budget`` s, the part of each switch out of the full roster
         to one without a single robot that does not depend on its step (the noise carried
-        over, :meth:`switch`), in roster order; returns how many are ready. A realtime
-        robot does this before it starts: derived on its planner thread at an isolation,
-        it held the GIL for about 15 ms (the paper's team, before its scan was compiled)
-        and made the next periods start up to 15 ms late; its scipy and numpy parts still
-        hold it, 1-2 ms."""
+        over, :meth:`switch`), and that roster's :meth:`plan` while the plan cache keeps
+        room for one more (so that none is evicted), in roster order; returns how many
+        switches are ready. A realtime robot does this before it starts: derived on its
+        planner thread at an isolation, the switch held the GIL for about 15 ms (the
+        paper's team, before its scan was compiled) and made the next periods start up to
+        15 ms late; the plan took 2.5 ms of CPU and the switch's step-dependent part 1 ms
+        (8 robots), in every robot at once (all isolate within a few periods), on a
+        machine that runs the whole team."""
         end = time.monotonic() + budget
         done = 0
         for l in range(self.m):
             if time.monotonic() > end:
                 break
-            self._transition_excess(frozenset(), frozenset({l}))
+            roster = frozenset({l})
+            self._transition_excess(frozenset(), roster)
             done += 1
+            with self._lock:
+                room = len(self._plans) < self.PLAN_CACHE - 1 or roster in self._plans
+            if room:
+                self.plan(roster)
         return done
 
     TRANSITION_BUDGET = 64 << 20   # bytes of switches' step-free parts kept (the oldest go)
