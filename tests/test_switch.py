@@ -119,9 +119,9 @@ def test_the_switch_bound_covers_the_exact_variance_at_every_step(case):
 def test_the_switch_bound_holds_where_its_sums_stop_on_negligible_terms(case):
     """With every ``F`` nonnegative (dt = 0.01), a column whose terms become negligible
     before its telescoped sum is certified still has its rest bounded
-    (``errordynamics._rest_factors``): a tolerance of 1e30 makes every column stop so, a few
-    steps in, and ``(sqrt(S) + b_0)^2`` still covers the exact variance at every step (the
-    rest was dropped before: this failed)."""
+    (``errordynamics._rest_factors``): a tolerance of 1e30 makes every column that is not
+    certified by then stop so, ``m + 1`` steps in, and ``(sqrt(S) + b_0)^2`` still covers
+    the exact variance at every step (the rest was dropped before: this failed)."""
     lap_old, lap_new, keep, _, process = case
     ko, std, dt = 5.0, 0.03, 0.01
     assert nonnegative_steps(lap_new, ko, dt) and nonnegative_steps(lap_old, ko, dt)

@@ -831,8 +831,8 @@ def _rest_factors(lap: np.ndarray, cols: np.ndarray, dt_ko: float) -> np.ndarray
     """``2 A_k^-1 1 / (dt k_o)^2`` (m, len(cols)) for each k in ``cols``: with ``F_k = I -
     dt k_o A_k`` nonnegative, a bound on ``sum_(q >= s) |A_k F_k^q e_j|`` per unit of ``max
     Y_s`` (``Y_s = F_k^s e_j >= 0``), since ``|A Y_q| <= (Y_q + Y_(q+1)) / (dt k_o)``, and
-    ``F 1 <= 1`` with ``A^-1 >= 0`` give ``sum_(q >= s) Y_q = (I - F)^-1 Y_s <= max Y_s
-    A^-1 1 / (dt k_o)`` (a sparse solve per column)."""
+    ``A^-1 >= 0`` gives ``sum_(q >= s) Y_q = (I - F)^-1 Y_s <= max Y_s A^-1 1 / (dt k_o)``
+    (a sparse solve per column)."""
     from scipy.sparse import csc_matrix
     from scipy.sparse.linalg import spsolve
 
