@@ -227,6 +227,22 @@ def test_a_realtime_robot_derives_first_switches_before_it_starts(tmp_path):
     np.testing.assert_array_equal(got[2], want[2])
 
 
+def test_the_plans_a_robot_prepares_fit_their_budget(tmp_path):
+    """``prepare_transitions`` derives a roster's plan only while the plans kept and one
+    more of the last one's size fit ``PREPARED_PLANS_BUDGET`` (a plan of a 100-robot team
+    over 6,000 steps is about 70 MB): with room for two plans, the full roster's and one
+    more are kept; the switches are all derived."""
+    from swarmftc.design import _plan_nbytes
+
+    design = _team(tmp_path)
+    full = design.plan(frozenset())
+    design.PREPARED_PLANS_BUDGET = 2 * _plan_nbytes(full)
+    assert design.prepare_transitions(60.0) == design.m
+    assert list(design._plans) == [frozenset(), frozenset({0})]
+    assert all(design._transition_known(frozenset(), frozenset({l}))
+               for l in range(design.m))
+
+
 def test_the_switches_kept_fit_their_budget_and_the_others_are_derived_again(tmp_path):
     """The step-free parts of the switches are kept up to ``TRANSITION_BUDGET`` bytes, the
     oldest dropped first; a switch whose part was dropped derives it again, the same."""

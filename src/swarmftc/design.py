@@ -61,6 +61,12 @@ def _nbytes(value: tuple | None) -> int:
     return 0 if value is None else sum(a.nbytes for a in value if isinstance(a, np.ndarray))
 
 
+def _plan_nbytes(plan: RosterPlan) -> int:
+    """Bytes of the arrays of a :class:`RosterPlan`."""
+    return (_nbytes((plan.live, plan.offsets, plan.steady))
+            + _nbytes((plan.decay.table, plan.decay.base)))
+
+
 def _excess_over(term: Decay, own: Decay, step: int, start: int, horizon: int) -> np.ndarray:
     """``max(0, sup_t (|term[t]| - |own[step + t]|))`` (m, m) over ``start <= t < horizon``:
     step by step (in chunks of :data:`EXCESS_CHUNK` entries) up to where both are in their
@@ -400,7 +406,9 @@ class TeamDesign:
         """Derive, for at most ``budget`` s, the part of each switch out of the full roster
         to one without a single robot that does not depend on its step (the noise carried
         over, :meth:`switch`), and that roster's :meth:`plan` while the plan cache keeps
-        room for one more (so that none is evicted), in roster order; returns how many
+        room for one more (so that none is evicted) and the plans kept, with one more of
+        the last one's size, stay within :attr:`PREPARED_PLANS_BUDGET` bytes (a plan of a
+        100-robot team over 6,000 steps is about 70 MB), in roster order; returns how many
         switches are ready. A realtime robot does this before it starts: derived on its
         planner thread at an isolation, the switch held the GIL for about 15 ms (the
         paper's team, before its scan was compiled) and made the next periods start up to
@@ -416,10 +424,15 @@ class TeamDesign:
             self._transition_excess(frozenset(), roster)
             done += 1
             with self._lock:
-                room = len(self._plans) < self.PLAN_CACHE - 1 or roster in self._plans
+                sizes = [_plan_nbytes(p) for p in self._plans.values()]
+                room = roster in self._plans or (
+                    len(sizes) < self.PLAN_CACHE - 1
+                    and sum(sizes) + (sizes[-1] if sizes else 0) <= self.PREPARED_PLANS_BUDGET)
             if room:
                 self.plan(roster)
         return done
+
+    PREPARED_PLANS_BUDGET = 64 << 20   # bytes of plans prepare_transitions may leave kept
 
     TRANSITION_BUDGET = 64 << 20   # bytes of switches' step-free parts kept (the oldest go)
 
