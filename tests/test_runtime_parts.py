@@ -246,10 +246,11 @@ def test_the_plans_a_robot_prepares_fit_their_budget(tmp_path):
 def test_the_switches_kept_fit_their_budget_and_the_others_are_derived_again(tmp_path):
     """The step-free parts of the switches are kept up to ``TRANSITION_BUDGET`` bytes, the
     oldest dropped first; a switch whose part was dropped derives it again, the same."""
+    from swarmftc.design import _nbytes
+
     design = _team(tmp_path)
     first = design._transition_excess(frozenset(), frozenset({0}))
-    size = sum(a.nbytes for a in first if isinstance(a, np.ndarray))
-    design.TRANSITION_BUDGET = 3 * size
+    design.TRANSITION_BUDGET = 3 * _nbytes(first)
     assert design.prepare_transitions(60.0) == design.m
     kept = [l for l in range(design.m) if design._transition_known(frozenset(), frozenset({l}))]
     assert kept == [design.m - 3, design.m - 2, design.m - 1]

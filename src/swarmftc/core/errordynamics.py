@@ -833,16 +833,23 @@ def _rest_factors(lap: np.ndarray, cols: np.ndarray, dt_ko: float) -> np.ndarray
     Y_s`` (``Y_s = F_k^s e_j >= 0``), since ``|A Y_q| <= (Y_q + Y_(q+1)) / (dt k_o)``, and
     ``A^-1 >= 0`` gives ``sum_(q >= s) Y_q = (I - F)^-1 Y_s <= max Y_s A^-1 1 / (dt k_o)``
     (a sparse solve per column)."""
+    factor = _sparse_a_factor(lap)
+    out = np.empty((lap.shape[0], len(cols)))
+    for c, k in enumerate(cols):
+        out[:, c] = factor(k).solve(np.ones(lap.shape[0]))
+    return 2.0 * np.maximum(out, 0.0) / dt_ko ** 2
+
+
+def _sparse_a_factor(lap: np.ndarray):
+    """A function ``k -> splu(A_k)`` (sparse LU of ``A_k = lap + e_k e_k^T``, m x m), for
+    the solves of the rests above 20 robots (:func:`_rest_factors`,
+    :func:`_difference_rest`)."""
     from scipy.sparse import csc_matrix
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse.linalg import splu
 
     m = lap.shape[0]
-    base, ones = csc_matrix(lap), np.ones(m)
-    out = np.empty((m, len(cols)))
-    for c, k in enumerate(cols):
-        pick = csc_matrix(([1.0], ([k], [k])), shape=(m, m))
-        out[:, c] = spsolve((base + pick).tocsc(), ones)
-    return 2.0 * np.maximum(out, 0.0) / dt_ko ** 2
+    base = csc_matrix(lap)
+    return lambda k: splu((base + csc_matrix(([1.0], ([k], [k])), shape=(m, m))).tocsc())
 
 
 def _difference_rest(lap: np.ndarray, changed: ChangedRows, top: np.ndarray, dt_ko: float,
@@ -853,14 +860,11 @@ def _difference_rest(lap: np.ndarray, changed: ChangedRows, top: np.ndarray, dt_
     e_k``, ``c . 1 = 0``): ``sum_(q >= s) (c . v_q)^2 <= (|c| . (I - F)^-1 v_s)^2`` and
     ``|run_q| <= |c| . (I - F)^-1 v_q``, so ``sum_(q >= s) run_q^2 <= (|c| . (I - F)^-2
     v_s)^2``; ``(I - F)^-1 = A^-1 / (dt k_o)`` is nonnegative, and ``v_s <= top 1``."""
-    from scipy.sparse import csc_matrix
-    from scipy.sparse.linalg import splu
-
     m, p = lap.shape[0], len(changed.rows)
     out = np.zeros((p, m))
-    base = csc_matrix(lap)
+    factor = _sparse_a_factor(lap)
     for k in np.flatnonzero(top > 0.0):
-        lu = splu((base + csc_matrix(([1.0], ([k], [k])), shape=(m, m))).tocsc())
+        lu = factor(k)
         u1 = np.maximum(lu.solve(np.ones(m)), 0.0) / dt_ko       # (I - F)^-1 1
         u2 = np.maximum(lu.solve(u1), 0.0) / dt_ko               # (I - F)^-2 1
         for jj in range(p):
