@@ -174,6 +174,40 @@ def test_the_streamed_delay_bound_equals_the_table(paper_scenario, start):
     np.testing.assert_array_equal(col[:, 0], streamed[:, 1])
 
 
+@pytest.mark.parametrize("m, chords, over", [(20, (1, 2), 5e-4), (30, (1, 3), 1.5e-3)])
+def test_a_delay_finished_in_closed_form_bounds_the_streamed_one(m, chords, over):
+    """Pairs still open after FINISH_AFTER steps, in the thresholds' geometric tail, are
+    solved in closed form (``errordynamics._finish``, from ``v[q + t] <= r^t v[q]``): never
+    before the step the recursion streamed to its end finds, and at most a step later
+    here; ``_finish`` itself, given the streamed state at step 3000, takes every open pair
+    and agrees the same way."""
+    lap = ring_chords_lap(m, chords)
+    ko, dt = 5.0, 0.01
+    rng = np.random.default_rng(m)
+    steady = rng.uniform(0.0199, 0.02, (m, m))
+    size = 2.0 * ko * 0.02 * (1.0 + over)   # size / k_o just above 2 steady: slow crossings
+    decay = ed.initial_response(lap, ko, dt, budget_bytes=30 * 8 * m * m).scaled(0.05)
+    assert not decay.is_exact and decay.start < 3000
+    cols, never = np.arange(m), np.zeros((m, m), dtype=bool)
+    csr, term = ed.LapCSR(*ed._csr(lap)), decay.term()
+
+    def crossing(finish):
+        return ed._fault_crossing(csr, cols, dt * ko, ko, size, steady, term, 0, 10**6,
+                                  never, finish)
+
+    streamed, finished = crossing(False), crossing(True)
+    assert np.isfinite(streamed).all() and (streamed > 3000).sum() >= m
+    assert np.all(finished >= streamed) and np.all(finished <= streamed + 1)
+    v, w = np.ones((m, m)), np.empty((m, m))   # the kernel's own recursion to step 3000
+    for _ in range(3000):
+        prev = v.copy()
+        ed._a_times_cols(csr.deg, csr.ptr, csr.idx, cols, v, w)
+        v -= dt * ko * w
+    out = np.where(streamed < 3000, streamed, np.inf)
+    assert ed._finish(cols, ko, size, steady, term, 0, 3000, 10**6, never, v, prev, out)
+    assert np.all(out >= streamed) and np.all(out <= streamed + 1)
+
+
 def test_paper_thresholds_in_closed_form_equal_the_table(paper_scenario):
     d = TeamDesign(paper_scenario)
     lap = d.analysis()["lap"]
