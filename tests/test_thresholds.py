@@ -96,3 +96,23 @@ def test_auto_delay_sources():
         "max_detection_delay": "auto", "thresholds": "paper", "noise_bound": 0.127}))
     with pytest.raises(swarmftc.ScenarioError, match=r"eq\. 36 has no solution"):
         TeamDesign(bad).max_detection_delay  # noqa: B018
+
+
+@pytest.mark.parametrize("duration, design_fault, says", [
+    (40.0, 0.001, r"0\.001 m/s is not guaranteed detectable .* more than 0\.1598 m/s"),
+    (0.1, None, r"0\.7071 m/s is guaranteed detectable \(above 0\.1598 m/s\), but .* longer "
+                r"than the 1\.1 s this bound searches"),
+])
+def test_an_auto_delay_without_a_bound_says_which_limit(duration, design_fault, says):
+    """A fault too small for the thresholds, or one whose bound from t = 0 (1.53 s here)
+    lies past the steps searched (10 x a 0.1 s run: 1.1 s), each refused for its own reason
+    (the second said "not guaranteed detectable ... (needs 0.1598 m/s)" of 0.7071 m/s)."""
+    fdi = {"max_detection_delay": "auto"}
+    if design_fault is not None:
+        fdi["design_fault"] = design_fault
+    data = base_dict(fdi=fdi, sim={"duration": duration})
+    data["faults"][0]["start"] = duration / 2
+    d = TeamDesign(swarmftc.scenario_from_dict(data))
+    with pytest.raises(swarmftc.ScenarioError, match=says) as info:
+        d.max_detection_delay  # noqa: B018
+    assert info.value.key == "fdi.max_detection_delay"

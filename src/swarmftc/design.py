@@ -517,13 +517,18 @@ class TeamDesign:
         sizes = [magnitude(f) for f in self.scenario.faults if f.kind == "constant"]
         return min(sizes) if sizes else None
 
+    @property
+    def delay_horizon_steps(self) -> int:
+        """Steps a delay bound searches by default: ten times the run's length."""
+        return 10 * (self.n_steps + 1)
+
     def delay_bound_steps(self, fault_size: float, start: int = 0,
                           max_steps: int | None = None,
                           robots: np.ndarray | None = None) -> np.ndarray:
         """Guaranteed isolation delay (steps) (m, m) [observer, robot] of a constant fault
-        (inf: none within ``max_steps``, by default ten times the run's length); (m, r) for
+        (inf: none within ``max_steps``, by default :attr:`delay_horizon_steps`); (m, r) for
         the robot positions ``robots`` only."""
-        cap = 10 * (self.n_steps + 1) if max_steps is None else max_steps
+        cap = self.delay_horizon_steps if max_steps is None else max_steps
         return th.detection_delay_steps(self.threshold_set(), self.analysis()["lap"], self.ko,
                                         self.dt, fault_size, start, cap, robots)
 
@@ -552,11 +557,18 @@ class TeamDesign:
         off = ~np.eye(self.m, dtype=bool)
         worst = float(np.max(steps[off]))
         if not math.isfinite(worst):
+            smallest = self.min_detectable_fault
+            if size <= smallest:
+                why = (f"a fault of {size:.4g} m/s is not guaranteed detectable with these "
+                       f"thresholds (needs more than {smallest:.4g} m/s)")
+            else:   # detectable, but not within the steps the bound searches
+                horizon = self.delay_horizon_steps * self.dt
+                why = (f"a fault of {size:.4g} m/s is guaranteed detectable (above "
+                       f"{smallest:.4g} m/s), but from t = 0, where the initial error's "
+                       "thresholds are largest, its guaranteed isolation delay is longer "
+                       f"than the {horizon:.4g} s this bound searches (10 x sim.duration)")
             raise ScenarioError(self.scenario.source, "fdi.max_detection_delay", "auto",
-                                "a number of seconds: a fault of "
-                                f"{size:.4g} m/s is not guaranteed detectable with these "
-                                f"thresholds (needs {self.min_detectable_fault:.4g} m/s)",
-                                "no bound")
+                                f"a number of seconds: {why}", "no bound")
         return worst * self.dt, "bound (t_f = 0, worst robot and observer)"
 
     @cached_property
