@@ -60,22 +60,24 @@ def test_robot_step_is_eqs_14_12_6(rng):
     np.testing.assert_array_equal(obs.u[i], 0.0)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(m=st.integers(1, 40), n=st.integers(1, 3), seed=st.integers(0, 2**32 - 1),
        lost=st.booleans(), limited=st.booleans(), measured=st.booleans(),
        active=st.booleans())
 def test_robot_step_in_passes_has_the_bits_of_robot_step(m, n, seed, lost, limited,
                                                          measured, active):
     """The threaded build's loop order computes what robot_step does, bit for bit: every
-    row and scalar it writes, with messages that leave robots out (``lost``), a command
+    row and scalar it writes, with messages that leave robots out (``lost``: some, between
+    messages that carry every robot, which it adds up to three at a time), a command
     limit that binds for some robots, a missing measurement and an excluded robot."""
     rng = np.random.default_rng(seed)
     i = int(rng.integers(m))
     yh = rng.normal(size=(m, m, n))
-    nbrs = rng.permutation(m)[:int(rng.integers(0, min(m, 5) + 1))].astype(np.int64)
+    nbrs = rng.permutation(m)[:int(rng.integers(0, min(m, 8) + 1))].astype(np.int64)
     sends = np.ones((m, m), bool)
-    if lost:
-        sends &= rng.random((m, m)) > 0.3
+    if lost:   # about half the messages leave robots out: rows that carry every component
+        part = rng.random(m) < 0.5   # (added as streams) between rows that do not
+        sends[part] &= rng.random((int(part.sum()), m)) > 0.3
     track = rng.random(m) > 0.2
     track[i] = True
     ptr = np.zeros(m + 1, np.int64)

@@ -45,7 +45,7 @@ def robot_step(heard, slot, col, track, active, obs, xd, xd_dot, team, acc, cnt,
     :func:`robot_step_in_passes` computes the same bits in passes (the golden digests and
     ``test_robot_step_in_passes_has_the_bits_of_robot_step`` hold them).
     """
-    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
+    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale, False)
     _robots_one_by_one(heard.yh[slot], slot, col, track, active, obs, xd, xd_dot, team, acc,
                        cnt, scale)
 
@@ -56,16 +56,19 @@ def robot_step_in_passes(heard, slot, col, track, active, obs, xd, xd_dot, team,
     """:func:`robot_step` with each equation one pass over the whole row
     (:func:`_robots_in_passes`: loops that vectorise), for large rows (the team
     simulator's threaded build); the same bits."""
-    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale)
+    _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale, True)
     _robots_in_passes(heard.yh[slot], slot, col, track, active, obs, xd, xd_dot, team, acc,
                       cnt, scale)
 
 
 @njit(cache=True, inline="always")
-def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
-                      scale):  # pragma: no cover - compiled
+def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale,
+                      streams):  # pragma: no cover - compiled
     """Eq. 14's neighbour sums into ``acc`` and their counts into ``cnt``, and under a
-    command limit each robot's factor into ``scale`` (as :func:`robot_step`)."""
+    command limit each robot's factor into ``scale`` (as :func:`robot_step`). Messages that
+    carry every component are added as whole rows, with ``streams`` (large rows: a
+    constant, so the branch folds) up to three per pass (:func:`_add_rows`), else one at
+    a time (small rows, where the grouping costs more than it saves); the same bits."""
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
     lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
@@ -79,24 +82,38 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
     first = True
     mn = m * n
     acc_flat = acc.reshape(mn)
+    ja = jb = -1   # up to two rows that carry every component, not added yet
     for jj in range(lo, hi):
         if not track[nbr_cols[jj]]:
             continue
         j = nbr_rows[jj]
-        if carries_all(sends[j]):   # every component: the row as one stream (vectorises;
-            row_flat = yh[j].reshape(mn)   # w = 1 for all, so the same bits as below)
-            if first:
-                for q in range(mn):
-                    acc_flat[q] = row_flat[q]
-                for k in range(m):
-                    cnt[k] = 1.0
-                first = False
+        if carries_all(sends[j]):   # every component: rows as streams, three per pass
+            if not streams:   # one at a time (w = 1 for all: the same bits as below)
+                row_flat = yh[j].reshape(mn)
+                if first:
+                    for q in range(mn):
+                        acc_flat[q] = row_flat[q]
+                    for k in range(m):
+                        cnt[k] = 1.0
+                    first = False
+                else:
+                    for q in range(mn):
+                        acc_flat[q] += row_flat[q]
+                    for k in range(m):
+                        cnt[k] += 1.0
+            elif ja < 0:
+                ja = j
+            elif jb < 0:
+                jb = j
             else:
-                for q in range(mn):
-                    acc_flat[q] += row_flat[q]
-                for k in range(m):
-                    cnt[k] += 1.0
+                _add_rows(acc_flat, cnt, yh, ja, jb, j, first)
+                first = False
+                ja = jb = -1
             continue
+        if ja >= 0:   # the rows before this one first: the same order of sums
+            _add_rows(acc_flat, cnt, yh, ja, jb, -1, first)
+            first = False
+            ja = jb = -1
         if first:
             for k in range(m):
                 w = 1.0 if sends[j, k] else 0.0
@@ -110,12 +127,59 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt,
             cnt[k] += w
             for a in range(n):
                 acc[k, a] += w * yh[j, k, a]
+    if ja >= 0:
+        _add_rows(acc_flat, cnt, yh, ja, jb, -1, first)
+        first = False
     if first:  # no heard in-neighbour
         acc[:, :] = 0.0
         cnt[:] = 0.0
     if limiting:  # each robot's command factor (all ones, never written, without a limit)
         for k in range(m):
             scale[k] = _command_scale(yh[row, k], ui[k], xd[k], xd_dot[k], kc, u_max)
+
+
+@njit(cache=True, inline="always")
+def _add_rows(acc_flat, cnt, yh, ja, jb, jc, first):  # pragma: no cover - compiled
+    """Add the messages ``yh[ja]``, ``yh[jb]``, ``yh[jc]`` (rows that carry every
+    component; ``jb``, ``jc`` -1 for none) to the neighbour sum ``acc_flat`` (m n,) in one
+    pass, or start it with them (``first``), and their number to the counts ``cnt`` (m,):
+    ``((acc + y_a) + y_b) + y_c`` per value, the bits of adding them one at a time, read as
+    up to three streams at once (more of the memory's parallelism than one)."""
+    m, n = yh.shape[1], yh.shape[2]
+    mn = m * n
+    ya = yh[ja].reshape(mn)
+    rows = 1.0
+    if jb < 0:
+        if first:
+            for q in range(mn):
+                acc_flat[q] = ya[q]
+        else:
+            for q in range(mn):
+                acc_flat[q] += ya[q]
+    elif jc < 0:
+        rows = 2.0
+        yb = yh[jb].reshape(mn)
+        if first:
+            for q in range(mn):
+                acc_flat[q] = ya[q] + yb[q]
+        else:
+            for q in range(mn):
+                acc_flat[q] = (acc_flat[q] + ya[q]) + yb[q]
+    else:
+        rows = 3.0
+        yb, yc = yh[jb].reshape(mn), yh[jc].reshape(mn)
+        if first:
+            for q in range(mn):
+                acc_flat[q] = (ya[q] + yb[q]) + yc[q]
+        else:
+            for q in range(mn):
+                acc_flat[q] = ((acc_flat[q] + ya[q]) + yb[q]) + yc[q]
+    if first:
+        for k in range(m):
+            cnt[k] = rows
+    else:
+        for k in range(m):
+            cnt[k] += rows
 
 
 @njit(cache=True, inline="always")
