@@ -9,11 +9,12 @@ the kernel is then a little more than that step must do). It runs as:
 
 - rows: observer by observer, as the simulator does (``prange`` over observers), one
   robot at a time with all its work;
-- streams: observer by observer, the neighbours' rows summed as whole-row streams, then
-  one pass over the robots with all their work (the simulator's step is written so);
-- passes: the same, with the robot pass split into branch-free passes over the row (the
-  residuals, the next estimates and integrals, the squared norms, the norms and
-  comparisons), each a plain loop that vectorises;
+- streams: observer by observer, the neighbours' rows summed as whole-row streams, one
+  at a time, then one pass over the robots with all their work;
+- passes: the simulator's order: the messages summed as streams three per pass, and the
+  robot pass split into branch-free passes over the row (the residuals, the next
+  estimates and integrals, the squared norms, the norms and comparisons), each a plain
+  loop that vectorises;
 - float32: passes on a float32 state (estimates, integrals, norms, thresholds): what a
   smaller state would save (close to the float64 step, not equal, not checked equal);
 - tiles: robot columns in tiles of ``--tile``, every observer within a tile, so that each
@@ -160,7 +161,8 @@ def minimal_streams(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, ch
 
 @njit(parallel=True, cache=True)
 def minimal_passes(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, chunks):
-    """:func:`minimal_streams` with the robot pass split into passes without branches, each
+    """:func:`minimal_streams` with the messages summed three per pass (the same sums in
+    the same order) and the robot pass split into passes without branches, each
     a plain loop that vectorises: the residuals over the flattened ``m n`` row (the
     measurement term after, on the observer's own entry), the next estimates and input
     integrals, then the squared norms axis by axis and the norms and comparisons."""
@@ -174,10 +176,21 @@ def minimal_passes(yh, nxt, ui, rn, steady, decay, xd, meas, ptr, idx, over, chu
         for i in range(t * N // chunks, (t + 1) * N // chunks):
             lo, hi = ptr[i], ptr[i + 1]
             acc[:, :] = 0.0
-            for jj in range(lo, hi):
-                yj = yh[idx[jj]].reshape(m * n)
+            jj = lo
+            while hi - jj >= 3:   # three messages per pass, as the simulator's step
+                ya, yb = yh[idx[jj]].reshape(m * n), yh[idx[jj + 1]].reshape(m * n)
+                yc = yh[idx[jj + 2]].reshape(m * n)
                 for q in range(m * n):
-                    acc1[q] += yj[q]
+                    acc1[q] = ((acc1[q] + ya[q]) + yb[q]) + yc[q]
+                jj += 3
+            if hi - jj == 2:
+                ya, yb = yh[idx[jj]].reshape(m * n), yh[idx[jj + 1]].reshape(m * n)
+                for q in range(m * n):
+                    acc1[q] = (acc1[q] + ya[q]) + yb[q]
+            elif hi - jj == 1:
+                ya = yh[idx[jj]].reshape(m * n)
+                for q in range(m * n):
+                    acc1[q] += ya[q]
             c = float(hi - lo)
             own, nx, u = yh[i].reshape(m * n), nxt[i].reshape(m * n), ui[i].reshape(m * n)
             for q in range(m * n):
@@ -330,7 +343,7 @@ def main() -> None:
     for name, label in (("step", "the simulator's step (constant thresholds)"),
                         ("rows", "minimal kernel, observer by observer"),
                         ("streams", "minimal kernel, by observer, rows as streams"),
-                        ("passes", "the same, robots in passes that vectorise"),
+                        ("passes", "3 messages a pass, passes that vectorise"),
                         ("float32", "passes on a float32 state (not equal)"),
                         ("tiles", f"minimal kernel, tiles of {args.tile} columns"),
                         ("columns", "minimal kernel, column-major, column by column")):
