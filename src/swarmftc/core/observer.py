@@ -66,9 +66,9 @@ def _sums_and_factors(heard, slot, track, obs, xd, xd_dot, team, acc, cnt, scale
                       streams):  # pragma: no cover - compiled
     """Eq. 14's neighbour sums into ``acc`` and their counts into ``cnt``, and under a
     command limit each robot's factor into ``scale`` (as :func:`robot_step`). Messages that
-    carry every component are added as whole rows, with ``streams`` (large rows: a
-    constant, so the branch folds) up to three per pass (:func:`_add_rows`), else one at
-    a time (small rows, where the grouping costs more than it saves); the same bits."""
+    carry every component are added as whole rows: with ``streams`` (a constant at each
+    call site: True for large rows) up to three per pass (:func:`_add_rows`), else one at
+    a time (small rows, where the grouping cost more than it saved); the same bits."""
     # record fields first, before any branch (see observer_period on reference counts)
     yh, sends, nbr_rows, nbr_cols = heard.yh, heard.sends, heard.rows, heard.cols
     lo, hi = heard.ptr[slot], heard.ptr[slot + 1]
