@@ -16,7 +16,9 @@ thresholds at 1e-3 false alarms per robot-hour. Prints per N:
   many did before the run ended, false alarms, who was excluded.
 
 Each N runs in two child processes of its own (``check``, ``run``), so that each peak RSS
-is that process's own.
+is that process's own, after a third, untimed, that runs the same size for 3 s with a
+resize (it compiles what the other two run: into an empty numba cache that takes far
+longer than the design; ``--no-warm`` skips it).
 
     python benchmarks/bench_scale.py                    # N = 100, 300, 1000, 60 s runs
     python benchmarks/bench_scale.py --sizes 100 --duration 30
@@ -71,6 +73,23 @@ def child_check(m: int, duration: float) -> dict:
             "edges": rep["graph"]["edges"], "mean_in": float(indeg.mean()),
             "max_in": int(indeg.max()), "bound": rep["faults"][0]["guaranteed_isolation_delay"],
             "delta_d_max": rep["max_detection_delay"]["used"]}
+
+
+def child_warm(m: int, duration: float) -> dict:
+    """A short run of N = m with ``Delta_d_max = 0.5 s`` (robot 2 dropped inside it),
+    ``check``'s report included: it compiles what the timed children of that size run,
+    resizes too, so that an empty numba cache (a fresh install, or kernels just edited) is
+    not timed as design."""
+    import swarmftc
+    from swarmftc.design import TeamDesign
+
+    t0 = time.perf_counter()
+    data = scenario_dict(m, duration)
+    data["fdi"]["max_detection_delay"] = 0.5
+    sc = swarmftc.scenario_from_dict(data)
+    TeamDesign(sc).report()
+    swarmftc.simulate(sc)
+    return {"seconds": time.perf_counter() - t0}
 
 
 def child_run(m: int, duration: float) -> dict:
@@ -185,10 +204,13 @@ def main() -> None:
                     help="also a fault-free run of H robot-hours at N = 300 (100: 20 min)")
     ap.add_argument("--resize", action="store_true",
                     help="only the runs with Delta_d_max = 3 s (robot 2 dropped inside them)")
-    ap.add_argument("--child", choices=["check", "run", "resize"])
+    ap.add_argument("--no-warm", action="store_true",
+                    help="skip the short untimed run per size that compiles the kernels first")
+    ap.add_argument("--child", choices=["check", "run", "resize", "warm"])
     args = ap.parse_args()
     if args.child:
-        fn = {"check": child_check, "run": child_run, "resize": child_resize}[args.child]
+        fn = {"check": child_check, "run": child_run, "resize": child_resize,
+              "warm": child_warm}[args.child]
         print(json.dumps(fn(args.sizes[0], args.duration)))
         return
     if args.false_alarm_hours:
@@ -213,6 +235,10 @@ def main() -> None:
             print(line + "\n")
         return
     for m in sizes:
+        if not args.no_warm:
+            w = _child("warm", m, 3.0)
+            print(f"N = {m}: warm-up, untimed in what follows (a 3 s run with a resize; it "
+                  f"compiles into an empty numba cache): {w['seconds']:.1f} s")
         out = {}
         for kind in ("check", "run"):
             out[kind] = _child(kind, m, duration)

@@ -53,8 +53,8 @@ def test_bench_scale_runs():
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_scale.py"),
                            "--quick"], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    for fragment in ["mean in-degree", "check:", "run (design included)", "steps/s",
-                     "step / copyto", "from memory", "isolated by"]:
+    for fragment in ["warm-up, untimed", "mean in-degree", "check:", "run (design included)",
+                     "steps/s", "step / copyto", "from memory", "isolated by"]:
         assert fragment in proc.stdout
 
 
