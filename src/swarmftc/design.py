@@ -63,8 +63,7 @@ def _nbytes(value: tuple | None) -> int:
 
 def _plan_nbytes(plan: RosterPlan) -> int:
     """Bytes of the arrays of a :class:`RosterPlan`."""
-    return (_nbytes((plan.live, plan.offsets, plan.steady))
-            + _nbytes((plan.decay.table, plan.decay.base)))
+    return _nbytes((plan.live, plan.offsets, plan.steady)) + plan.decay.nbytes
 
 
 def _excess_over(term: Decay, own: Decay, step: int, start: int, horizon: int) -> np.ndarray:
