@@ -82,13 +82,14 @@ def child_warm(m: int, duration: float) -> dict:
     not timed as design."""
     import swarmftc
     from swarmftc.design import TeamDesign
+    from swarmftc.sim.engine import simulate_team
 
     t0 = time.perf_counter()
     data = scenario_dict(m, duration)
     data["fdi"]["max_detection_delay"] = 0.5
-    sc = swarmftc.scenario_from_dict(data)
-    TeamDesign(sc).report()
-    swarmftc.simulate(sc)
+    design = TeamDesign(swarmftc.scenario_from_dict(data))
+    design.report()
+    simulate_team(design)   # the run on the same design: it is not derived twice
     return {"seconds": time.perf_counter() - t0}
 
 
