@@ -17,7 +17,9 @@ the order a new user meets them, then the same again in a second process on that
     python benchmarks/bench_cold.py [--warm]
 
 ``--warm``: only the second process, on the checkout's own cache (no compilation if the
-suite or a run has filled it: what ``tests/test_benchmarks_run.py`` runs).
+suite or a run has filled it: what ``tests/test_benchmarks_run.py`` runs). The suite's
+warm-up (``tests/conftest.py``) runs these stages into the checkout's cache before its
+tests, in two processes at once (:data:`WARM_PARTS`).
 """
 
 from __future__ import annotations
@@ -35,8 +37,15 @@ PAPER = ROOT / "scenarios" / "paper.toml"
 SWARM = ROOT / "scenarios" / "swarm_1000.toml"
 
 
-def stages() -> None:
-    """The first uses, timed one after another in this process (printed as they end)."""
+# the warm-up before the suite (tests/conftest.py) runs the stages in two processes at once,
+# split so that each takes about as long; the SIMD lanes' stages together (the tests on the
+# residuals load what the lanes compiled)
+WARM_PARTS = ("1,3,6,7", "2,4,5")
+
+
+def stages(only: set[int] | None = None) -> None:
+    """The first uses, timed one after another in this process (printed as they end);
+    ``only``: the numbers (1-7) of the stages after the design to run, the rest skipped."""
     t0 = time.perf_counter()
 
     def done(label: str, start: float) -> float:
@@ -53,25 +62,31 @@ def stages() -> None:
     design = TeamDesign(sc)
     design.plan()
     t = done("import and the paper scenario's design", t0)
-    swarmftc.simulate(sc.replace(sim={"record_every": 100, "record_estimates": False}))
-    t = done("one run of the paper scenario", t)
     trials = [Trial(seed=1 + b) for b in range(8)]
-    simulate_batch(sc, trials, record_every=1000, residuals=False)
-    t = done("a batch of 8 trials, SIMD lanes", t)
-    simulate_batch(sc, trials, record_every=1000, residuals=False, lanes=False)
-    t = done("the same, per-trial loops", t)
-    for test in ("cusum", "glr"):
-        simulate_batch(sc.replace(fdi={"test": test}), trials, record_every=1000,
-                       residuals=False)
-        t = done(f"the same with fdi.test = \"{test}\"", t)
-    load_kernels(design, 1)
-    t = done("one robot's period (launch's kernels)", t)
-    swarm = swarmftc.load_scenario(SWARM).replace(
-        team={"ids": list(range(1, 301))}, faults=[],
-        fdi={"max_detection_delay": 6.0},   # s (no fault to derive it from)
-        sim={"duration": 2.0, "record_every": 100, "record_estimates": False})
-    swarmftc.simulate(swarm)
-    t = done("300 robots, 2 s (threaded team loop, design)", t)
+
+    def swarm() -> None:
+        swarmftc.simulate(swarmftc.load_scenario(SWARM).replace(
+            team={"ids": list(range(1, 301))}, faults=[],
+            fdi={"max_detection_delay": 6.0},   # s (no fault to derive it from)
+            sim={"duration": 2.0, "record_every": 100, "record_estimates": False}))
+
+    uses = [
+        ("one run of the paper scenario", lambda: swarmftc.simulate(
+            sc.replace(sim={"record_every": 100, "record_estimates": False}))),
+        ("a batch of 8 trials, SIMD lanes", lambda: simulate_batch(
+            sc, trials, record_every=1000, residuals=False)),
+        ("the same, per-trial loops", lambda: simulate_batch(
+            sc, trials, record_every=1000, residuals=False, lanes=False)),
+        *[(f"the same with fdi.test = \"{test}\"", lambda test=test: simulate_batch(
+            sc.replace(fdi={"test": test}), trials, record_every=1000, residuals=False))
+          for test in ("cusum", "glr")],
+        ("one robot's period (launch's kernels)", lambda: load_kernels(design, 1)),
+        ("300 robots, 2 s (threaded team loop, design)", swarm),
+    ]
+    for number, (label, use) in enumerate(uses, 1):
+        if only is None or number in only:
+            use()
+            t = done(label, t)
     done("total", t0)
 
 
@@ -92,9 +107,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--warm", action="store_true", help="only a process on the checkout's cache")
     ap.add_argument("--stages", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--only", default="", help=argparse.SUPPRESS)   # with --stages: "1,6,7"
     args = ap.parse_args()
     if args.stages:
-        stages()
+        stages({int(x) for x in args.only.split(",")} if args.only else None)
         return
     if args.warm:
         print("on the checkout's numba cache:")

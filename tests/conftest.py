@@ -6,6 +6,8 @@ import copy
 import os
 import shutil
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,53 @@ import swarmftc
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
+BENCH_COLD = ROOT / "benchmarks" / "bench_cold.py"
+WARM_MIN_TESTS = 100   # a run of at least this many tests first fills numba's cache
+WARM_TIMEOUT = 1200    # s for the warm-up's processes
+
+
+def pytest_collection_finish(session):
+    """Before a run of many tests (the suite), compile the kernels most tests share in two
+    processes at once: ``bench_cold``'s first uses, split as its ``WARM_PARTS``, into the
+    checkout's numba cache (the tests then load them; serially, the first test to use each
+    kernel compiles it, one core idle). A cache already filled takes seconds.
+    ``SWARMFTC_TEST_WARM=0`` skips it. A part that fails is reported and the tests run on:
+    each compiles what it needs, and the failure shows in the tests that share it."""
+    if (len(session.items) < WARM_MIN_TESTS or session.config.option.collectonly
+            or os.environ.get("SWARMFTC_TEST_WARM") == "0"):
+        return
+    sys.path.insert(0, str(BENCH_COLD.parent))
+    try:
+        from bench_cold import WARM_PARTS
+    finally:
+        sys.path.remove(str(BENCH_COLD.parent))
+    started = time.monotonic()
+    procs = [subprocess.Popen([sys.executable, str(BENCH_COLD), "--stages", "--only", part],
+                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for part in WARM_PARTS]
+    lines = []
+    for part, proc in zip(WARM_PARTS, procs):
+        try:
+            out, _ = proc.communicate(timeout=WARM_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        if proc.returncode == 0:   # its last line: the part's total
+            lines.append(f"  stages {part}: " + " ".join(out.strip().splitlines()[-1].split()))
+        else:
+            lines.append(f"  stages {part}: FAILED (exit {proc.returncode}):")
+            lines += ["    " + line for line in out[-3000:].splitlines()]
+    session.config._swarmftc_warm = (time.monotonic() - started, lines)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The warm-up's wall time and each part's total (or its failure's output)."""
+    warm = getattr(config, "_swarmftc_warm", None)
+    if warm is not None:
+        terminalreporter.write_sep("-", f"numba warm-up before the tests: {warm[0]:.1f} s "
+                                   "(two processes at once)")
+        for line in warm[1]:
+            terminalreporter.write_line(line)
 
 
 def ring_with_chords(ids: list[int]) -> list[list[int]]:
