@@ -40,7 +40,7 @@ SWARM = ROOT / "scenarios" / "swarm_1000.toml"
 # the warm-up before the suite (tests/conftest.py) runs the stages in two processes at once,
 # split so that each takes about as long; the SIMD lanes' stages together (the tests on the
 # residuals load what the lanes compiled)
-WARM_PARTS = ("1,3,6,7", "2,4,5")
+WARM_PARTS = ("1,3,7", "2,4,5,6")
 
 
 def stages(only: set[int] | None = None) -> None:
