@@ -37,15 +37,23 @@ PAPER = ROOT / "scenarios" / "paper.toml"
 SWARM = ROOT / "scenarios" / "swarm_1000.toml"
 
 
-# the warm-up before the suite (tests/conftest.py) runs the stages in two processes at once,
-# split so that each takes about as long; the SIMD lanes' stages together (the tests on the
+# the first uses after the design, in order (numbered from 1 for ``--only``)
+USES = ("one run of the paper scenario", "a batch of 8 trials, SIMD lanes",
+        "the same, per-trial loops", 'the same with fdi.test = "cusum"',
+        'the same with fdi.test = "glr"', "one robot's period (launch's kernels)",
+        "300 robots, 2 s (threaded team loop, design)")
+# the warm-up before the suite (tests/conftest.py) runs them in two processes at once, split
+# so that each takes about as long; the SIMD lanes' uses together (the tests on the
 # residuals load what the lanes compiled)
 WARM_PARTS = ("1,3,7", "2,4,5,6")
 
 
 def stages(only: set[int] | None = None) -> None:
-    """The first uses, timed one after another in this process (printed as they end);
-    ``only``: the numbers (1-7) of the stages after the design to run, the rest skipped."""
+    """The design, then the first uses :data:`USES`, timed one after another in this
+    process (printed as they end); ``only``: the numbers of the uses to run (1 for the
+    first), the rest skipped."""
+    if only is not None and not only <= set(range(1, len(USES) + 1)):
+        raise SystemExit(f"bench_cold: stages {sorted(only)}: valid are 1-{len(USES)}")
     t0 = time.perf_counter()
 
     def done(label: str, start: float) -> float:
@@ -70,20 +78,18 @@ def stages(only: set[int] | None = None) -> None:
             fdi={"max_detection_delay": 6.0},   # s (no fault to derive it from)
             sim={"duration": 2.0, "record_every": 100, "record_estimates": False}))
 
-    uses = [
-        ("one run of the paper scenario", lambda: swarmftc.simulate(
-            sc.replace(sim={"record_every": 100, "record_estimates": False}))),
-        ("a batch of 8 trials, SIMD lanes", lambda: simulate_batch(
-            sc, trials, record_every=1000, residuals=False)),
-        ("the same, per-trial loops", lambda: simulate_batch(
-            sc, trials, record_every=1000, residuals=False, lanes=False)),
-        *[(f"the same with fdi.test = \"{test}\"", lambda test=test: simulate_batch(
-            sc.replace(fdi={"test": test}), trials, record_every=1000, residuals=False))
+    uses = (
+        lambda: swarmftc.simulate(sc.replace(sim={"record_every": 100,
+                                                  "record_estimates": False})),
+        lambda: simulate_batch(sc, trials, record_every=1000, residuals=False),
+        lambda: simulate_batch(sc, trials, record_every=1000, residuals=False, lanes=False),
+        *[lambda test=test: simulate_batch(sc.replace(fdi={"test": test}), trials,
+                                           record_every=1000, residuals=False)
           for test in ("cusum", "glr")],
-        ("one robot's period (launch's kernels)", lambda: load_kernels(design, 1)),
-        ("300 robots, 2 s (threaded team loop, design)", swarm),
-    ]
-    for number, (label, use) in enumerate(uses, 1):
+        lambda: load_kernels(design, 1),
+        swarm,
+    )
+    for number, (label, use) in enumerate(zip(USES, uses, strict=True), 1):
         if only is None or number in only:
             use()
             t = done(label, t)
@@ -110,7 +116,12 @@ def main() -> None:
     ap.add_argument("--only", default="", help=argparse.SUPPRESS)   # with --stages: "1,6,7"
     args = ap.parse_args()
     if args.stages:
-        stages({int(x) for x in args.only.split(",")} if args.only else None)
+        try:
+            only = {int(x) for x in args.only.split(",")} if args.only else None
+        except ValueError:
+            ap.error(f"--only {args.only!r}: stage numbers, comma-separated "
+                     f"(1-{len(USES)})")
+        stages(only)
         return
     if args.warm:
         print("on the checkout's numba cache:")
