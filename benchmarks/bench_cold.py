@@ -113,7 +113,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--warm", action="store_true", help="only a process on the checkout's cache")
     ap.add_argument("--stages", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--only", default="", help=argparse.SUPPRESS)   # with --stages: "1,6,7"
+    ap.add_argument("--only", default="", help=argparse.SUPPRESS)   # with --stages: "1,3,7"
     args = ap.parse_args()
     if args.stages:
         try:

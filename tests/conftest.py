@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import importlib
 import os
 import shutil
 import subprocess
@@ -22,6 +23,15 @@ WARM_MIN_TESTS = 100   # a run of at least this many tests first fills numba's c
 WARM_TIMEOUT = 1200    # s for the warm-up's processes
 
 
+def benchmark_module(name: str):
+    """The script ``benchmarks/<name>.py`` imported as a module (its ``main`` not run)."""
+    sys.path.insert(0, str(BENCH_COLD.parent))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(BENCH_COLD.parent))
+
+
 def pytest_collection_finish(session):
     """Before a run of many tests (the suite), compile the kernels most tests share in two
     processes at once: ``bench_cold``'s first uses, split as its ``WARM_PARTS``, into the
@@ -32,17 +42,13 @@ def pytest_collection_finish(session):
     if (len(session.items) < WARM_MIN_TESTS or session.config.option.collectonly
             or os.environ.get("SWARMFTC_TEST_WARM") == "0"):
         return
-    sys.path.insert(0, str(BENCH_COLD.parent))
-    try:
-        from bench_cold import WARM_PARTS
-    finally:
-        sys.path.remove(str(BENCH_COLD.parent))
+    parts = benchmark_module("bench_cold").WARM_PARTS
     started = time.monotonic()
     procs = [subprocess.Popen([sys.executable, str(BENCH_COLD), "--stages", "--only", part],
                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True) for part in WARM_PARTS]
+                              text=True) for part in parts]
     lines = []
-    for part, proc in zip(WARM_PARTS, procs):
+    for part, proc in zip(parts, procs):
         try:
             out, _ = proc.communicate(timeout=WARM_TIMEOUT)
         except subprocess.TimeoutExpired:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from conftest import ROOT
+from conftest import ROOT, benchmark_module
 
 
 def test_bench_sim_runs():
@@ -83,19 +83,16 @@ def test_the_suites_warm_up_runs_every_first_use_once():
     """``bench_cold.WARM_PARTS`` (the suite's warm-up, tests/conftest.py) covers each of
     ``USES`` in exactly one part, the SIMD lanes' uses (the lanes, cusum, glr) in one: a
     test on the residuals loads what the lanes compiled only in the process that did."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from bench_cold import USES, WARM_PARTS
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    parts = [[int(x) for x in part.split(",")] for part in WARM_PARTS]
-    assert sorted(x for part in parts for x in part) == list(range(1, len(USES) + 1))
-    lanes = {n for n, label in enumerate(USES, 1) if "SIMD lanes" in label or "fdi.test" in label}
+    cold = benchmark_module("bench_cold")
+    parts = [[int(x) for x in part.split(",")] for part in cold.WARM_PARTS]
+    assert sorted(x for part in parts for x in part) == list(range(1, len(cold.USES) + 1))
+    lanes = {n for n, label in enumerate(cold.USES, 1)
+             if "SIMD lanes" in label or "fdi.test" in label}
     assert len(lanes) == 3 and any(lanes <= set(part) for part in parts)
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_cold.py"),
                            "--stages", "--only", "8"], capture_output=True, text=True,
                           timeout=120)
-    assert proc.returncode != 0 and f"valid are 1-{len(USES)}" in proc.stderr
+    assert proc.returncode != 0 and f"valid are 1-{len(cold.USES)}" in proc.stderr
 
 
 def test_bench_step_order_runs():
