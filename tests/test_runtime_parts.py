@@ -569,3 +569,45 @@ def test_a_robot_compiles_what_its_resizes_run_before_it_starts(fdi):
                          timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "NEW []" in out.stdout, out.stdout
+
+
+def test_collect_names_a_damaged_or_foreign_log_and_how_to_go_on(tmp_path):
+    """A log that is not an .npz archive, a truncated one, or one without the arrays a
+    robot's log has: collect refuses with one line naming the file (and, for a robot's,
+    that moving it aside collects the others), never numpy's pickle or zip errors."""
+    import json
+
+    from swarmftc.runtime.collect import CollectError, collect
+
+    host = tmp_path / "host"
+    host.mkdir()
+    np.savez(host / "plant.npz", scenario_json=np.array(json.dumps(base_dict())),
+             clock=np.array("lockstep"), x=np.zeros((1, 5, 2)), u=np.zeros((1, 5, 2)))
+    cases = [(b"junk", "not an .npz archive"),
+             ((host / "plant.npz").read_bytes()[:200], "not a readable swarmftc log")]
+    for data, words in cases:
+        (host / "robot-1.npz").write_bytes(data)
+        with pytest.raises(CollectError, match=words) as exc:
+            collect([host])
+        assert "robot-1.npz" in str(exc.value) and "move it out" in str(exc.value)
+    np.savez(host / "robot-1.npz", scenario_json=np.array(json.dumps(base_dict())),
+             clock=np.array("lockstep"))
+    with pytest.raises(CollectError, match=r"robot-1\.npz: a log without avoidance"):
+        collect([host])
+    (host / "plant.npz").write_bytes(b"junk")
+    with pytest.raises(CollectError, match=r"plant\.npz: not a readable swarmftc log") as exc:
+        collect([host])
+    assert "move it out" not in str(exc.value)
+
+
+def test_a_robot_process_with_an_id_not_in_its_scenario_exits_2_naming_the_ids(tmp_path):
+    from typer.testing import CliRunner
+
+    from conftest import PAPER
+    from swarmftc.cli import app
+
+    res = CliRunner().invoke(app, ["robot", "--scenario", str(PAPER), "--id", "0",
+                                   "--connect", "tcp/127.0.0.1:9", "--out", str(tmp_path)])
+    assert res.exit_code == 2, res.output
+    assert "'--id' = 0" in res.output and "[1, 2, 3, 4, 5]" in res.output
+    assert "Traceback" not in res.output and not list(tmp_path.iterdir())

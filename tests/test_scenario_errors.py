@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import swarmftc
-from conftest import PAPER, base_dict
+from conftest import PAPER, ROOT, base_dict
 from swarmftc.cli import app
 
 CASES = {
@@ -156,8 +156,89 @@ def test_missing_file_and_bad_toml(tmp_path):
         swarmftc.load_scenario(tmp_path / "nope.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("name = \n")
-    with pytest.raises(swarmftc.ScenarioError, match="valid TOML"):
+    with pytest.raises(swarmftc.ScenarioError, match="not TOML at line 1") as exc:
         swarmftc.load_scenario(bad)
+    assert exc.value.key == "name" and exc.value.source == str(bad)
+
+
+def _resolve(data, dotted: str):
+    """The value at ``faults[1].robot``-style ``dotted`` in parsed TOML ``data`` (a
+    quoted part is one key)."""
+    import re
+
+    for part in re.findall(r'"[^"]*"|[^.]+', dotted):
+        if part.startswith('"'):
+            data = data[part[1:-1]]
+            continue
+        name, _, index = part.partition("[")
+        data = data[name]
+        if index:
+            data = data[int(index.rstrip("]"))]
+    return data
+
+
+@pytest.mark.parametrize("name", ["paper.toml", "paper_unicycle.toml", "swarm_1000.toml",
+                                  "sweeps/detectors.toml"])
+def test_a_toml_syntax_error_names_the_key_written_on_its_line(name, tmp_path):
+    """Every 'key = value' line of a shipped file, its value broken: the error names the
+    line and the dotted key there, and that key (tables and [[array]] indices included)
+    holds, in the intact file, exactly the value the line wrote."""
+    import tomllib
+
+    from swarmftc.sweep import load_sweep
+
+    original = (ROOT / "scenarios" / name).read_text()
+    intact = tomllib.loads(original)
+    load = load_sweep if name.startswith("sweeps/") else swarmftc.load_scenario
+    lines = original.splitlines()
+    checked = 0
+    for number, line in enumerate(lines, 1):
+        if "=" not in line or line.lstrip().startswith(("#", "[")) or line[0].isspace():
+            continue
+        key, value = line.split("=", 1)
+        try:
+            written = tomllib.loads(line)
+        except tomllib.TOMLDecodeError:   # the first line of a multi-line value
+            written = None
+        path = tmp_path / "broken.toml"
+        path.write_text("\n".join([*lines[:number - 1], f"{key}= @", *lines[number:]]))
+        with pytest.raises(swarmftc.ScenarioError) as exc:
+            load(path)
+        err = exc.value
+        assert f"not TOML at line {number}," in err.problem and err.source == str(path)
+        assert err.value == f"{key}= @".strip() and "\n" not in str(err)
+        if written is not None:
+            assert _resolve(intact, err.key) == next(iter(written.values()))
+        checked += 1
+    assert checked >= 5
+
+
+@pytest.mark.parametrize("command", ["run", "check", "calibrate", "sweep"])
+def test_a_directory_or_a_binary_file_is_refused_in_one_line(command, tmp_path):
+    """A directory, a file that is not UTF-8 text, or an absent file given as the input
+    file: exit status 2, one line naming it and what is wrong, no traceback."""
+    binary = tmp_path / "scenario.toml"
+    binary.write_bytes(b"name = 'x'\n\xff\xfe")
+    for named, words in [(tmp_path, "is a directory"),
+                         (binary, "not UTF-8 text (byte 0xff at offset 11)"),
+                         (tmp_path / "absent.toml", "no such file")]:
+        res = CliRunner().invoke(app, [command, str(named)])
+        assert res.exit_code == 2, res.output
+        text = res.output.strip()
+        assert "Traceback" not in text and words in text and str(named) in text, text
+
+
+def test_a_calibration_file_that_is_not_toml_names_the_scenario_key(tmp_path):
+    data = base_dict()
+    (tmp_path / "cal.toml").write_text("[fdi]\nmodel_error = 0.0.1\n")
+    data["fdi"]["model_error"] = "cal.toml"
+    path = tmp_path / "s.toml"
+    path.write_text(_toml(data))
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        _ = swarmftc.TeamDesign(swarmftc.load_scenario(path)).model_error
+    err = exc.value
+    assert err.key == "fdi.model_error" and err.source == str(path)
+    assert "cal.toml, line 2: " in err.problem and "not TOML" in err.problem
 
 
 def test_real_process_exit_code_and_no_traceback(tmp_path):

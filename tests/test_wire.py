@@ -149,3 +149,35 @@ def test_only_the_claimed_sender_can_authenticate_a_message(tmp_path, scheme):
             check2.check("robot-3", good)
         secret = (tmp_path / "robot-3.links.json").stat().st_mode & 0o777
         assert secret == 0o600
+
+
+@pytest.mark.parametrize("scheme", ["hmac", "ed25519"])
+def test_a_bad_key_directory_is_one_typed_error_naming_the_file(tmp_path, scheme):
+    """Every way a key directory can be wrong (absent, not a team's, a member left out, a
+    secret or key file damaged or missing) is a ScenarioError on ``--keys`` that names the
+    file; never an OSError, KeyError or the cryptography library's ValueError."""
+    from swarmftc.errors import ScenarioError
+    from swarmftc.runtime.auth import generate_team_keys, load_credentials
+
+    def refused(directory, name, words):
+        with pytest.raises(ScenarioError) as exc:
+            load_credentials(directory, name)
+        assert exc.value.key == "--keys" and words in exc.value.problem, exc.value.problem
+        return exc.value
+
+    refused(tmp_path / "none", "robot-1", "team.json: no such file")
+    keys = tmp_path / "k"
+    generate_team_keys([1, 2, 3], keys, scheme)
+    assert "robot-4" in refused(keys, "robot-4", "'robot-4' is not a member").problem
+    own = "robot-2.links.json" if scheme == "hmac" else "robot-2.key"
+    (keys / own).write_bytes(b"\x00 damaged")
+    refused(keys, "robot-2", f"{own}: not a key file of this scheme")
+    (keys / own).unlink()
+    refused(keys, "robot-2", f"{own}: no such file")
+    if scheme == "hmac":   # a secret with a teammate lost
+        links = json.loads((keys / "robot-1.links.json").read_text())
+        del links["robot-3"]
+        (keys / "robot-1.links.json").write_text(json.dumps(links))
+        refused(keys, "robot-1", "no secret shared with robot-3")
+    (keys / "team.json").write_text('{"scheme": "rot13", "members": []}')
+    refused(keys, "robot-1", "not a team file")

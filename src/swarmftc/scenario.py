@@ -26,11 +26,7 @@ from pydantic import (
 
 from .errors import ScenarioError, did_you_mean
 from .faults import WHEEL_FAULT_KINDS
-
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib  # type: ignore[no-redef]
+from .tomlfile import read_toml
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -420,17 +416,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read, validate and freeze a scenario TOML file."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(source, "<file>", source, "an existing scenario TOML file",
-                            "no such file") from None
-    except OSError as exc:
-        raise ScenarioError(source, "<file>", source, "a readable file", str(exc)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<file>", "<text>", "valid TOML", str(exc)) from None
+    data = read_toml(path, "scenario TOML file")
     fdi = data.get("fdi")
     if isinstance(fdi, dict) and isinstance(fdi.get("model_error"), str) \
             and not Path(fdi["model_error"]).is_absolute():

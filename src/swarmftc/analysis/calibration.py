@@ -33,10 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from ..core import errordynamics as ed
 from ..errors import ScenarioError
+from ..tomlfile import read_toml
 
 NO_DECISIONS = 1e9   # m: a constant threshold no residual reaches (calibration runs)
 INFORMATIVE = 0.25   # residuals whose variance a model error moves at least this share
@@ -138,15 +138,8 @@ def read_model_error(scenario, value: str) -> float:
     base = Path(scenario.source).parent if scenario.source not in ("", "<dict>") \
         else Path.cwd()
     path = (base / value) if not Path(value).is_absolute() else Path(value)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(scenario.source, "fdi.model_error", value,
-                            "a number (m/s) or the path of a `swarmftc calibrate` file",
-                            f"no such file: {path}") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(scenario.source, "fdi.model_error", value,
-                            "a readable calibration TOML file", str(exc)) from None
+    data = read_toml(path, "`swarmftc calibrate` file (or a number, m/s)", source=scenario.source,
+                     key="fdi.model_error", value=value)
     got = data.get("fdi", {}).get("model_error") if isinstance(data.get("fdi"), dict) else None
     if not isinstance(got, (int, float)) or isinstance(got, bool) or not got >= 0 \
             or not math.isfinite(got):

@@ -35,7 +35,7 @@ import struct
 from collections.abc import Iterable
 from pathlib import Path
 
-from ..errors import MissingExtra
+from ..errors import MissingExtra, ScenarioError
 from ..extras import missing
 
 try:
@@ -93,32 +93,70 @@ def generate_team_keys(ids: Iterable[int], directory: str | Path,
     return team
 
 
+KEYS_VALID = ("a team key directory written by swarmftc launch or "
+              "swarmftc.runtime.auth.generate_team_keys (team.json and this member's keys)")
+
+
 def load_credentials(directory: str | Path, name: str):
-    """``(signer, verifier)`` of member ``name`` from a key directory, whatever its scheme."""
+    """``(signer, verifier)`` of member ``name`` from a key directory, whatever its scheme.
+
+    A missing or unreadable file, a file that is not what ``generate_team_keys`` writes,
+    or a directory without ``name`` raises :class:`~swarmftc.errors.ScenarioError` (key
+    ``--keys``) naming the file and what is wrong."""
     directory = Path(directory)
-    team = json.loads((directory / "team.json").read_text())
+
+    def bad(file: str, problem: str) -> ScenarioError:
+        return ScenarioError("<command line>", "--keys", str(directory), KEYS_VALID,
+                             f"{directory / file}: {problem}")
+
+    def read(file: str, parse):
+        try:
+            return parse((directory / file).read_bytes())
+        except FileNotFoundError:
+            raise bad(file, "no such file") from None
+        except OSError as exc:
+            raise bad(file, exc.strerror or str(exc)) from None
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise bad(file, f"not a key file of this scheme ({type(exc).__name__}: "
+                            f"{exc})") from None
+
+    team = read("team.json", json.loads)
+    if not isinstance(team, dict) or team.get("scheme") not in SCHEMES \
+            or not isinstance(team.get("members"), list):
+        raise bad("team.json", f"not a team file: needs 'scheme' (one of {SCHEMES}) and "
+                               "'members'")
+    if name not in team["members"]:
+        raise bad("team.json", f"{name!r} is not a member (members: "
+                               f"{', '.join(map(str, team['members']))})")
     if team["scheme"] == "hmac":
-        links = {k: bytes.fromhex(v) for k, v in
-                 json.loads((directory / f"{name}.links.json").read_text()).items()}
+        links = read(f"{name}.links.json",
+                     lambda raw: {k: bytes.fromhex(v) for k, v in json.loads(raw).items()})
+        absent = [m for m in team["members"] if m != name and m not in links]
+        if absent:
+            raise bad(f"{name}.links.json", f"no secret shared with {', '.join(absent)}")
         return MacSigner(name, team["members"], links), MacVerifier(name, team["members"],
                                                                     links)
-    return Signer(directory / f"{name}.key"), Verifier(directory / "team-public.json")
+    signer = read(f"{name}.key", lambda raw: Signer(directory / f"{name}.key", raw))
+    return signer, read("team-public.json",
+                        lambda raw: Verifier(directory / "team-public.json", raw))
 
 
 class Signer:
     """Ed25519: appends a 64-byte signature (recipients do not matter)."""
 
-    def __init__(self, path: str | Path):
-        self._key = Ed25519PrivateKey.from_private_bytes(Path(path).read_bytes())
+    def __init__(self, path: str | Path, raw: bytes | None = None):
+        self._key = Ed25519PrivateKey.from_private_bytes(
+            Path(path).read_bytes() if raw is None else raw)
 
     def sign(self, data: bytes, to: Iterable[str] = ()) -> bytes:
         return data + self._key.sign(data)
 
 
 class Verifier:
-    def __init__(self, team_file: str | Path):
+    def __init__(self, team_file: str | Path, raw: bytes | None = None):
+        text = Path(team_file).read_bytes() if raw is None else raw
         self._keys = {name: Ed25519PublicKey.from_public_bytes(bytes.fromhex(h))
-                      for name, h in json.loads(Path(team_file).read_text()).items()}
+                      for name, h in json.loads(text).items()}
 
     def check(self, name: str, data: bytes) -> bytes:
         """The message without its signature, if ``name`` signed it; else raises."""

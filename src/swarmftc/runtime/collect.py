@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -56,17 +57,53 @@ def _logs(dirs) -> tuple[Path, dict[int, Path]]:
     return plants[0], robots
 
 
+ROBOT_LOG_KEYS = ("avoidance", "r_norm", "mu", "estimate", "events", "resizes")
+PLANT_LOG_KEYS = ("x", "u")
+_UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile)
+
+
+def _without(path: Path) -> str:
+    return "" if path.name == "plant.npz" else (
+        "; move it out of the directory to collect the others without it (its robot's "
+        "rows stay NaN)")
+
+
+def _unreadable(path: Path, exc: Exception) -> CollectError:
+    why = "not an .npz archive" if not zipfile.is_zipfile(path) \
+        else f"{type(exc).__name__}: {exc}"
+    return CollectError(f"{path}: not a readable swarmftc log ({why}){_without(path)}")
+
+
+def read_log(path: Path, need: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every array of one process's ``.npz`` log, read now; a file that is not such a log
+    (truncated, another format) or lacks a key of ``need`` raises :class:`CollectError`
+    naming it and how to collect the others without it."""
+    try:
+        with np.load(path) as z:
+            log = {k: z[k] for k in z.files}
+    except _UNREADABLE as exc:
+        raise _unreadable(path, exc) from None
+    absent = [k for k in need if k not in log]
+    if absent:
+        raise CollectError(f"{path}: a log without {', '.join(absent)} (not a complete log "
+                           f"of a swarmftc process){_without(path)}")
+    return log
+
+
 def _identity(path: Path) -> tuple[str, str, float]:
-    """(scenario JSON, clock, t0) of one process's log."""
-    with np.load(path) as log:
-        if "scenario_json" not in log:
-            raise CollectError(f"{path}: a log without its scenario (written by a swarmftc "
-                               "older than collect)")
-        if path.name == "plant.npz" and "x" not in log:
-            why = str(log["gave_up"]) if "gave_up" in log else "no positions in it"
-            raise CollectError(f"{path}: the plant gave up before the run: {why}")
-        t0 = float(log["t0"]) if "t0" in log else math.nan
-        return str(log["scenario_json"]), str(log["clock"]), t0
+    """(scenario JSON, clock, t0) of one process's log (its small entries only)."""
+    try:
+        with np.load(path) as log:
+            if "scenario_json" not in log:
+                raise CollectError(f"{path}: a log without its scenario (written by a "
+                                   "swarmftc older than collect)")
+            if path.name == "plant.npz" and "x" not in log:
+                why = str(log["gave_up"]) if "gave_up" in log else "no positions in it"
+                raise CollectError(f"{path}: the plant gave up before the run: {why}")
+            t0 = float(log["t0"]) if "t0" in log else math.nan
+            return str(log["scenario_json"]), str(log["clock"]), t0
+    except _UNREADABLE as exc:
+        raise _unreadable(path, exc) from None
 
 
 def collect(dirs) -> Result:
@@ -95,7 +132,7 @@ def assemble_logs(design: TeamDesign, plant_path: Path, robot_paths: dict[int, P
                   clock: str = "lockstep") -> Result:
     """A Result from the plant's log and the robots' logs (by ID; a missing robot's rows
     stay NaN)."""
-    plant = np.load(plant_path)
+    plant = read_log(plant_path, PLANT_LOG_KEYS)
     m, n = design.m, design.dim
     rec = Recorder(design.n_steps, 1, m, n, estimates=True,
                    statistics=design.detectors.active)
@@ -108,7 +145,7 @@ def assemble_logs(design: TeamDesign, plant_path: Path, robot_paths: dict[int, P
         path = robot_paths.get(rid)
         if path is None:
             continue
-        log = np.load(path)
+        log = read_log(path, ROBOT_LOG_KEYS)
         avoidance[p] = log["avoidance"]
         rec.r_norm[:, p], rec.mu[:, p], rec.xh[:, p] = log["r_norm"], log["mu"], log["estimate"]
         if len(rec.stat) and "statistic" in log:   # (logs of an older swarmftc: NaN)

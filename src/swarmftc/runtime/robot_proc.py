@@ -93,7 +93,7 @@ import numpy as np
 
 from ..core.links import delivered
 from ..design import TeamDesign
-from ..errors import GaveUp
+from ..errors import GaveUp, ScenarioError
 from ..robot import RobotNode
 from ..scenario import load_scenario
 from .auth import load_credentials, member
@@ -357,6 +357,9 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
         raise ValueError(f"clock {clock!r}: one of {CLOCKS}")
     sc = load_scenario(scenario_path)
     design = TeamDesign(sc)
+    if robot_id not in design.ids:
+        raise ScenarioError("<command line>", "--id", robot_id,
+                            f"one of {scenario_path}'s robot IDs {list(design.ids)}")
     node = RobotNode(design, robot_id)
     team = sc.name
     signer = verifier = None

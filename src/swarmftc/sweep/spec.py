@@ -25,11 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import ScenarioError, did_you_mean
 from ..scenario import plain_values
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib  # type: ignore[no-redef]
+from ..tomlfile import read_toml
 
 FAULT_KEY = re.compile(r"^faults\[(\d+)\]\.(\w+)$")
 
@@ -74,13 +70,7 @@ class SweepSpec(_Model):
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (same error style as scenarios)."""
     source = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(source, "<file>", source, "an existing sweep TOML file",
-                            "no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<file>", "<text>", "valid TOML", str(exc)) from None
+    data = read_toml(path, "sweep TOML file")
     return sweep_from_dict(data, source)
 
 
