@@ -381,3 +381,47 @@ def test_a_sweep_number_given_as_text_is_refused(tmp_path):
     assert err.value.key == "trials" and "valid integer" in str(err.value), str(err.value)
     spec = sweep_from_dict({"base": "s.toml", "trials": 100}, str(tmp_path / "w.toml"))
     assert spec.trials == 100
+
+
+@pytest.mark.parametrize("command", ["run", "launch", "collect", "sweep", "calibrate",
+                                     "report"])
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(command, tmp_path,
+                                                                     monkeypatch):
+    """--out naming a file (a directory for calibrate and report): exit status 2 and one
+    line naming --out, before the simulation, processes, trials or sweep start."""
+    import importlib
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("started work with an output it cannot write")
+
+    for module, name in [("swarmftc.simulate", "simulate"),
+                         ("swarmftc.analysis.calibration", "calibrate"),
+                         ("swarmftc.sweep.runner", "load_scenario"),
+                         ("swarmftc.runtime.launch", "launch"),
+                         ("swarmftc.runtime.collect", "collect"),
+                         ("swarmftc.report", "write_report")]:
+        monkeypatch.setattr(importlib.import_module(module), name, no_work)
+    taken = tmp_path / "taken"
+    taken.write_text("")
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "summary.json").write_text("{}")
+    given = {"run": [str(PAPER)], "launch": [str(PAPER)], "collect": [str(tmp_path)],
+             "sweep": [str(ROOT / "scenarios" / "sweeps" / "team_size.toml")],
+             "calibrate": [str(PAPER)], "report": [str(run_dir)]}[command]
+    out = str(tmp_path) if command in ("calibrate", "report") else str(taken)
+    res = CliRunner().invoke(app, [command, *given, "--out", out])
+    assert res.exit_code == 2, res.output
+    assert f"key '--out' = '{out}'" in res.output and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("option, value, words", [
+    ("--workers", "0", "an integer >= 1"), ("--workers", "-2", "an integer >= 1"),
+    ("--scheduler", "no-port-here", "missing port number")])
+def test_sweep_options_out_of_range_are_one_line(option, value, words, tmp_path):
+    res = CliRunner().invoke(app, ["sweep", str(ROOT / "scenarios" / "sweeps" /
+                                                "team_size.toml"), option, value,
+                                   "--out", str(tmp_path / "s")])
+    assert res.exit_code == 2, res.output
+    assert f"key '{option}'" in res.output and words in res.output
+    assert not (tmp_path / "s" / "trials.parquet").exists()

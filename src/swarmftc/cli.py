@@ -19,6 +19,7 @@ from rich.table import Table
 
 from .errors import SwarmFTCError
 from .extras import require
+from .outputs import writable_dir, writable_file
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Decentralized fault-tolerant control of multi-robot teams.")
@@ -62,6 +63,7 @@ def run(
             require("mcap", "swarmftc run --mcap")
         sc = load_scenario(scenario)
         _check_physics_view(physics_view, animate, sc)
+        writable_dir(out)
         if thresholds is not None:
             sc = sc.replace(fdi={"thresholds": thresholds})
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
@@ -253,6 +255,7 @@ def launch(
             require("foxglove", "swarmftc launch --foxglove")
         from .runtime.launch import launch as run_processes
 
+        writable_dir(out)
         result = run_processes(scenario, out, clock=clock.value, auth=auth.value,
                                topology=topology.value, foxglove=foxglove)
         summary = _write_outputs(result, out, figures, animate, quiet, mcap)
@@ -281,6 +284,7 @@ def collect(
             require("video", "swarmftc collect --animate")
         if mcap:
             require("mcap", "swarmftc collect --mcap")
+        writable_dir(out)
         summary = _write_outputs(collect_logs(dirs), out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)
@@ -386,7 +390,7 @@ def report(
         require("report", "swarmftc report")
         from .report import write_report
 
-        path = write_report(out_dir, out)
+        path = write_report(out_dir, None if out is None else writable_file(out))
     except SwarmFTCError as exc:
         _fail(exc)
     out_console.print(f"Wrote {path} ({path.stat().st_size / 1e6:.1f} MB).")
@@ -428,10 +432,11 @@ def calibrate(
 
     try:
         sc = load_scenario(scenario)
+        target = writable_file(out if out is not None
+                               else Path(scenario).with_suffix(".calibration.toml"))
         cal = run_calibration(sc, trials=trials, duration=duration, seed=seed)
     except (SwarmFTCError, ValueError) as exc:
         _fail(exc)
-    target = out if out is not None else Path(scenario).with_suffix(".calibration.toml")
     target.write_text(cal.to_toml(), encoding="utf-8")
     out_console.print(
         f"{cal.trials} fault-free trials of {cal.duration:g} s on the {cal.plant} plant: "

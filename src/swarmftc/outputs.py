@@ -3,8 +3,44 @@
 from __future__ import annotations
 
 import json
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
+
+from .errors import ScenarioError
+
+
+def writable_dir(out: str | Path, key: str = "--out") -> Path:
+    """``out``, created if absent, once a file can be written in it: checked before a run,
+    a sweep or a calibration starts, so that none of its work is lost at the end. Raises
+    :class:`ScenarioError` (``key`` of the command line) naming the path and the reason."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out, prefix=".swarmftc-write-check-"):
+            pass
+    except FileExistsError:
+        raise ScenarioError("<command line>", key, str(out), "a directory to write to",
+                            "a file of that name exists") from None
+    except OSError as exc:
+        raise ScenarioError("<command line>", key, str(out), "a directory that can be "
+                            "created and written to", exc.strerror or str(exc)) from None
+    return out
+
+
+def writable_file(path: str | Path, key: str = "--out") -> Path:
+    """``path``, once its directory is :func:`writable_dir` and it is not a directory."""
+    path = Path(path)
+    if path.is_dir():
+        raise ScenarioError("<command line>", key, str(path), "a file to write",
+                            "it is a directory")
+    try:
+        writable_dir(path.parent, key)
+    except ScenarioError as exc:
+        raise ScenarioError("<command line>", key, str(path), "a file in a directory that "
+                            "can be created and written to",
+                            f"its directory {exc.value}: {exc.problem}") from None
+    return path
 
 
 def write_outputs(result, out: str | Path, figures: bool = True, animate: bool = False,
@@ -36,4 +72,4 @@ def write_outputs(result, out: str | Path, figures: bool = True, animate: bool =
     return summary
 
 
-__all__ = ["write_outputs"]
+__all__ = ["writable_dir", "writable_file", "write_outputs"]

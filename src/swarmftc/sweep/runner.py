@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import numbers
 import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -20,6 +21,7 @@ import pyarrow.parquet as pq
 
 from ..errors import ScenarioError
 from ..extras import require
+from ..outputs import writable_dir
 from ..scenario import load_scenario, scenario_from_dict
 from .points import grid, point_scenario, trials
 from .spec import SweepSpec
@@ -73,12 +75,16 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
     """
     if scheduler is not None:
         require("dask", "swarmftc sweep --scheduler")
-    out = Path(out)
+    elif isinstance(workers, bool) or not isinstance(workers, numbers.Integral) \
+            or workers < 1:
+        raise ScenarioError("<command line>", "--workers", workers,
+                            "an integer >= 1 (1: in this process)")
+    out = writable_dir(out)
     parts = out / "parts"
     if parts.exists() and any(parts.iterdir()) and not resume:
         raise ScenarioError(str(out), "--out", str(out), "an empty output directory, or "
                             "--resume to continue the sweep there", "it holds a sweep already")
-    parts.mkdir(parents=True, exist_ok=True)
+    parts.mkdir(exist_ok=True)
     base = load_scenario(spec.base_path)
     points = grid(spec)
     scenarios = [point_scenario(base, p, spec.source) for p in points]  # fail fast
@@ -125,7 +131,7 @@ def _run_dask(address: str, jobs, parts: Path, done: int, total: int, progress,
 
     try:
         client = Client(address, timeout=f"{timeout}s")
-    except OSError as exc:
+    except (OSError, ValueError, TypeError) as exc:
         raise ScenarioError("<command line>", "--scheduler", address, "the address of a "
                             "running Dask scheduler, e.g. tcp://127.0.0.1:8786",
                             str(exc)) from None
