@@ -105,3 +105,17 @@ def test_same_seed_same_result_bit_for_bit(paper_scenario, paper_result):
     np.testing.assert_array_equal(again.x, paper_result.x)
     other = swarmftc.simulate(paper_scenario.replace(sim={"seed": 1}))
     assert not np.array_equal(other.x, paper_result.x)
+
+
+def test_check_warns_when_the_run_ends_inside_a_faults_guaranteed_delay(paper_scenario):
+    """The paper's fault (t = 60 s, guaranteed isolated within its bound) with the run
+    cut to end half that bound after it: the report says so, with the duration that covers
+    the guarantee; the full paper run does not."""
+    full = swarmftc.TeamDesign(paper_scenario).report()
+    bound = full["faults"][0]["guaranteed_isolation_delay"]
+    start = full["faults"][0]["start"]
+    assert not any("before its guaranteed isolation delay" in n for n in full["notes"])
+    cut = paper_scenario.replace(sim={"duration": round(start + bound / 2, 2)})
+    notes = [n for n in swarmftc.TeamDesign(cut).report()["notes"]
+             if "before its guaranteed isolation delay" in n]
+    assert len(notes) == 1 and f"sim.duration >= {start + bound:.4g} s" in notes[0]

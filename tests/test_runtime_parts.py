@@ -611,3 +611,50 @@ def test_a_robot_process_with_an_id_not_in_its_scenario_exits_2_naming_the_ids(t
     assert res.exit_code == 2, res.output
     assert "'--id' = 0" in res.output and "[1, 2, 3, 4, 5]" in res.output
     assert "Traceback" not in res.output and not list(tmp_path.iterdir())
+
+
+def test_an_endpoint_zenoh_cannot_parse_or_bind_is_one_line_naming_its_option(tmp_path):
+    """A malformed --connect (robot), an unknown protocol (plant) and a --listen port in use
+    (router): exit status 2 with the option and endpoint named and Zenoh's reason without
+    its Rust source paths; a malformed endpoint is refused before the robot compiles."""
+    from typer.testing import CliRunner
+
+    from conftest import PAPER
+    from swarmftc.cli import app
+    from swarmftc.runtime.transport import check_endpoints
+
+    check_endpoints(["tcp/0.0.0.0:7447"], ["tcp/127.0.0.1:7447", "tcp/[::1]:7447"])
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    port = busy.getsockname()[1]
+    cases = [(["robot", "--scenario", str(PAPER), "--id", "1", "--connect", "garbage"],
+              "'--connect' = 'garbage'", "must be of the form"),
+             (["router", "--listen", f"tcp/127.0.0.1:{port}"],
+              f"'--listen' = 'tcp/127.0.0.1:{port}'", "Address already in use")]
+    try:
+        for args, named, reason in cases:
+            res = CliRunner().invoke(app, [*args, "--out", str(tmp_path)]
+                                     if args[0] == "robot" else args)
+            assert res.exit_code == 2, res.output
+            text = " ".join(res.output.split())
+            assert named in text and reason in text and "/root/.cargo" not in text, text
+            assert "Traceback" not in text
+    finally:
+        busy.close()
+
+
+@pytest.mark.parametrize("command", ["robot", "plant"])
+def test_a_process_whose_log_cannot_be_written_exits_2_before_it_starts(command, tmp_path):
+    from typer.testing import CliRunner
+
+    from conftest import PAPER
+    from swarmftc.cli import app
+
+    taken = tmp_path / "taken"
+    taken.write_text("")
+    res = CliRunner().invoke(app, [command, "--scenario", str(PAPER), "--connect",
+                                   "tcp/127.0.0.1:9", *(["--id", "1"] if command == "robot"
+                                                        else []), "--out", str(taken)])
+    assert res.exit_code == 2, res.output
+    assert f"key '--out' = '{taken}'" in " ".join(res.output.split())

@@ -370,11 +370,11 @@ def router(
     stopped (SIGTERM or Ctrl-C); it routes in Zenoh's own threads."""
     try:
         require("runtime", "swarmftc router")
+        from .runtime.transport import run_router
+
+        run_router(listen, connect or [])
     except SwarmFTCError as exc:
         _fail(exc)
-    from .runtime.transport import run_router
-
-    run_router(listen, connect or [])
 
 
 @app.command()

@@ -302,6 +302,13 @@ def _notes(design, rep: dict) -> list[str]:
             notes.append(
                 f"The fault on robot {f['robot']} at t = {f['start']:g} s is guaranteed "
                 f"isolated by every teammate within {delay:.3g} s.")
+            left = design.scenario.sim.duration - f["start"]
+            if delay > left:
+                notes.append(
+                    f"WARNING: the run ends {left:.3g} s after the fault on robot "
+                    f"{f['robot']}, before its guaranteed isolation delay ({delay:.3g} s): "
+                    "teammates may not all isolate it within the run (sim.duration >= "
+                    f"{f['start'] + delay:.4g} s covers the guarantee).")
         info = f.get("information_bound")
         if info:
             top = f">{info['max_seconds']:g}"

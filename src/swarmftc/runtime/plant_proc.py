@@ -19,6 +19,7 @@ import numpy as np
 
 from ..design import TeamDesign
 from ..errors import GaveUp
+from ..outputs import writable_dir
 from ..plants import make_plant
 from ..scenario import load_scenario
 from ..sim.plant import CHUNK, PlantInputs, ProximitySensor, proximity
@@ -28,6 +29,7 @@ from .control import ControlGate, encode_control
 from .messages import claimed_id, decode_command
 from .transport import (
     Arrivals,
+    check_endpoints,
     key,
     open_session,
     publisher,
@@ -49,6 +51,8 @@ def run_plant(scenario_path: str, listen: list[str], connect: list[str], out_dir
     that is later: a team running behind its clock finishes). ``plant``: the robot model
     (:func:`~swarmftc.plants.plant_factory`), stepped through the same interface as in the
     simulators."""
+    check_endpoints(listen, connect)   # before the design and the wait
+    writable_dir(out_dir)
     sc = load_scenario(scenario_path)
     d = TeamDesign(sc)
     from .launch import check_plant_clock

@@ -94,6 +94,7 @@ import numpy as np
 from ..core.links import delivered
 from ..design import TeamDesign
 from ..errors import GaveUp, ScenarioError
+from ..outputs import writable_dir
 from ..robot import RobotNode
 from ..scenario import load_scenario
 from .auth import load_credentials, member
@@ -110,6 +111,7 @@ from .robot_record import (
 from .transport import (
     Arrivals,
     arrival_time,
+    check_endpoints,
     key,
     open_session,
     publisher,
@@ -355,6 +357,8 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     every robot with the rosters). ``crash_at``: die at that step (tests)."""
     if clock not in CLOCKS:
         raise ValueError(f"clock {clock!r}: one of {CLOCKS}")
+    check_endpoints(listen, connect)   # before the compile and the wait
+    writable_dir(out_dir)
     sc = load_scenario(scenario_path)
     design = TeamDesign(sc)
     if robot_id not in design.ids:
@@ -368,7 +372,6 @@ def run_robot(scenario_path: str, robot_id: int, listen: list[str], connect: lis
     readers = sorted({member(i) for j, i in design.topology.edges if j == robot_id})
     box = _Mailbox(design, node, Inbox(team, design.dim, design.ids, node.in_neighbours,
                                        verifier), verifier, polled=clock == "realtime")
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
     for path in recover_logs(out_dir, robot_id):   # an earlier process's, killed
         log.warning("robot %d: recovered the log of an earlier process: %s", robot_id, path)
     logs = _Logs(design, clock, out_dir, robot_id)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -43,13 +44,17 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
 
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}: one of {MODES}")
+    check_endpoints(listen, connect)
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if mode != "client":
-        return zenoh.open(cfg)
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError as exc:
+            raise _unopened(listen, connect, exc) from None
     cfg.insert_json5("connect/timeout_ms", str(round(ROUTER_WAIT * 1000)))
     try:
         return zenoh.open(cfg)
@@ -59,6 +64,49 @@ def open_session(listen: list[str], connect: list[str], mode: str = "peer"):
         raise GaveUp(f"no Zenoh router answered at {', '.join(connect) or '(no --connect)'} "
                      f"within {ROUTER_WAIT:g} s: start `swarmftc router --listen ENDPOINT` "
                      "there, or give its endpoint with --connect") from None
+
+
+ENDPOINT_VALID = ("a Zenoh endpoint <protocol>/<address>[?<metadata>], e.g. "
+                  "tcp/127.0.0.1:7447 or tcp/0.0.0.0:7447")
+
+
+def _reason(exc: Exception) -> str:
+    """A Zenoh error's message without its Rust source locations."""
+    text = str(exc)
+    found = re.search(r'msg: "([^"]*)"', text)
+    text = found.group(1) if found else text
+    text = re.sub(r"\s+at /\S+:\d+\.?\]?", "", text).replace(": [", ": ")
+    return text.strip().rstrip(":")
+
+
+def check_endpoints(listen: list[str], connect: list[str]) -> None:
+    """Refuse (:class:`~swarmftc.errors.ScenarioError` on ``--listen`` or ``--connect``)
+    an endpoint that Zenoh cannot parse, before a process compiles or waits for peers."""
+    zenoh = _zenoh()
+    from ..errors import ScenarioError
+
+    for option, endpoints in (("--listen", listen), ("--connect", connect)):
+        for endpoint in endpoints:
+            try:
+                zenoh.Config().insert_json5("listen/endpoints", json.dumps([endpoint]))
+            except zenoh.ZError as exc:
+                raise ScenarioError("<command line>", option, endpoint, ENDPOINT_VALID,
+                                    _reason(exc)) from None
+
+
+def _unopened(listen: list[str], connect: list[str], exc: Exception):
+    """The error for a session Zenoh would not open: the endpoint its message names (a
+    port in use, an unknown protocol or host), else every endpoint given."""
+    from ..errors import ScenarioError
+
+    reason = _reason(exc)
+    for option, endpoints in (("--listen", listen), ("--connect", connect)):
+        for endpoint in endpoints:
+            if endpoint in str(exc) or endpoint.split("/", 1)[-1] in str(exc):
+                return ScenarioError("<command line>", option, endpoint,
+                                     f"{ENDPOINT_VALID}, free and reachable here", reason)
+    return ScenarioError("<command line>", "--listen/--connect", [*listen, *connect],
+                         f"{ENDPOINT_VALID}, free and reachable here", reason)
 
 
 @cache
