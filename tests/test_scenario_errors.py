@@ -425,3 +425,66 @@ def test_sweep_options_out_of_range_are_one_line(option, value, words, tmp_path)
     assert res.exit_code == 2, res.output
     assert f"key '{option}'" in res.output and words in res.output
     assert not (tmp_path / "s" / "trials.parquet").exists()
+
+
+def test_the_entry_points_take_a_scenario_its_path_or_its_mapping_and_name_anything_else():
+    """simulate, simulate_batch, TeamDesign and calibrate accept the three forms of a
+    scenario (the same design from each) and refuse another value in one typed line."""
+    import tomllib
+
+    from swarmftc.scenario import as_scenario
+
+    data = tomllib.loads(PAPER.read_text())
+    forms = [swarmftc.load_scenario(PAPER), PAPER, str(PAPER), data]
+    designs = [swarmftc.TeamDesign(f) for f in forms]
+    first = designs[0]
+    for d in designs[1:]:
+        assert d.scenario.model_dump(exclude={"source"}) == \
+            first.scenario.model_dump(exclude={"source"})
+        assert d.max_detection_delay == first.max_detection_delay
+    assert as_scenario(forms[0]) is forms[0]
+    for call in (swarmftc.simulate, swarmftc.TeamDesign, swarmftc.calibrate,
+                 lambda s: swarmftc.simulate_batch(s, [swarmftc.Trial(seed=1)])):
+        for bad in (None, 3, [data]):
+            with pytest.raises(swarmftc.ScenarioError) as exc:
+                call(bad)
+            assert exc.value.key == "scenario" and "a mapping of scenario" in str(exc.value)
+
+
+@pytest.mark.parametrize("trials, kwargs, key", [
+    ([], {}, "trials"), ("12", {}, "trials"), ([1, 2], {}, "trials[0]"),
+    ([swarmftc.Trial(seed=1), swarmftc.Trial(seed=-1)], {}, "trials[1].seed"),
+    ([swarmftc.Trial(seed=1.5)], {}, "trials[0].seed"),
+    ([swarmftc.Trial(seed=1)], {"record_every": 0}, "record_every"),
+    ([swarmftc.Trial(seed=1)], {"record_every": 2.5}, "record_every")])
+def test_a_batch_it_cannot_run_is_refused_naming_the_argument(trials, kwargs, key):
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        swarmftc.simulate_batch(PAPER, trials, **kwargs)
+    assert exc.value.key == key and exc.value.source == "<call>"
+
+
+@pytest.mark.parametrize("body, key, words", [
+    ('[axes]\n"noise.std" = [0.1]', "axes", "[[axes]] tables"),
+    ('[[axes]]\nkey = "noise.std"\nvalues = []', "axes[0].values", "at least 1 item"),
+    ('[random]\n"faults[0].start" = { uniform = [5.0, 1.0] }', "random.faults[0].start.uniform",
+     "low <= high"),
+    ('[random]\n"faults[0].start" = { uniform = [1.0, inf] }',
+     "random.faults[0].start.uniform[1]", "finite"),
+    ('[random]\n"faults[0].start" = { choice = [] }', "random.faults[0].start.choice",
+     "at least 1 item"),
+    ('[random]\n"faults[0].start" = { choice = [1.0], uniform = [1.0, 2.0] }',
+     "random.faults[0].start", "both forms given"),
+    ('[random]\n"faults[0].start" = { uniformm = [1.0, 2.0] }',
+     "random.faults[0].start.uniformm", "did you mean 'uniform'")])
+def test_a_sweep_draw_or_axis_it_cannot_use_names_its_own_form(body, key, words, tmp_path):
+    """A [random] draw's error comes from the form it is written in (an empty choice is
+    not 'unknown key choice'), list positions read [i], a reversed or infinite uniform
+    range is refused at load (not numpy's error mid-sweep), and a [axes] table says the
+    [[axes]] form."""
+    from swarmftc.sweep import load_sweep
+
+    path = tmp_path / "sweep.toml"
+    path.write_text(f'base = "{PAPER}"\ntrials = 2\n{body}\n')
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        load_sweep(path)
+    assert exc.value.key == key and words in str(exc.value), str(exc.value)

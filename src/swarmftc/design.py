@@ -12,9 +12,11 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +26,7 @@ from .core.envelope import Decay
 from .errors import DesignError, ScenarioError
 from .faults import magnitude
 from .mission import centroid_table, formation_offsets
-from .scenario import Scenario
+from .scenario import Scenario, as_scenario
 from .topology import Topology
 from .validation import required_initial_bound
 
@@ -94,8 +96,8 @@ def _excess_over(term: Decay, own: Decay, step: int, start: int, horizon: int) -
 class TeamDesign:
     """The design shared by all robots of a scenario (see module docstring)."""
 
-    def __init__(self, scenario: Scenario):
-        self.scenario = scenario
+    def __init__(self, scenario: Scenario | str | Path | Mapping):
+        scenario = self.scenario = as_scenario(scenario)
         self.topology = Topology(tuple(scenario.team.ids), scenario.edges)
         self.ids = self.topology.ids
         self.m = self.topology.size

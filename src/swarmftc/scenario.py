@@ -10,6 +10,7 @@ stability of ``dt``, bounds) run in :func:`validate_scenario` once the shape is 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -423,6 +424,21 @@ def load_scenario(path: str | Path) -> Scenario:
         # a calibration file beside the scenario, wherever the scenario is used from
         data["fdi"] = {**fdi, "model_error": str(path.resolve().parent / fdi["model_error"])}
     return scenario_from_dict(data, source=source)
+
+
+def as_scenario(scenario: Scenario | str | Path | Mapping[str, Any],
+                key: str = "scenario") -> Scenario:
+    """A :class:`Scenario` from one, from the path of a scenario TOML file or from a
+    mapping of its sections (:func:`scenario_from_dict`); anything else raises
+    :class:`ScenarioError` naming ``key`` (the argument it came as)."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, Path)):
+        return load_scenario(scenario)
+    if isinstance(scenario, Mapping):
+        return scenario_from_dict(dict(scenario))
+    raise ScenarioError("<call>", key, scenario, "a Scenario, the path of a scenario TOML "
+                        "file, or a mapping of scenario sections")
 
 
 def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:

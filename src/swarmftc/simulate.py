@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from .design import TeamDesign
 from .errors import ScenarioError
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario
 from .sim.result import Result
 
 BACKENDS = ("vectorized", "nodes")
 
 
-def simulate(scenario: Scenario | str | Path, backend: str = "vectorized",
+def simulate(scenario: Scenario | str | Path | Mapping, backend: str = "vectorized",
              progress: Callable[[int, int], None] | None = None, plant=None) -> Result:
-    """Run a scenario (object or TOML path) and return its :class:`Result`.
+    """Run a scenario (object, TOML path or mapping of sections) and return its :class:`Result`.
 
     backend: ``"vectorized"`` (the team in one compiled loop) or ``"nodes"`` (one
     :class:`~swarmftc.robot.RobotNode` per robot exchanging messages; slow, a reference).
@@ -23,8 +23,6 @@ def simulate(scenario: Scenario | str | Path, backend: str = "vectorized",
     name in :data:`swarmftc.plants.PLANTS` or a :class:`~swarmftc.plants.Plant` subclass
     (default: the single integrator, compiled into the loop).
     """
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
     design = TeamDesign(scenario)
     design.max_detection_delay  # noqa: B018 - raise design errors before running
     if backend == "vectorized":

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..core import errordynamics as ed
 from ..errors import ScenarioError
+from ..scenario import as_scenario
 from ..tomlfile import read_toml
 
 NO_DECISIONS = 1e9   # m: a constant threshold no residual reaches (calibration runs)
@@ -86,6 +87,7 @@ def calibrate(scenario, trials: int = 4, duration: float | None = None, seed: in
 
     if trials < 1:
         raise ValueError(f"trials = {trials}: at least 1")
+    scenario = as_scenario(scenario)
     design = TeamDesign(scenario.replace(fdi={"model_error": 0.0}))
     if scenario.fdi.thresholds != "statistical":
         raise ScenarioError(scenario.source, "fdi.thresholds", scenario.fdi.thresholds,

@@ -7,8 +7,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import numbers
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
@@ -52,12 +54,35 @@ def trial_faults(scenario: Scenario, faults, where: str) -> list:
     return parsed
 
 
-def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
+def _check_batch(trials, record_every) -> None:
+    """:class:`ScenarioError` (source ``<call>``) for what :func:`simulate_batch` cannot
+    run: no trials, an entry that is not a :class:`Trial`, a seed that is not an integer
+    >= 0, a ``record_every`` that is not an integer >= 1."""
+    def integer(x) -> bool:
+        return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+    if isinstance(trials, (str, bytes)) or not isinstance(trials, Sequence) or not trials:
+        raise ScenarioError("<call>", "trials", trials, "a non-empty sequence of Trial "
+                            "(e.g. [Trial(seed=s) for s in range(100)])")
+    for t, trial in enumerate(trials):
+        if not isinstance(trial, Trial):
+            raise ScenarioError("<call>", f"trials[{t}]", trial, "a Trial(seed, faults=None)")
+        if not integer(trial.seed) or trial.seed < 0:
+            raise ScenarioError("<call>", f"trials[{t}].seed", trial.seed,
+                                "an integer >= 0 (numpy's SeedSequence entropy)")
+    if record_every is not None and (not integer(record_every) or record_every < 1):
+        raise ScenarioError("<call>", "record_every", record_every,
+                            "an integer >= 1 (steps between samples), or None for "
+                            "sim.record_every")
+
+
+def simulate_batch(scenario: Scenario | str | Path | Mapping, trials: Sequence[Trial], *,
                    record_every: int | None = None, residuals: bool = True,
                    estimates: bool = False,
                    progress: Callable[[int, int], None] | None = None,
                    lanes: bool | None = None, plant=None) -> list[Result]:
-    """Run ``trials`` of ``scenario`` together; one :class:`Result` per trial, in order.
+    """Run ``trials`` of ``scenario`` (a Scenario, a TOML path or a mapping of sections)
+    together; one :class:`Result` per trial, in order.
 
     record_every: sample spacing in steps (default ``sim.record_every``); residuals and
     estimates: whether to record residual norms/thresholds and every observer's estimates;
@@ -69,6 +94,8 @@ def simulate_batch(scenario: Scenario, trials: Sequence[Trial], *,
     """
     design = TeamDesign(scenario)
     design.max_detection_delay  # noqa: B018 - raise design errors before running
+    scenario = design.scenario
+    _check_batch(trials, record_every)
     inputs = []
     for t, trial in enumerate(trials):
         faults = None if trial.faults is None else trial_faults(scenario, trial.faults,

@@ -21,7 +21,7 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ..errors import ScenarioError, did_you_mean
 from ..scenario import plain_values
@@ -45,7 +45,15 @@ class Choice(_Model):
 
 
 class Uniform(_Model):
-    uniform: Annotated[list[float], Field(min_length=2, max_length=2)]
+    uniform: Annotated[list[Annotated[float, Field(allow_inf_nan=False)]],
+                       Field(min_length=2, max_length=2)]
+
+    @field_validator("uniform")
+    @classmethod
+    def _ordered(cls, bounds: list[float]) -> list[float]:
+        if bounds[0] > bounds[1]:
+            raise ValueError("uniform = [low, high] needs low <= high")
+        return bounds
 
 
 Draw = Union[Choice, Uniform]
@@ -83,14 +91,45 @@ def _known_keys(parent: list) -> list[str]:
     return [*Choice.model_fields, *Uniform.model_fields]   # a [random] draw
 
 
+AXES_FORM = ("[[axes]] tables, each with key = \"a dotted scenario key\" and values = "
+             "[...], e.g. [[axes]] key = \"noise.std\" values = [0.01, 0.03]")
+
+
+def _draw_branch(errors: list[dict], data: dict) -> list[dict]:
+    """A [random] draw's errors from the form it is written in (``choice`` or
+    ``uniform``), not from the other form's failed match; other errors unchanged."""
+    kept = []
+    for e in errors:
+        loc = e["loc"]
+        branch = next((p for p in loc if p in ("Choice", "Uniform")), None)
+        if branch is None or loc[0] != "random" or len(loc) < 2:
+            kept.append(e)
+            continue
+        draw = data.get("random", {}).get(loc[1]) if isinstance(data.get("random"),
+                                                                 dict) else None
+        written = {"choice", "uniform"} & set(draw) if isinstance(draw, dict) else set()
+        if len(written) != 1 or branch.lower() in written:
+            kept.append(e)
+    return kept or errors
+
+
 def sweep_from_dict(data: dict, source: str = "<dict>") -> SweepSpec:
     try:
         spec = SweepSpec.model_validate({**plain_values(data), "source": source})
     except ValidationError as exc:
-        errors = exc.errors(include_url=False)   # an unknown key (a typo) first
+        errors = _draw_branch(exc.errors(include_url=False), data)
+        # an unknown key (a typo) first
         err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
         loc = [p for p in err["loc"] if p not in ("Choice", "Uniform")]
-        key = ".".join(str(p) for p in loc)
+        key = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".")
+        draw = data.get("random", {}).get(loc[1]) if len(loc) > 1 and loc[0] == "random" \
+            and isinstance(data.get("random"), dict) else None
+        if isinstance(draw, dict) and {"choice", "uniform"} <= set(draw):
+            raise ScenarioError(source, f"random.{loc[1]}", draw, "one form: { choice = "
+                                "[...] } or { uniform = [low, high] }", "both forms given"
+                                ) from None
+        if loc == ["axes"] and err["type"] == "list_type":
+            raise ScenarioError(source, key, err.get("input"), AXES_FORM) from None
         if err["type"] == "missing":
             raise ScenarioError(source, key, "<missing>", "this key is required",
                                 "missing") from None
