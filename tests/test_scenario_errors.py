@@ -327,7 +327,7 @@ def test_a_misspelt_sweep_key_is_named_with_the_key_it_misspells(tmp_path):
     base.write_text(PAPER.read_text())
     cases = [({"base": "s.toml", "trails": 5}, "trails", "trials"),
              ({"base": "s.toml", "axes": [{"key": "noise.std", "vals": [0.1]}]},
-              "axes.0.vals", "values"),
+              "axes[0].vals", "values"),
              ({"base": "s.toml", "random": {"faults[0].start": {"unifrm": [40, 80]}}},
               "random.faults[0].start.unifrm", "uniform")]
     for data, key, meant in cases:
@@ -488,3 +488,24 @@ def test_a_sweep_draw_or_axis_it_cannot_use_names_its_own_form(body, key, words,
     with pytest.raises(swarmftc.ScenarioError) as exc:
         load_sweep(path)
     assert exc.value.key == key and words in str(exc.value), str(exc.value)
+
+
+def test_a_run_too_long_for_this_machine_is_refused_with_the_longest_that_fits(monkeypatch):
+    """With 1 MiB of memory (patched), the per-step tables (5 floats a step in 2-D) fit
+    half of it up to 13,106 steps: that run loads, one step more is refused naming
+    sim.duration, the memory and the longest duration."""
+    import swarmftc.validation as validation
+
+    monkeypatch.setattr(validation, "physical_memory_bytes", lambda: 2**20)
+    data = base_dict()
+    dt = data["sim"]["dt"]
+    longest = (2**19 // 40 - 1) * dt
+    for fault in data["faults"]:
+        fault["start"] = 1.0
+    data["sim"]["duration"] = round(longest, 6)
+    swarmftc.scenario_from_dict(data)
+    data["sim"]["duration"] = round(longest + dt, 6)
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        swarmftc.scenario_from_dict(data)
+    assert exc.value.key == "sim.duration" and f"at most {longest:.4g} s" in exc.value.valid
+    assert "GiB of its 0.000977 GiB" in exc.value.problem

@@ -6,6 +6,7 @@ Each failure is one :class:`~swarmftc.errors.ScenarioError` naming the key and w
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -66,6 +67,11 @@ def validate_scenario(sc) -> None:
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ScenarioError(src, "team.ids", ids, "distinct robot IDs", f"repeated: {dup}")
     known = set(ids)
+    _check_length(sc, dim)
+    if sc.noise.std > MAX_NOISE_STD:
+        raise ScenarioError(src, "noise.std", sc.noise.std, f"at most {MAX_NOISE_STD:g} (m)",
+                            "the design's variances and Riccati equation overflow float64 "
+                            "beyond that (use larger length units)")
     from .graphs import generate_edges
     from .topology import Topology
 
@@ -90,6 +96,32 @@ def validate_scenario(sc) -> None:
     if sc.sim.record_every > sc.n_steps:
         raise ScenarioError(src, "sim.record_every", sc.sim.record_every,
                             f"an integer from 1 to {sc.n_steps} (the number of steps)")
+
+
+def physical_memory_bytes() -> int:
+    """This machine's physical memory (bytes; 16 GiB where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):   # not POSIX
+        return 16 * 2**30
+
+
+MAX_NOISE_STD = 1e6   # m; the design solves in float64 (1e100 no longer converges)
+
+
+def _check_length(sc, dim: int) -> None:
+    """A run whose per-step tables (the mission's centroid and rate, ``dim`` each, and
+    the time: ``(2 dim + 1) x 8`` bytes a step) would take more than half this machine's
+    memory is refused naming the memory and the longest ``sim.duration`` that fits."""
+    per_step = (2 * dim + 1) * 8
+    need = (sc.n_steps + 1) * per_step
+    have = physical_memory_bytes()
+    if need > have // 2:
+        longest = (have // 2 // per_step - 1) * sc.sim.dt
+        raise ScenarioError(sc.source, "sim.duration", sc.sim.duration,
+                            f"at most {longest:.4g} s at dt = {sc.sim.dt:g} s on this machine",
+                            f"{sc.n_steps:,} steps: the per-step tables alone would need "
+                            f"{need / 2**30:.3g} GiB of its {have / 2**30:.3g} GiB")
 
 
 def _check_links(sc, edges: set[tuple[int, int]]) -> None:
