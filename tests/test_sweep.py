@@ -59,7 +59,7 @@ def test_resume_finishes_only_what_is_missing(sweep_file, tmp_path):
     out = tmp_path / "s"
     run_sweep(spec, out, workers=1)
     before = _rows(out)
-    parts = sorted((out / "parts").iterdir())
+    parts = sorted((out / "parts").glob("*.parquet"))
     assert len(parts) == 4
     parts[1].unlink()
     stamp = parts[0].stat().st_mtime_ns
@@ -68,6 +68,36 @@ def test_resume_finishes_only_what_is_missing(sweep_file, tmp_path):
     run_sweep(spec, out, workers=1, resume=True)
     assert parts[0].stat().st_mtime_ns == stamp          # done units are not rerun
     assert _rows(out) == before
+
+
+def test_resume_extends_a_sweep_and_refuses_one_whose_points_changed(sweep_file, tmp_path):
+    """More trials and one more axis value, resumed: the finished units are kept and the
+    rows equal a fresh sweep of the extended file. A point's value, the seed or the base
+    scenario changed since: refused, naming the key and the sweep's own value (the rows
+    of the old point would be reported under the new one)."""
+    spec = load_sweep(sweep_file)
+    out = tmp_path / "s"
+    run_sweep(spec, out, workers=1)
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "parts").glob("*.parquet")}
+    axis = spec.axes[0].model_copy(update={"values": [*spec.axes[0].values, [0.2, 0.2]]})
+    more = spec.model_copy(update={"trials": 9, "axes": [axis]})
+    run_sweep(more, out, workers=1, resume=True)
+    assert all((out / "parts" / name).stat().st_mtime_ns == stamp
+               for name, stamp in kept.items())
+    run_sweep(more, tmp_path / "fresh", workers=1)
+    assert _rows(out) == _rows(tmp_path / "fresh") and len(_rows(out)) == 27
+    moved = spec.axes[0].model_copy(update={"values": [[0.02, 0.0], [0.4, 0.4]]})
+    for changed, key, valid in [(spec.model_copy(update={"axes": [moved]}),
+                                 "faults[0].value", "[0.01, 0.0] at point 0"),
+                                (spec.model_copy(update={"seed": 8}), "seed", "7, as in")]:
+        with pytest.raises(swarmftc.ScenarioError) as exc:
+            run_sweep(changed, out, workers=1, resume=True)
+        assert exc.value.key == key and valid in exc.value.valid, str(exc.value)
+    base = sweep_file.parent / "base.toml"
+    base.write_text(base.read_text().replace("std = 0.03", "std = 0.031"))
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        run_sweep(load_sweep(sweep_file), out, workers=1, resume=True)
+    assert exc.value.key == "base" and "the base scenario was edited" in exc.value.problem
 
 
 def test_a_failing_unit_is_rows_with_its_reason(sweep_file, tmp_path, monkeypatch):

@@ -6,6 +6,7 @@ the number of workers and the chunking.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -32,6 +33,78 @@ log = logging.getLogger(__name__)
 
 def _unit_path(parts: Path, point: int, first: int) -> Path:
     return parts / f"point{point:05d}-trial{first:07d}.parquet"
+
+
+MANIFEST = "manifest.json"
+
+
+def manifest(spec: SweepSpec, points: list[dict], scenarios) -> dict:
+    """What decides a sweep's rows, point by point: the seed, the sampling, the per-trial
+    draws and each point's scenario (SHA-256 of its JSON, the file's path left out). The
+    number of trials and the chunking are not in it: rows depend on neither."""
+    return {"format": 1, "seed": spec.seed, "record_every": spec.record_every,
+            "random": {k: v.model_dump() for k, v in sorted(spec.random.items())},
+            "points": [{"overrides": points[i],
+                        "scenario": hashlib.sha256(sc.model_dump_json(
+                            exclude={"source"}).encode()).hexdigest()}
+                       for i, sc in enumerate(scenarios)]}
+
+
+def _claim(parts: Path, current: dict, source: str, base: str) -> None:
+    """Refuse to add to ``parts`` the rows of another sweep: the same seed, sampling and
+    draws, and each point already there with the same scenario (more points or trials are
+    fine). Writes the manifest, keeping earlier points beyond the current ones."""
+    path = parts / MANIFEST
+    out = parts.parent
+    old = None
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ScenarioError(str(path), "<file>", str(path), "the manifest a sweep "
+                                "wrote", f"not readable: {exc}") from None
+    elif any(parts.glob("point*.parquet")):
+        log.warning("%s: parts of a sweep without a manifest (an older swarmftc): they are "
+                    "reused as they are, unchecked", out)
+    if old is not None:
+        for key in ("seed", "record_every", "random"):
+            if old.get(key) != current[key]:
+                raise ScenarioError(source, key, current[key], f"{old.get(key)!r}, as in the "
+                                    f"sweep in {out} (or another --out)",
+                                    "--resume of a sweep run with another value")
+        for i, (was, now) in enumerate(zip(old.get("points", []), current["points"])):
+            if was == now:
+                continue
+            before = was.get("overrides") or {}
+            moved = [k for k in now["overrides"] if before.get(k) != now["overrides"][k]]
+            if moved:
+                raise ScenarioError(
+                    source, moved[0], now["overrides"][moved[0]],
+                    f"{before.get(moved[0], '<not an axis>')!r} at point {i}, as in the sweep "
+                    f"in {out} (or another --out)",
+                    f"--resume where point {i}'s axis value changed")
+            raise ScenarioError(
+                source, "base", base, f"the base scenario the sweep in {out} ran (or another "
+                "--out)", f"--resume where point {i}'s scenario changed "
+                f"({', '.join(f'{k} = {v!r}' for k, v in now['overrides'].items()) or 'no axes'}"
+                "): the base scenario was edited")
+        current = {**current, "points": [*current["points"],
+                                         *old.get("points", [])[len(current["points"]):]]}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(current, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def _reusable(path: Path, count: int) -> bool:
+    """A finished unit's part holds its ``count`` rows (a part of another chunking, or
+    that cannot be read, is run again)."""
+    if not path.exists():
+        return False
+    try:
+        return pq.read_metadata(path).num_rows == count
+    except (OSError, pa.ArrowException):
+        log.warning("%s: unreadable, run again", path)
+        return False
 
 
 def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, first: int,
@@ -88,9 +161,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
     base = load_scenario(spec.base_path)
     points = grid(spec)
     scenarios = [point_scenario(base, p, spec.source) for p in points]  # fail fast
+    _claim(parts, manifest(spec, points, scenarios), spec.source, spec.base)
     units = [(p, first, min(spec.chunk, spec.trials - first)) for p in range(len(points))
              for first in range(0, spec.trials, spec.chunk)]
-    todo = [u for u in units if not _unit_path(parts, u[0], u[1]).exists()]
+    todo = [u for u in units if not _reusable(_unit_path(parts, u[0], u[1]), u[2])]
     done = len(units) - len(todo)
     spec_json = spec.model_dump_json()
     jobs = [(spec_json, scenarios[p].model_dump_json(), p, points[p], first, count)
