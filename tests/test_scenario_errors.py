@@ -509,3 +509,16 @@ def test_a_run_too_long_for_this_machine_is_refused_with_the_longest_that_fits(m
         swarmftc.scenario_from_dict(data)
     assert exc.value.key == "sim.duration" and f"at most {longest:.4g} s" in exc.value.valid
     assert "GiB of its 0.000977 GiB" in exc.value.problem
+
+
+@pytest.mark.parametrize("std", [1e-100, 1e-13, 1e7, 1e200])
+def test_noise_beyond_float64s_reach_is_refused_in_one_line(std):
+    """noise.std far from 1 m either way made the design's Riccati equation fail (an
+    ArithmeticError from SciPy) or overflow; now the key and the range are named."""
+    data = base_dict()
+    data["noise"]["std"] = std
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        swarmftc.scenario_from_dict(data)
+    assert exc.value.key == "noise.std" and "1e-12 to 1e+06" in exc.value.valid
+    data["noise"]["std"] = 1e-12
+    swarmftc.TeamDesign(swarmftc.scenario_from_dict(data)).report(information=True)

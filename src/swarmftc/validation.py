@@ -68,10 +68,11 @@ def validate_scenario(sc) -> None:
         raise ScenarioError(src, "team.ids", ids, "distinct robot IDs", f"repeated: {dup}")
     known = set(ids)
     _check_length(sc, dim)
-    if sc.noise.std > MAX_NOISE_STD:
-        raise ScenarioError(src, "noise.std", sc.noise.std, f"at most {MAX_NOISE_STD:g} (m)",
-                            "the design's variances and Riccati equation overflow float64 "
-                            "beyond that (use larger length units)")
+    if sc.noise.std > MAX_NOISE_STD or 0.0 < sc.noise.std < MIN_NOISE_STD:
+        raise ScenarioError(src, "noise.std", sc.noise.std,
+                            f"0 or {MIN_NOISE_STD:g} to {MAX_NOISE_STD:g} (m)",
+                            "the design's variances and Riccati equation leave float64's "
+                            "range beyond that (use other length units)")
     from .graphs import generate_edges
     from .topology import Topology
 
@@ -106,7 +107,8 @@ def physical_memory_bytes() -> int:
         return 16 * 2**30
 
 
-MAX_NOISE_STD = 1e6   # m; the design solves in float64 (1e100 no longer converges)
+MAX_NOISE_STD = 1e6    # m; the design solves in float64 (1e100 no longer converges)
+MIN_NOISE_STD = 1e-12  # m; (nor does 1e-100)
 
 
 def _check_length(sc, dim: int) -> None:
