@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -522,3 +523,20 @@ def test_noise_beyond_float64s_reach_is_refused_in_one_line(std):
     assert exc.value.key == "noise.std" and "1e-12 to 1e+06" in exc.value.valid
     data["noise"]["std"] = 1e-12
     swarmftc.TeamDesign(swarmftc.scenario_from_dict(data)).report(information=True)
+
+
+@pytest.mark.parametrize("section, key", [("fdi", "max_detection_delay"),
+                                          ("recovery", "grace")])
+def test_a_delay_longer_than_any_run_runs_as_one_just_past_its_end(section, key):
+    """Delta_d_max or a grace of 1e300 s (an int64 overflow in the compiled loop before):
+    the run is the one with the delay just past its end, to the last value."""
+    data = base_dict(recovery={"strategy": "grace", "grace": 1.0})
+    data["sim"]["duration"] = 24.0
+    data[section][key] = 1e300
+    huge = swarmftc.simulate(data)
+    data[section][key] = 24.0 + 0.01
+    just_past = swarmftc.simulate(data)
+    for name in ("x", "r_norm", "mu"):
+        np.testing.assert_array_equal(getattr(huge, name), getattr(just_past, name))
+    assert huge.isolations == just_past.isolations and huge.summary()["resizes"] == \
+        just_past.summary()["resizes"]

@@ -576,11 +576,16 @@ class TeamDesign:
     def grace_steps(self) -> int:
         """Grace time in steps (``recovery.strategy = "grace"``), or -1 for ``"exclude"``."""
         rec = self.scenario.recovery
-        return round(rec.grace / self.dt) if rec.strategy == "grace" else -1
+        # a grace beyond the run ends after it, as one step past the end does (and fits the
+        # kernels' int64)
+        return min(round(rec.grace / self.dt), self.n_steps + 1) if rec.strategy == "grace" \
+            else -1
 
     @cached_property
     def delay_steps(self) -> int:
-        return math.ceil(self.max_detection_delay[0] / self.dt - 1e-9)
+        """``Delta_d_max`` in steps; one step past the run's end when it is longer than the
+        run (no resize falls due within it either way; and it fits the kernels' int64)."""
+        return min(math.ceil(self.max_detection_delay[0] / self.dt - 1e-9), self.n_steps + 1)
 
     @cached_property
     def paper_eq37(self) -> float:
