@@ -135,6 +135,16 @@ def test_report_of_a_directory_without_outputs_says_what_is_valid(tmp_path):
     (tmp_path / "summary.json").write_text('{"detections": []}')
     with pytest.raises(ScenarioError, match=re.escape("without its timeseries.nc")):
         write_report(tmp_path)
+    # a damaged data file (not NetCDF, not Parquet) names itself, not xarray's or Arrow's
+    # error alone
+    for summary, data in [('{"detections": []}', "timeseries.nc"),
+                          ('{"points": []}', "trials.parquet")]:
+        (tmp_path / "summary.json").write_text(summary)
+        (tmp_path / data).write_bytes(b"junk")
+        with pytest.raises(ScenarioError) as exc:
+            write_report(tmp_path)
+        assert exc.value.source == str(tmp_path / data)
+        assert "do not read as swarmftc writes them" in exc.value.problem
 
 
 # ------------------------------------------------------------------ in a real browser

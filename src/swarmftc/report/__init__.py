@@ -33,14 +33,14 @@ def write_report(out_dir: str | Path, path: str | Path | None = None) -> Path:
     if isinstance(summary, dict) and "points" in summary:
         from .sweep_page import sweep_sections
 
-        title, subtitle, sections = sweep_sections(out)
+        title, subtitle, sections = _read(sweep_sections, out, "trials.parquet")
     elif isinstance(summary, dict) and "detections" in summary:
         if not (out / "timeseries.nc").is_file():
             raise ScenarioError("<command line>", "OUT_DIR", str(out), VALID,
                                 "a run's summary.json without its timeseries.nc")
         from .run_page import run_sections
 
-        title, subtitle, sections = run_sections(out)
+        title, subtitle, sections = _read(run_sections, out, "timeseries.nc")
     else:
         raise ScenarioError(str(summary_path), "<file>", str(summary_path), VALID,
                             "neither a run's nor a sweep's summary")
@@ -52,6 +52,18 @@ def write_report(out_dir: str | Path, path: str | Path | None = None) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return target
+
+
+def _read(sections, out: Path, data: str):
+    """``sections(out)``; a data file or summary that does not read as swarmftc writes
+    them (truncated, edited, another program's) is a :class:`ScenarioError` naming it."""
+    try:
+        return sections(out)
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        first = (str(exc).splitlines() or [""])[0]
+        raise ScenarioError(str(out / data), "<file>", str(out / data), VALID,
+                            f"it and summary.json do not read as swarmftc writes them "
+                            f"({type(exc).__name__}: {first})") from None
 
 
 __all__ = ["write_report"]
