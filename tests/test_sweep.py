@@ -27,6 +27,21 @@ def sweep_file(tmp_path):
     return tmp_path / "sweep.toml"
 
 
+def _dying_unit(spec_json, scenario_json, point, overrides, first, count, threads=None):
+    """A sweep unit (as a pool runs it) whose process is killed: always for point 1's
+    second chunk, once (a marker file in $KILLED_ONCE_DIR) for point 0's first."""
+    import os
+    import signal
+    from pathlib import Path
+
+    once = Path(os.environ["KILLED_ONCE_DIR"]) / "killed-once"
+    if (point, first) == (1, 3) or ((point, first) == (0, 0) and not once.exists()):
+        if (point, first) == (0, 0):
+            once.write_text("")
+        os.kill(os.getpid(), signal.SIGKILL)
+    return [{"point": point, "trial": first + k, "status": "ok"} for k in range(count)]
+
+
 def _rows(out):
     """Rows sorted by (point, trial), NaN as None so that equal rows compare equal."""
     rows = pq.read_table(out / "trials.parquet").to_pylist()
@@ -68,6 +83,32 @@ def test_resume_finishes_only_what_is_missing(sweep_file, tmp_path):
     run_sweep(spec, out, workers=1, resume=True)
     assert parts[0].stat().st_mtime_ns == stamp          # done units are not rerun
     assert _rows(out) == before
+
+
+def test_a_killed_worker_costs_only_the_unit_that_killed_it(sweep_file, tmp_path,
+                                                             monkeypatch):
+    """SIGKILL in a pool worker (the OOM killer, a crash): the pool is rebuilt and every
+    other unit finishes; a unit killed once (point 0's first) runs again and gives its
+    rows; the unit that kills every process it runs in is recorded as lost, by itself."""
+    from swarmftc.sweep.points import grid, point_scenario
+    from swarmftc.sweep.runner import _run_pool
+
+    monkeypatch.setenv("KILLED_ONCE_DIR", str(tmp_path))   # the spawned workers' too
+    spec = load_sweep(sweep_file)
+    points = grid(spec)
+    base = swarmftc.load_scenario(spec.base_path)
+    jobs = [(spec.model_dump_json(), point_scenario(base, points[p], spec.source)
+             .model_dump_json(), p, points[p], first, 3)
+            for p in range(len(points)) for first in (0, 3)]
+    rows = {}
+    _run_pool(jobs, 2, lambda job, r: rows.setdefault((job[2], job[4]), r),
+              unit=_dying_unit)
+    assert sorted(rows) == [(0, 0), (0, 3), (1, 0), (1, 3)]
+    assert all(r["status"] == "ok" for key in [(0, 0), (0, 3), (1, 0)] for r in rows[key])
+    lost = rows[1, 3]
+    assert [r["trial"] for r in lost] == [3, 4, 5] and len({r["seed"] for r in lost}) == 3
+    assert all("worker process died running it" in r["status"] for r in lost)
+    assert (tmp_path / "killed-once").exists()
 
 
 def test_resume_extends_a_sweep_and_refuses_one_whose_points_changed(sweep_file, tmp_path):

@@ -14,6 +14,7 @@ import numbers
 import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -107,6 +108,70 @@ def _reusable(path: Path, count: int) -> bool:
         return False
 
 
+def _base_rows(point: int, overrides: dict, first: int, batch) -> list[dict]:
+    """Each trial's identifying columns: point, trial, seed and the axes' values."""
+    return [{"point": point, "trial": first + k, "seed": t.seed,
+             **{f"axis:{key}": json.dumps(value) for key, value in overrides.items()}}
+            for k, t in enumerate(batch)]
+
+
+def lost_unit_rows(job, reason: str) -> list[dict]:
+    """The rows of a unit whose worker process died running it (killed, out of memory, a
+    crash in compiled code): its trials with ``status`` the reason, as a failed unit's."""
+    from .spec import SweepSpec as _Spec
+
+    spec_json, scenario_json, point, overrides, first, count = job
+    spec = _Spec.model_validate_json(spec_json)
+    scenario = scenario_from_dict(json.loads(scenario_json), source=spec.source)
+    log.warning("sweep unit point %d trials %d+%d lost: %s", point, first, count, reason)
+    return [{**b, "status": reason}
+            for b in _base_rows(point, overrides, first,
+                                trials(spec, scenario, point, first, count))]
+
+
+LOST_AFTER = 2   # a unit pending in this many broken pools runs alone next (then it is known)
+
+
+def _run_pool(jobs, workers: int, finished: Callable,
+              unit: Callable | None = None) -> None:
+    """Run ``jobs`` on ``workers`` spawned processes, ``finished(job, rows)`` as each ends
+    (``unit``: the function a worker runs, :func:`run_unit` unless a test gives another).
+
+    A worker that dies (SIGKILL, the OOM killer, a segfault) breaks the pool and fails
+    every unit still in it: those run again in a new pool. A unit caught in
+    :data:`LOST_AFTER` broken pools runs alone in a process of its own, where a death is
+    its own: then it is recorded as lost (:func:`lost_unit_rows`), and the other units
+    never pay for it."""
+    pending = list(jobs)
+    broken = {(job[2], job[4]): 0 for job in pending}   # by (point, first trial)
+    while pending:
+        suspects = [job for job in pending if broken[job[2], job[4]] >= LOST_AFTER]
+        batch, width = ([suspects[0]], 1) if suspects else (list(pending), workers)
+        failed = []
+        with ProcessPoolExecutor(max_workers=width, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(unit or run_unit, *job, 1): job for job in batch}
+            for fut in as_completed(futures):
+                job = futures[fut]
+                try:
+                    rows = fut.result()
+                except BrokenProcessPool:
+                    failed.append(job)
+                    continue
+                pending.remove(job)
+                finished(job, rows)
+        if not failed:
+            continue
+        log.warning("sweep: a worker process died; %d unit(s) run again", len(failed))
+        for job in failed:
+            broken[job[2], job[4]] += 1
+        if width == 1:   # it died alone: this unit killed it
+            pending.remove(failed[0])
+            finished(failed[0], lost_unit_rows(
+                failed[0], "error: its worker process died running it (killed, out of "
+                           "memory or crashed), alone and in "
+                           f"{LOST_AFTER} pools"))
+
+
 def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, first: int,
              count: int, threads: int | None = None) -> list[dict]:
     """Rows of trials ``first..first+count-1`` of one point (runs in a worker process).
@@ -124,9 +189,7 @@ def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, fi
     spec = _Spec.model_validate_json(spec_json)
     scenario = scenario_from_dict(json.loads(scenario_json), source=spec.source)
     batch = trials(spec, scenario, point, first, count)
-    base = [{"point": point, "trial": first + k, "seed": t.seed,
-             **{f"axis:{key}": json.dumps(value) for key, value in overrides.items()}}
-            for k, t in enumerate(batch)]
+    base = _base_rows(point, overrides, first, batch)
     try:
         results = simulate_batch(scenario, batch, record_every=spec.record_every,
                                  residuals=False)
@@ -180,13 +243,14 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int = 1, resume: bool =
             if progress:
                 progress(done, len(units))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_unit, *job, 1): job for job in jobs}
-            for fut in as_completed(futures):
-                _write(parts, futures[fut], fut.result())
-                done += 1
-                if progress:
-                    progress(done, len(units))
+        def finished(job, rows) -> None:
+            nonlocal done
+            _write(parts, job, rows)
+            done += 1
+            if progress:
+                progress(done, len(units))
+
+        _run_pool(jobs, workers, finished)
     table = _merge(parts, units)
     pq.write_table(table, out / "trials.parquet")
     summary = summarize(spec, points, scenarios, table.to_pylist())
@@ -202,6 +266,7 @@ def _run_dask(address: str, jobs, parts: Path, done: int, total: int, progress,
               timeout: float) -> None:
     from dask.distributed import Client
     from dask.distributed import as_completed as completed
+    from distributed.scheduler import KilledWorker
 
     try:
         client = Client(address, timeout=f"{timeout}s")
@@ -213,7 +278,12 @@ def _run_dask(address: str, jobs, parts: Path, done: int, total: int, progress,
         futures = {client.submit(run_unit, *job, 1, pure=False,
                                  key=f"swarmftc-unit-{job[2]}-{job[4]}"): job for job in jobs}
         for fut in completed(list(futures)):
-            _write(parts, futures[fut], fut.result())
+            try:
+                rows = fut.result()
+            except KilledWorker as exc:   # Dask ran it on workers that all died
+                rows = lost_unit_rows(futures[fut], f"error: its Dask workers died running "
+                                                    f"it ({exc})")
+            _write(parts, futures[fut], rows)
             done += 1
             if progress:
                 progress(done, total)
