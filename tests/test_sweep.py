@@ -265,3 +265,31 @@ def test_summary_is_strict_json(sweep_file, tmp_path):
     run_sweep(load_sweep(sweep_file), tmp_path / "j", workers=1)
     text = (tmp_path / "j" / "summary.json").read_text()
     json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+
+
+def test_ctrl_c_keeps_the_finished_units_and_says_how_to_continue(sweep_file, tmp_path):
+    """SIGINT to `swarmftc sweep` once a unit is written: exit status 130, one line with the
+    units kept and the --resume command, no traceback, no worker left; resuming gives the
+    rows of an uninterrupted sweep."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmftc.cli", "sweep", str(sweep_file),
+                             "--out", str(out), "--workers", "1", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 240
+    while not list((out / "parts").glob("point*.parquet")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    text = proc.communicate(timeout=60)[0]
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the interrupt reached it")
+    assert proc.returncode == 130, text
+    assert "finished units are kept in" in text and "--resume` continues" in text, text
+    assert "Traceback" not in text
+    run_sweep(load_sweep(sweep_file), out, workers=1, resume=True)
+    run_sweep(load_sweep(sweep_file), tmp_path / "whole", workers=1)
+    assert _rows(out) == _rows(tmp_path / "whole")

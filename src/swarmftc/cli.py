@@ -192,6 +192,12 @@ def sweep(
                                 progress=lambda d, t: bar.update(task, completed=d, total=t))
     except SwarmFTCError as exc:
         _fail(exc)
+    except KeyboardInterrupt:
+        kept = len(list((out / "parts").glob("point*.parquet")))
+        err_console.print(f"interrupted: {kept} finished units are kept in {out}/parts; "
+                          f"`swarmftc sweep {sweep_file} --out {out} --resume` continues",
+                          markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(code=130) from None
     if quiet:
         return
     table = Table(title=f"sweep {sweep_file.name}")
