@@ -267,6 +267,11 @@ def launch(
         summary = _write_outputs(result, out, figures, animate, quiet, mcap)
     except SwarmFTCError as exc:
         _fail(exc)
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted: every process of the team is stopped; their logs "
+                          f"are in {out}/runtime", markup=False, highlight=False,
+                          soft_wrap=True)
+        raise typer.Exit(code=130) from None
     if not quiet:
         _print_summary(summary, out)
 

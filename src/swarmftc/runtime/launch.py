@@ -178,11 +178,17 @@ def start_team(scenario_path: str | Path, out: str | Path, secure: bool = True,
                      *(["--crash-at", str(crash[rid])] if crash and rid in crash else [])])
     logs = [work / "plant.log", *(work / f"robot-{rid}.log" for rid in ids)]
     procs = []
-    for q, (c, log) in enumerate(zip(cmds, logs)):
-        lower = (lambda: os.nice(robot_nice)) if q and robot_nice and os.name == "posix" else None
-        with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
-            procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT,
-                                          preexec_fn=lower))
+    try:
+        for q, (c, log) in enumerate(zip(cmds, logs)):
+            lower = (lambda: os.nice(robot_nice)) if q and robot_nice and os.name == "posix" \
+                else None
+            with open(log, "wb") as fh:  # a file, never a pipe: a full pipe would stall a robot
+                procs.append(subprocess.Popen(c, stdout=fh, stderr=subprocess.STDOUT,
+                                              preexec_fn=lower))
+    except BaseException:   # Ctrl-C or a failed start: no process of a half team left
+        for p in [*procs, *([router] if router is not None else [])]:
+            p.kill()
+        raise
     return Team(design, work, eps, procs, cmds, logs, clock, router)
 
 
