@@ -368,3 +368,38 @@ def test_collect_builds_the_launch_outputs_from_logs_on_separate_hosts(tmp_path)
         res = CliRunner().invoke(app, ["collect", *dirs, "--out", str(tmp_path / "x")])
         assert res.exit_code == 2 and words in res.output, res.output
         assert "Traceback" not in res.output
+
+
+def test_ctrl_c_on_launch_stops_every_process_and_says_where_the_logs_are(tmp_path):
+    """SIGINT to `swarmftc launch` while the team runs: exit status 130, one line naming
+    the logs' directory, and no process of the team (plant, robots) left running."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    path = _short(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmftc.cli", "launch", str(path),
+                             "--out", str(out), "--quiet", "--no-figures"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 240
+    while not list((out / "runtime").glob("robot-*.live-*")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    text = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 130, text
+    assert f"their logs are in {out}/runtime" in " ".join(text.split()), text
+    assert "Traceback" not in text
+    time.sleep(1.0)
+    left = []
+    for entry in Path("/proc").iterdir():
+        try:
+            cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if entry.name.isdigit() and int(entry.name) != os.getpid() and str(out) in cmdline:
+            left.append(cmdline.replace("\0", " "))
+    assert not left, left
