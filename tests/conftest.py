@@ -72,6 +72,21 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
             terminalreporter.write_line(line)
 
 
+def interrupted_command(args: list[str], started, wait: float = 240.0) -> tuple[int, str]:
+    """``swarmftc ARGS`` in a process, sent SIGINT once ``started()`` holds (or after
+    ``wait`` s); its exit status and its output."""
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-m", "swarmftc.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + wait
+    while not started() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    text = proc.communicate(timeout=120)[0]   # (a full pipe never stalls it)
+    return proc.returncode, text
+
+
 def ring_with_chords(ids: list[int]) -> list[list[int]]:
     """Directed ring ids[p] -> ids[p+1] plus chords ids[p] -> ids[p+2]: survives any exclusion."""
     m = len(ids)

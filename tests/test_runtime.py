@@ -374,23 +374,17 @@ def test_ctrl_c_on_launch_stops_every_process_and_says_where_the_logs_are(tmp_pa
     """SIGINT to `swarmftc launch` while the team runs: exit status 130, one line naming
     the logs' directory, and no process of the team (plant, robots) left running."""
     import os
-    import signal
-    import subprocess
-    import sys
     import time
     from pathlib import Path
 
+    from conftest import interrupted_command
+
     path = _short(tmp_path)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "swarmftc.cli", "launch", str(path),
-                             "--out", str(out), "--quiet", "--no-figures"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 240
-    while not list((out / "runtime").glob("robot-*.live-*")) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    text = proc.communicate(timeout=120)[0]
-    assert proc.returncode == 130, text
+    code, text = interrupted_command(
+        ["launch", str(path), "--out", str(out), "--quiet", "--no-figures"],
+        lambda: bool(list((out / "runtime").glob("robot-*.live-*"))))
+    assert code == 130, text
     assert f"their logs are in {out}/runtime" in " ".join(text.split()), text
     assert "Traceback" not in text
     time.sleep(1.0)

@@ -271,23 +271,15 @@ def test_ctrl_c_keeps_the_finished_units_and_says_how_to_continue(sweep_file, tm
     """SIGINT to `swarmftc sweep` once a unit is written: exit status 130, one line with the
     units kept and the --resume command, no traceback, no worker left; resuming gives the
     rows of an uninterrupted sweep."""
-    import signal
-    import subprocess
-    import sys
-    import time
+    from conftest import interrupted_command
 
     out = tmp_path / "s"
-    proc = subprocess.Popen([sys.executable, "-m", "swarmftc.cli", "sweep", str(sweep_file),
-                             "--out", str(out), "--workers", "1", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 240
-    while not list((out / "parts").glob("point*.parquet")) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    text = proc.communicate(timeout=60)[0]
-    if proc.returncode == 0:
+    code, text = interrupted_command(
+        ["sweep", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"],
+        lambda: bool(list((out / "parts").glob("point*.parquet"))))
+    if code == 0:
         pytest.skip("the sweep finished before the interrupt reached it")
-    assert proc.returncode == 130, text
+    assert code == 130, text
     assert "finished units are kept in" in text and "--resume` continues" in text, text
     assert "Traceback" not in text
     run_sweep(load_sweep(sweep_file), out, workers=1, resume=True)
