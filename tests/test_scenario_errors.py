@@ -540,3 +540,41 @@ def test_a_delay_longer_than_any_run_runs_as_one_just_past_its_end(section, key)
         np.testing.assert_array_equal(getattr(huge, name), getattr(just_past, name))
     assert huge.isolations == just_past.isolations and huge.summary()["resizes"] == \
         just_past.summary()["resizes"]
+
+
+def _key_paths(data, prefix=()):
+    """Every key path of a parsed TOML mapping (list entries: the first three)."""
+    items = data.items() if isinstance(data, dict) else \
+        enumerate(data[:3]) if isinstance(data, list) else ()
+    for key, value in items:
+        yield (*prefix, key)
+        yield from _key_paths(value, (*prefix, key))
+
+
+JUNK = [None, -1, 0, 1, 10**9, 1e300, -1e300, 1e-300, float("nan"), float("inf"), "x", "",
+        [], [[]], [1], [1, 2, 3], {}, True, [0.0, 0.0], [[1, 2]], "auto"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=st.sampled_from(["paper.toml", "paper_unicycle.toml", "paper_ramp.toml"]),
+       pick=st.integers(0, 10_000), junk=st.sampled_from(JUNK))
+def test_any_one_key_set_to_junk_is_accepted_or_one_typed_error(name, pick, junk):
+    """One key of a shipped scenario (any depth) replaced by a junk value: the scenario
+    validates and its design reports, or a SwarmFTCError says why; never another
+    exception (the class of input the fuzzers of docs/performance.md ran by thousands)."""
+    import copy
+
+    import tomllib
+
+    data = tomllib.loads((ROOT / "scenarios" / name).read_text())
+    paths = list(_key_paths(data))
+    path = paths[pick % len(paths)]
+    changed = copy.deepcopy(data)
+    holder = changed
+    for key in path[:-1]:
+        holder = holder[key]
+    holder[path[-1]] = copy.deepcopy(junk)
+    try:
+        swarmftc.TeamDesign(swarmftc.scenario_from_dict(changed)).report()
+    except swarmftc.SwarmFTCError:
+        pass
