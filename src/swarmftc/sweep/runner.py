@@ -115,18 +115,22 @@ def _base_rows(point: int, overrides: dict, first: int, batch) -> list[dict]:
             for k, t in enumerate(batch)]
 
 
+def _unit_trials(spec_json: str, scenario_json: str, point: int, first: int, count: int):
+    """``(spec, scenario, trials)`` of one unit, from the JSON a job carries."""
+    from .spec import SweepSpec as _Spec
+
+    spec = _Spec.model_validate_json(spec_json)
+    scenario = scenario_from_dict(json.loads(scenario_json), source=spec.source)
+    return spec, scenario, trials(spec, scenario, point, first, count)
+
+
 def lost_unit_rows(job, reason: str) -> list[dict]:
     """The rows of a unit whose worker process died running it (killed, out of memory, a
     crash in compiled code): its trials with ``status`` the reason, as a failed unit's."""
-    from .spec import SweepSpec as _Spec
-
     spec_json, scenario_json, point, overrides, first, count = job
-    spec = _Spec.model_validate_json(spec_json)
-    scenario = scenario_from_dict(json.loads(scenario_json), source=spec.source)
     log.warning("sweep unit point %d trials %d+%d lost: %s", point, first, count, reason)
-    return [{**b, "status": reason}
-            for b in _base_rows(point, overrides, first,
-                                trials(spec, scenario, point, first, count))]
+    batch = _unit_trials(spec_json, scenario_json, point, first, count)[2]
+    return [{**b, "status": reason} for b in _base_rows(point, overrides, first, batch)]
 
 
 LOST_AFTER = 2   # a unit pending in this many broken pools runs alone next (then it is known)
@@ -184,11 +188,8 @@ def run_unit(spec_json: str, scenario_json: str, point: int, overrides: dict, fi
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     from ..analysis.trial_metrics import trial_row
     from ..sim.batch import simulate_batch
-    from .spec import SweepSpec as _Spec
 
-    spec = _Spec.model_validate_json(spec_json)
-    scenario = scenario_from_dict(json.loads(scenario_json), source=spec.source)
-    batch = trials(spec, scenario, point, first, count)
+    spec, scenario, batch = _unit_trials(spec_json, scenario_json, point, first, count)
     base = _base_rows(point, overrides, first, batch)
     try:
         results = simulate_batch(scenario, batch, record_every=spec.record_every,

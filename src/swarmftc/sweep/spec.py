@@ -95,20 +95,24 @@ AXES_FORM = ("[[axes]] tables, each with key = \"a dotted scenario key\" and val
              "[...], e.g. [[axes]] key = \"noise.std\" values = [0.01, 0.03]")
 
 
+def _draw_at(data: dict, loc) -> Any:
+    """The [random] draw an error location ``('random', key, ...)`` points into, as
+    written; None for any other location."""
+    table = data.get("random")
+    if len(loc) < 2 or loc[0] != "random" or not isinstance(table, dict):
+        return None
+    return table.get(loc[1])
+
+
 def _draw_branch(errors: list[dict], data: dict) -> list[dict]:
     """A [random] draw's errors from the form it is written in (``choice`` or
     ``uniform``), not from the other form's failed match; other errors unchanged."""
     kept = []
     for e in errors:
-        loc = e["loc"]
-        branch = next((p for p in loc if p in ("Choice", "Uniform")), None)
-        if branch is None or loc[0] != "random" or len(loc) < 2:
-            kept.append(e)
-            continue
-        draw = data.get("random", {}).get(loc[1]) if isinstance(data.get("random"),
-                                                                 dict) else None
+        branch = next((p for p in e["loc"] if p in ("Choice", "Uniform")), None)
+        draw = _draw_at(data, e["loc"])
         written = {"choice", "uniform"} & set(draw) if isinstance(draw, dict) else set()
-        if len(written) != 1 or branch.lower() in written:
+        if branch is None or len(written) != 1 or branch.lower() in written:
             kept.append(e)
     return kept or errors
 
@@ -122,8 +126,7 @@ def sweep_from_dict(data: dict, source: str = "<dict>") -> SweepSpec:
         err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
         loc = [p for p in err["loc"] if p not in ("Choice", "Uniform")]
         key = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".")
-        draw = data.get("random", {}).get(loc[1]) if len(loc) > 1 and loc[0] == "random" \
-            and isinstance(data.get("random"), dict) else None
+        draw = _draw_at(data, loc)
         if isinstance(draw, dict) and {"choice", "uniform"} <= set(draw):
             raise ScenarioError(source, f"random.{loc[1]}", draw, "one form: { choice = "
                                 "[...] } or { uniform = [low, high] }", "both forms given"
