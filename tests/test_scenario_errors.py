@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -523,6 +524,38 @@ def test_noise_beyond_float64s_reach_is_refused_in_one_line(std):
     assert exc.value.key == "noise.std" and "1e-12 to 1e+06" in exc.value.valid
     data["noise"]["std"] = 1e-12
     swarmftc.TeamDesign(swarmftc.scenario_from_dict(data)).report(information=True)
+
+
+@pytest.mark.parametrize("fault, field", [
+    ({"kind": "constant"}, "value"), ({"kind": "stuck"}, "value"),
+    ({"kind": "intermittent", "period": 1.0, "duty": 0.5}, "value"),
+    ({"kind": "runaway", "time_constant": 1.0}, "value"), ({"kind": "ramp"}, "rate")])
+def test_a_fault_beyond_float64s_reach_is_refused_in_one_line(fault, field):
+    """A fault's value or rate of 1e300 was accepted and made the report's norms inf
+    (numpy's overflow warnings, NaN from inf / inf); now the key and the range are named,
+    and the largest accepted magnitude simulates to finite residuals without a warning."""
+    data = base_dict(sim={"duration": 24.0, "dt": 0.01, "seed": 1})
+    data["faults"] = [{"robot": 2, "start": 20.0, **fault, field: [1e300, 0.0]}]
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        swarmftc.scenario_from_dict(data)
+    assert exc.value.key == f"faults[0].{field}" and "-1e+06 to 1e+06" in exc.value.valid
+    data["faults"][0][field] = [-1e6, 1e6]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = swarmftc.simulate(data)
+        s = res.summary()
+    assert np.isfinite(res.x).all() and not np.isinf(res.r_norm).any()   # (NaN: excluded)
+    assert {d["observer"] for d in s["detections"] if d["robot"] == 2} >= {1, 3, 4, 5}
+    assert s["false_alarms"] == [] and s["final"]["team"] == [1, 3, 4, 5]
+
+
+def test_a_stuck_wheel_beyond_float64s_reach_is_refused_in_one_line():
+    data = base_dict(robot={"model": "unicycle"})
+    data["faults"] = [{"robot": 2, "start": 20.0, "kind": "wheel_stuck", "wheel": "left",
+                       "value": -1e7}]
+    with pytest.raises(swarmftc.ScenarioError) as exc:
+        swarmftc.scenario_from_dict(data)
+    assert exc.value.key == "faults[0].value" and "(rad/s)" in exc.value.valid
 
 
 @pytest.mark.parametrize("section, key", [("fdi", "max_detection_delay"),
