@@ -40,8 +40,9 @@ def scenario(tmp_path, *, faults=True, duration=20.0, silence=SILENCE):
     return path
 
 
-def _run(tmp_path, *, faults=True, **faults_between_hosts):
-    res, codes, events, logs = testbed.hosted_run(scenario(tmp_path, faults=faults),
+def _run(tmp_path, *, faults=True, silence=SILENCE, **faults_between_hosts):
+    res, codes, events, logs = testbed.hosted_run(scenario(tmp_path, faults=faults,
+                                                           silence=silence),
                                                   [1, 2, 3, 4, 5], tmp_path / "hosts",
                                                   **faults_between_hosts)
     return res.summary(), codes, events, logs
@@ -58,10 +59,21 @@ def resize_walls(tmp_path, resizes) -> list[float]:
     return [(s + 0.5) * DT + float(lags[r["observer"]][s]) for r, s in zip(resizes, steps)]
 
 
+# s: the silence timeout for a 0.5 s cut. Back from the cut, robot 3 hears nothing for a
+# while yet: its in-neighbours' TCP resends back off (RTO at least 0.2 s, doubling), so it
+# heard nobody for 0.76-0.81 s idle and up to 1.17 s with three busy processes alongside.
+# Its periods wait for those inputs (up to REALTIME_WAIT periods, 0.2 s, each) and a
+# waiting period sends nothing: its out-neighbours missed it for 0.50-0.52 s in 3 runs of 3
+# under that load (`benchmarks/bench_hosts.py --only cut --load 3`), but in one more run
+# (this test, then with a 1 s timeout) for over 1 s, and it was excluded as silent.
+CUT, CUT_SILENCE = 0.5, 1.5
+
+
 def test_a_cut_shorter_than_the_silence_timeout_excludes_nobody(tmp_path):
-    """Robot 3's interface down for 0.5 s mid-run (silence_timeout 1 s): nobody is excluded
-    or isolated for it, and robot 2's fault is still isolated by every teammate."""
-    s, codes, events, _ = _run(tmp_path, cut=(3, 6.0, 0.5))
+    """Robot 3's interface down for 0.5 s mid-run, silence_timeout 1.5 s (what TCP and the
+    periods' waits add to the cut: :data:`CUT_SILENCE`): nobody is excluded or isolated
+    for it, and robot 2's fault is still isolated by every teammate."""
+    s, codes, events, _ = _run(tmp_path, cut=(3, 6.0, CUT), silence=CUT_SILENCE)
     assert codes == [0] * 6
     assert [e[1] for e in events] == ["host 3 eth0 down", "host 3 eth0 up"]
     assert s["false_alarms"] == [], s["false_alarms"]

@@ -21,14 +21,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .connectivity import splitting_positions
 from .errors import ScenarioError
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 
 def generate_edges(spec, ids: Sequence[int], source: str) -> tuple[tuple[int, int], ...]:

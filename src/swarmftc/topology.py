@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 
 from .connectivity import splitting_positions, strongly_connected
+
+if TYPE_CHECKING:   # (networkx is imported where a graph is built: 0.08 s a process)
+    import networkx as nx
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,8 @@ class Topology:
 
     def digraph(self, live: np.ndarray | None = None) -> nx.DiGraph:
         """The graph on positions, restricted to ``live`` (bool (m,)) if given."""
+        import networkx as nx
+
         g = nx.DiGraph()
         keep = np.ones(self.size, bool) if live is None else np.asarray(live, bool)
         g.add_nodes_from(int(p) for p in np.flatnonzero(keep))
@@ -101,6 +106,8 @@ class Topology:
 
     def unreachable_pairs(self, live: np.ndarray | None = None) -> list[tuple[int, int]]:
         """(from_id, to_id) pairs with no directed path, at most a few, for error messages."""
+        import networkx as nx
+
         g = self.digraph(live)
         out: list[tuple[int, int]] = []
         for src in g.nodes:

@@ -44,7 +44,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, special, stats
+from scipy import special
 
 from ..errors import DesignError
 from . import errordynamics as ed
@@ -70,13 +70,13 @@ class ThresholdSet:
         return self.steady[None] + self.decay.series(steps)
 
 
-@functools.lru_cache(maxsize=256)   # (scipy's isf: 0.15 ms a call, two a resize)
+@functools.lru_cache(maxsize=256)   # (scipy's chi2.isf: 0.15 ms a call, two a resize)
 def chi_quantile(rate_per_hour: float, dt: float, m: int, dim: int) -> float:
     """Multiple ``q`` of the per-axis std: ``P(||r||^2 > q^2 S) = rate dt / (3600 m)``."""
     p = rate_per_hour * dt / (SECONDS_PER_HOUR * m)
     if not 0.0 < p < 1.0:
         raise DesignError(f"false-alarm rate {rate_per_hour}/robot-hour gives probability {p}")
-    return float(np.sqrt(stats.chi2.isf(p, dim)))
+    return float(np.sqrt(special.chdtri(dim, p)))   # chi2.isf (scipy.stats' own kernel)
 
 
 def statistical(lap: np.ndarray, ko: float, dt: float, std: float, rate_per_hour: float,
@@ -111,6 +111,8 @@ def lossy_steady(lap: np.ndarray, loss: np.ndarray, moments: np.ndarray, std: fl
     plain ``q sqrt(S)``. Above :data:`MAX_ENUMERATED_LINKS` in-links it takes one variance
     no heard set can exceed (the positive parts of every cross term).
     """
+    from scipy.optimize import brentq  # (here only: importing scipy.optimize takes 0.3 s)
+
     m = lap.shape[0]
     p = rate_per_hour * dt / (SECONDS_PER_HOUR * m)
     q_chi = chi_quantile(rate_per_hour, dt, m, dim)
@@ -144,7 +146,7 @@ def lossy_steady(lap: np.ndarray, loss: np.ndarray, moments: np.ndarray, std: fl
                 return float(np.sum(weight * special.chdtrc(dim, mu * mu / var))) - p
 
             lo, hi = q_chi * np.sqrt(var.min()), q_chi * np.sqrt(var.max())
-            out[i, k] = hi if hi - lo <= 1e-15 * hi else optimize.brentq(
+            out[i, k] = hi if hi - lo <= 1e-15 * hi else brentq(
                 excess, lo, hi, xtol=1e-15, rtol=1e-12)
     return out
 
@@ -229,5 +231,5 @@ def expected_exceedances(thr: ThresholdSet, variance: np.ndarray, dt: float,
     threshold, for Gaussian noise of per-axis variance ``variance`` (m, m): an upper bound
     on its false alarms per robot-hour.
     """
-    p = stats.chi2.sf(thr.steady**2 / variance, dim)
+    p = special.chdtrc(dim, thr.steady**2 / variance)   # chi2.sf (scipy.stats' own kernel)
     return p.sum(axis=1) * SECONDS_PER_HOUR / dt
