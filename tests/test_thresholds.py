@@ -116,3 +116,17 @@ def test_an_auto_delay_without_a_bound_says_which_limit(duration, design_fault, 
     with pytest.raises(swarmftc.ScenarioError, match=says) as info:
         d.max_detection_delay  # noqa: B018
     assert info.value.key == "fdi.max_detection_delay"
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_the_chi_square_tails_are_scipy_stats_own(dim):
+    """The design takes chi-square quantiles and tails from ``scipy.special`` (importing
+    ``scipy.stats`` cost a robot's process 0.3 s): the same numbers as ``scipy.stats``."""
+    rates = np.logspace(-6, 4, 200)
+    for rate in rates:
+        p = rate * 0.01 / (3600 * 5)
+        assert th.chi_quantile(rate, 0.01, 5, dim) == float(np.sqrt(stats.chi2.isf(p, dim)))
+    thr = th.constant(5, 0.05)
+    var = np.logspace(-8, 0, 25).reshape(5, 5)
+    want = stats.chi2.sf(thr.steady**2 / var, dim).sum(axis=1) * 3600 / 0.01
+    np.testing.assert_array_equal(th.expected_exceedances(thr, var, 0.01, dim), want)
