@@ -29,12 +29,17 @@ def sweep_file(tmp_path):
 
 def _dying_unit(spec_json, scenario_json, point, overrides, first, count, threads=None):
     """A sweep unit (as a pool runs it) whose process is killed: always for point 1's
-    second chunk, once (a marker file in $KILLED_ONCE_DIR) for point 0's first."""
+    second chunk, once (a marker file in $KILLED_ONCE_DIR) for point 0's first, which
+    first sleeps $KILLED_ONCE_DELAY s (so that it is caught in the pools point 1 breaks
+    before it ever dies)."""
     import os
     import signal
+    import time
     from pathlib import Path
 
     once = Path(os.environ["KILLED_ONCE_DIR"]) / "killed-once"
+    if (point, first) == (0, 0):
+        time.sleep(float(os.environ["KILLED_ONCE_DELAY"]))
     if (point, first) == (1, 3) or ((point, first) == (0, 0) and not once.exists()):
         if (point, first) == (0, 0):
             once.write_text("")
@@ -85,15 +90,19 @@ def test_resume_finishes_only_what_is_missing(sweep_file, tmp_path):
     assert _rows(out) == before
 
 
+@pytest.mark.parametrize("delay", [0.0, 2.0])
 def test_a_killed_worker_costs_only_the_unit_that_killed_it(sweep_file, tmp_path,
-                                                             monkeypatch):
+                                                             monkeypatch, delay):
     """SIGKILL in a pool worker (the OOM killer, a crash): the pool is rebuilt and every
     other unit finishes; a unit killed once (point 0's first) runs again and gives its
-    rows; the unit that kills every process it runs in is recorded as lost, by itself."""
+    rows, also when it was caught in two broken pools before it ever ran and its one
+    death comes when it runs alone (``delay``: in CI it was then recorded as lost); the
+    unit that kills every process it runs in is recorded as lost, by itself."""
     from swarmftc.sweep.points import grid, point_scenario
     from swarmftc.sweep.runner import _run_pool
 
     monkeypatch.setenv("KILLED_ONCE_DIR", str(tmp_path))   # the spawned workers' too
+    monkeypatch.setenv("KILLED_ONCE_DELAY", str(delay))
     spec = load_sweep(sweep_file)
     points = grid(spec)
     base = swarmftc.load_scenario(spec.base_path)

@@ -133,7 +133,8 @@ def lost_unit_rows(job, reason: str) -> list[dict]:
     return [{**b, "status": reason} for b in _base_rows(point, overrides, first, batch)]
 
 
-LOST_AFTER = 2   # a unit pending in this many broken pools runs alone next (then it is known)
+LOST_AFTER = 2   # a unit pending in this many broken pools runs alone next
+ALONE_TRIES = 2  # a unit that dies alone this many times is lost (once may be the OOM killer)
 
 
 def _run_pool(jobs, workers: int, finished: Callable,
@@ -144,10 +145,13 @@ def _run_pool(jobs, workers: int, finished: Callable,
     A worker that dies (SIGKILL, the OOM killer, a segfault) breaks the pool and fails
     every unit still in it: those run again in a new pool. A unit caught in
     :data:`LOST_AFTER` broken pools runs alone in a process of its own, where a death is
-    its own: then it is recorded as lost (:func:`lost_unit_rows`), and the other units
-    never pay for it."""
+    its own; one that dies alone :data:`ALONE_TRIES` times is recorded as lost
+    (:func:`lost_unit_rows`), and the other units never pay for it. (A unit can be caught
+    in broken pools before it ever ran, and a single death alone may be the OOM killer's
+    pick: with one try alone, a unit killed once, as its first run, was lost.)"""
     pending = list(jobs)
     broken = {(job[2], job[4]): 0 for job in pending}   # by (point, first trial)
+    alone = dict.fromkeys(broken, 0)   # deaths alone
     while pending:
         suspects = [job for job in pending if broken[job[2], job[4]] >= LOST_AFTER]
         batch, width = ([suspects[0]], 1) if suspects else (list(pending), workers)
@@ -168,11 +172,14 @@ def _run_pool(jobs, workers: int, finished: Callable,
         log.warning("sweep: a worker process died; %d unit(s) run again", len(failed))
         for job in failed:
             broken[job[2], job[4]] += 1
+        key = failed[0][2], failed[0][4]
         if width == 1:   # it died alone: this unit killed it
+            alone[key] += 1
+        if width == 1 and alone[key] >= ALONE_TRIES:
             pending.remove(failed[0])
             finished(failed[0], lost_unit_rows(
                 failed[0], "error: its worker process died running it (killed, out of "
-                           "memory or crashed), alone and in "
+                           f"memory or crashed), {ALONE_TRIES} times alone and in "
                            f"{LOST_AFTER} pools"))
 
 
