@@ -106,22 +106,22 @@ def plant_back(log: Path, dt: float = 0.01, killed: float = 6.0) -> float:
     """When (s after ``t0``, on the wall clock) the robot whose log is ``log`` first used a
     measurement newer than the one it had when the plant was killed at ``killed`` s (its
     period's slot plus its lag); NaN if none came."""
+    from test_hosts import period_walls
+
     d = np.load(log)
-    steps, lag = d["meas_step"], d["lag"]
+    steps = d["meas_step"]
     s = round(killed / dt)
     newer = np.flatnonzero(steps[s:] > steps[s] + 1)
-    if not len(newer):
-        return float("nan")
-    k = s + int(newer[0])
-    return (k + 0.5) * dt + float(lag[k])
+    return float(period_walls(d["lag"], s + newer[0], dt)) if len(newer) else float("nan")
 
 
 def longest_gap(log: Path, sender: int, dt: float = 0.01) -> float:
     """The longest wall time (s) between two periods of the robot whose log is ``log``
     that used a message of roster position ``sender``: how long a cut kept it unheard."""
+    from test_hosts import period_walls
+
     d = np.load(log)
-    used = np.flatnonzero(np.isfinite(d["age"][:, sender]))
-    walls = (used + 0.5) * dt + d["lag"][used]
+    walls = period_walls(d["lag"], np.flatnonzero(np.isfinite(d["age"][:, sender])), dt)
     return float(np.diff(walls).max()) if len(walls) > 1 else float("nan")
 
 

@@ -13,6 +13,7 @@ from test_scenario_errors import _toml
 
 pytest.importorskip("zenoh")
 from swarmftc.runtime import testbed
+from swarmftc.runtime.robot_proc import REALTIME_PHASE
 
 pytestmark = pytest.mark.skipif(testbed.available() is not None,
                                 reason=f"network namespaces: {testbed.available()}")
@@ -55,8 +56,14 @@ def resize_walls(tmp_path, resizes) -> list[float]:
     seen once in CI), while the cut and the silence timeout run on the wall clock."""
     lags = {i: np.load(tmp_path / "hosts" / f"robot-{i}" / f"robot-{i}.npz")["lag"]
             for i in {r["observer"] for r in resizes}}
-    steps = [round(r["time"] / DT) for r in resizes]
-    return [(s + 0.5) * DT + float(lags[r["observer"]][s]) for r, s in zip(resizes, steps)]
+    return [float(period_walls(lags[r["observer"]], round(r["time"] / DT))) for r in resizes]
+
+
+def period_walls(lag: np.ndarray, steps, dt: float = DT) -> np.ndarray:
+    """When periods ``steps`` of a realtime robot started (s after ``t0``): their slot
+    ``(s + REALTIME_PHASE) dt`` plus the lag its log holds for them (``lag`` (steps,))."""
+    steps = np.asarray(steps)
+    return (steps + REALTIME_PHASE) * dt + lag[steps]
 
 
 # s: the silence timeout for a 0.5 s cut. Back from the cut, robot 3 hears nothing for a

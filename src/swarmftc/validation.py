@@ -210,9 +210,7 @@ def check_faults(sc, topo, dim: int) -> None:
             for field in ("value", "rate"):
                 if hasattr(fault, field):
                     _vec(sc, f"{key}.{field}", getattr(fault, field), dim)
-        for field, unit in (("value", "m/s"), ("rate", "m/s^2")):
-            _check_magnitude(sc, key, fault, field, "rad/s" if fault.kind == "wheel_stuck"
-                             else unit)
+        _check_magnitudes(sc, key, fault)
         live = np.ones(topo.size, bool)
         live[topo.position(fault.robot)] = False
         if not topo.is_strongly_connected(live):
@@ -226,18 +224,19 @@ def check_faults(sc, topo, dim: int) -> None:
 MAX_FAULT_MAGNITUDE = 1e6  # a fault's value (m/s, rad/s) or rate (m/s^2), per component
 
 
-def _check_magnitude(sc, key: str, fault, field: str, unit: str) -> None:
-    """A fault's ``field`` (a number or a vector) is at most :data:`MAX_FAULT_MAGNITUDE`
-    in each component: beyond it (1e300 was accepted) positions and residual norms leave
-    float64's range and the report's figures are inf and NaN."""
-    value = getattr(fault, field, None)
-    if value is None:
-        return
-    if np.max(np.abs(np.asarray(value, float))) > MAX_FAULT_MAGNITUDE:
-        raise ScenarioError(sc.source, f"{key}.{field}", value,
-                            f"components from -{MAX_FAULT_MAGNITUDE:g} to "
-                            f"{MAX_FAULT_MAGNITUDE:g} ({unit})",
-                            "positions and residuals would leave float64's range")
+def _check_magnitudes(sc, key: str, fault) -> None:
+    """A fault's ``value`` and ``rate`` (a number or a vector) are at most
+    :data:`MAX_FAULT_MAGNITUDE` in each component: beyond it (1e300 was accepted)
+    positions and residual norms leave float64's range and the report's figures are inf
+    and NaN."""
+    units = {"value": "rad/s" if fault.kind == "wheel_stuck" else "m/s", "rate": "m/s^2"}
+    for field, unit in units.items():
+        value = getattr(fault, field, None)
+        if value is not None and np.max(np.abs(np.asarray(value, float))) > MAX_FAULT_MAGNITUDE:
+            raise ScenarioError(sc.source, f"{key}.{field}", value,
+                                f"components from -{MAX_FAULT_MAGNITUDE:g} to "
+                                f"{MAX_FAULT_MAGNITUDE:g} ({unit})",
+                                "positions and residuals would leave float64's range")
 
 
 def check_fault_union(sc, topo) -> None:
